@@ -1,0 +1,79 @@
+"""Occupancy grids and the world↔pixel conversions the planner uses.
+
+The planner sees a maze as an image: ``1.0`` free, ``0.0`` wall, image row 0 = the north edge
+(largest y), column 0 = the west edge, at ``pixels_per_cell`` pixels per maze cell (the paper: 4 m
+cells at 1 pixel per metre, i.e. 4 pixels per cell). The world origin is the grid centre.
+
+Continuous pixel coordinates ``(row, col)``: the pixel with integer index ``(r, c)`` covers
+``[r, r+1) × [c, c+1)``; its centre is ``(r + 0.5, c + 0.5)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.maze import Layout
+
+
+@dataclass(frozen=True)
+class GridFrame:
+    """Placement of an image grid in the world: its size in pixels and metres per pixel."""
+
+    height: int
+    width: int
+    metres_per_pixel: float
+
+    @classmethod
+    def for_layout(cls, layout: Layout, cell_size: float, pixels_per_cell: int) -> GridFrame:
+        return cls(layout.n_rows * pixels_per_cell, layout.n_cols * pixels_per_cell,
+                   cell_size / pixels_per_cell)
+
+    @property
+    def half_extent(self) -> tuple[float, float]:
+        """Half width (x) and half height (y) in metres."""
+        return self.width * self.metres_per_pixel / 2, self.height * self.metres_per_pixel / 2
+
+    def world_to_pixel(self, xy: np.ndarray) -> np.ndarray:
+        """World (..., 2) ``[x, y]`` → continuous pixel coordinates (..., 2) ``[row, col]``."""
+        xy = np.asarray(xy, dtype=np.float64)
+        hx, hy = self.half_extent
+        col = (xy[..., 0] + hx) / self.metres_per_pixel
+        row = (hy - xy[..., 1]) / self.metres_per_pixel
+        return np.stack([row, col], axis=-1)
+
+    def pixel_to_world(self, rc: np.ndarray) -> np.ndarray:
+        """Continuous pixel coordinates (..., 2) ``[row, col]`` → world (..., 2) ``[x, y]``."""
+        rc = np.asarray(rc, dtype=np.float64)
+        hx, hy = self.half_extent
+        x = rc[..., 1] * self.metres_per_pixel - hx
+        y = hy - rc[..., 0] * self.metres_per_pixel
+        return np.stack([x, y], axis=-1)
+
+    def pixel_index(self, xy: np.ndarray) -> np.ndarray:
+        """World (..., 2) → integer pixel index (..., 2) ``[row, col]`` of the pixel containing it."""
+        return np.floor(self.world_to_pixel(xy)).astype(np.int64)
+
+    def pixel_center(self, rc_index: np.ndarray) -> np.ndarray:
+        """Integer pixel index (..., 2) → world (..., 2) of that pixel's centre."""
+        return self.pixel_to_world(np.asarray(rc_index, dtype=np.float64) + 0.5)
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """Whether world points lie inside the grid."""
+        rc = self.world_to_pixel(xy)
+        return ((rc[..., 0] >= 0) & (rc[..., 0] < self.height)
+                & (rc[..., 1] >= 0) & (rc[..., 1] < self.width))
+
+
+def occupancy(layout: Layout, pixels_per_cell: int = 4) -> np.ndarray:
+    """The layout as a float32 image (1 free, 0 wall), row 0 north, ``pixels_per_cell`` per cell."""
+    if pixels_per_cell < 1:
+        raise ValueError(f"pixels_per_cell must be >= 1, got {pixels_per_cell}")
+    cells = np.array([[c != "#" for c in row] for row in layout.rows], dtype=np.float32)
+    return np.kron(cells, np.ones((pixels_per_cell, pixels_per_cell), dtype=np.float32))
+
+
+def occupancy_from_rows(rows: list[str] | tuple[str, ...], pixels_per_cell: int = 1) -> np.ndarray:
+    """Occupancy of a raw list of rows (no start/goal needed), e.g. a grid sent by a REST caller."""
+    return occupancy(Layout(tuple(rows)), pixels_per_cell)

@@ -1,0 +1,227 @@
+"""Maze layouts: the ``.maze`` text format (contract) and Gymnasium-Robotics ``maze_map`` lists.
+
+Text format (see ``docs/design.md``): one character per cell, ``#`` wall, ``.`` free, ``S`` start,
+``G`` goal. The **first line is the north row** (largest y), x grows to the right, the world origin is
+the maze centre. Several layouts in one file are separated by blank lines; lines starting with ``;``
+are comments. A layout has exactly one ``S`` and one ``G`` and the goal must be reachable from the
+start through free cells (4-connected moves between cell centres).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+WALL, FREE, START, GOAL = "#", ".", "S", "G"
+SYMBOLS = frozenset(WALL + FREE + START + GOAL)
+
+
+class MazeError(ValueError):
+    """A layout that cannot be used; the message names the layout, line and column."""
+
+    def __init__(self, message: str, *, source: str = "<maze>", layout: int | None = None,
+                 line: int | None = None, column: int | None = None) -> None:
+        where = [source]
+        if layout is not None:
+            where.append(f"layout {layout}")
+        if line is not None:
+            where.append(f"line {line}")
+        if column is not None:
+            where.append(f"column {column}")
+        super().__init__(f"{', '.join(where)}: {message}")
+        self.source, self.layout, self.line, self.column = source, layout, line, column
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A rectangular maze: ``rows[0]`` is the north row, ``rows[i][j]`` the cell in row i, column j."""
+
+    rows: tuple[str, ...]
+    name: str = ""
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.rows)
+
+    @property
+    def n_cols(self) -> int:
+        return len(self.rows[0])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.n_rows, self.n_cols
+
+    def find(self, symbol: str) -> list[tuple[int, int]]:
+        """All (row, col) cells holding ``symbol``."""
+        return [(i, j) for i, row in enumerate(self.rows) for j, c in enumerate(row) if c == symbol]
+
+    @property
+    def start(self) -> tuple[int, int]:
+        return self.find(START)[0]
+
+    @property
+    def goal(self) -> tuple[int, int]:
+        return self.find(GOAL)[0]
+
+    def is_free(self, row: int, col: int) -> bool:
+        """True for any non-wall cell inside the layout (start and goal are free)."""
+        return 0 <= row < self.n_rows and 0 <= col < self.n_cols and self.rows[row][col] != WALL
+
+    def free_cells(self) -> list[tuple[int, int]]:
+        return [(i, j) for i in range(self.n_rows) for j in range(self.n_cols) if self.is_free(i, j)]
+
+    def cell_distances(self, source: tuple[int, int]) -> dict[tuple[int, int], int]:
+        """4-connected BFS distance (in cell moves) from ``source`` to every reachable free cell."""
+        dist = {source: 0}
+        queue = deque([source])
+        while queue:
+            i, j = queue.popleft()
+            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                nxt = (i + di, j + dj)
+                if nxt not in dist and self.is_free(*nxt):
+                    dist[nxt] = dist[(i, j)] + 1
+                    queue.append(nxt)
+        return dist
+
+    def path_length(self) -> int | None:
+        """Shortest start→goal path in cell moves, or None if the goal is unreachable."""
+        return self.cell_distances(self.start).get(self.goal)
+
+    def with_start_goal(self, start: tuple[int, int], goal: tuple[int, int], name: str = "") -> Layout:
+        """The same walls with start and goal moved (both must be free cells)."""
+        grid = [[FREE if c in (START, GOAL) else c for c in row] for row in self.rows]
+        for (i, j), sym in ((start, START), (goal, GOAL)):
+            if grid[i][j] == WALL:
+                raise MazeError(f"cell ({i}, {j}) is a wall, cannot hold {sym!r}", source=name or self.name)
+            grid[i][j] = sym
+        return validate(Layout(tuple("".join(r) for r in grid), name or self.name))
+
+    def to_text(self) -> str:
+        """The layout in the ``.maze`` text format (no trailing blank line)."""
+        return "\n".join(self.rows)
+
+    # --- world geometry: origin at the maze centre, +y north, +x east -------------------------
+    def cell_center(self, row: int, col: int, cell_size: float) -> tuple[float, float]:
+        """World (x, y) in metres of the centre of cell (row, col)."""
+        x = (col + 0.5) * cell_size - self.n_cols * cell_size / 2
+        y = self.n_rows * cell_size / 2 - (row + 0.5) * cell_size
+        return x, y
+
+    def world_to_cell(self, x: float, y: float, cell_size: float) -> tuple[int, int]:
+        """(row, col) of the cell containing world point (x, y); may lie outside the layout."""
+        col = int((x + self.n_cols * cell_size / 2) // cell_size)
+        row = int((self.n_rows * cell_size / 2 - y) // cell_size)
+        return row, col
+
+    def extent(self, cell_size: float) -> tuple[float, float]:
+        """Half width and half height of the maze in metres."""
+        return self.n_cols * cell_size / 2, self.n_rows * cell_size / 2
+
+
+def validate(layout: Layout, *, source: str = "<maze>", index: int | None = None,
+             first_line: int = 1) -> Layout:
+    """Check a layout and return it; raise :class:`MazeError` naming line and column otherwise."""
+    if not layout.rows:
+        raise MazeError("empty layout", source=source, layout=index)
+    width = len(layout.rows[0])
+    for i, row in enumerate(layout.rows):
+        if len(row) != width:
+            raise MazeError(f"ragged row: {len(row)} cells, the first row has {width}", source=source,
+                            layout=index, line=first_line + i, column=min(len(row), width) + 1)
+        for j, c in enumerate(row):
+            if c not in SYMBOLS:
+                raise MazeError(f"unknown symbol {c!r} (expected one of '#', '.', 'S', 'G')", source=source,
+                                layout=index, line=first_line + i, column=j + 1)
+    for sym, label in ((START, "start"), (GOAL, "goal")):
+        cells = layout.find(sym)
+        if not cells:
+            raise MazeError(f"no {label} ({sym!r}) in the layout", source=source, layout=index)
+        if len(cells) > 1:
+            (i, j) = cells[1]
+            raise MazeError(f"more than one {label} ({sym!r}): {len(cells)} found", source=source,
+                            layout=index, line=first_line + i, column=j + 1)
+    if layout.path_length() is None:
+        gi, gj = layout.goal
+        raise MazeError("the goal is unreachable from the start", source=source, layout=index,
+                        line=first_line + gi, column=gj + 1)
+    return layout
+
+
+def parse_maze_text(text: str, source: str = "<maze>") -> list[Layout]:
+    """Parse every layout of a ``.maze`` text; raise :class:`MazeError` on the first bad one."""
+    layouts: list[Layout] = []
+    block: list[str] = []
+    block_start = 0
+
+    def flush() -> None:
+        if block:
+            index = len(layouts)
+            layouts.append(validate(Layout(tuple(block), f"{Path(source).stem}[{index}]"),
+                                    source=source, index=index, first_line=block_start))
+            block.clear()
+
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.rstrip("\r\n").rstrip()
+        if line.startswith(";"):
+            continue
+        if not line:
+            flush()
+            continue
+        if not block:
+            block_start = lineno
+        block.append(line)
+    flush()
+    if not layouts:
+        raise MazeError("no layout found", source=source)
+    return layouts
+
+
+def load_maze_file(path: str | Path) -> list[Layout]:
+    """Read a ``.maze`` file."""
+    path = Path(path)
+    return parse_maze_text(path.read_text(encoding="utf-8"), source=str(path))
+
+
+def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "") -> None:
+    """Write layouts to a ``.maze`` file atomically (temp file + rename)."""
+    path = Path(path)
+    lines = [f"; {h}" for h in header.splitlines()] if header else []
+    body = "\n\n".join(layout.to_text() for layout in layouts)
+    text = "\n".join(lines) + ("\n" if lines else "") + body + "\n"
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") -> Layout:
+    """Convert a Gymnasium-Robotics ``maze_map`` (1 wall, 0 free, "r" reset, "g" goal, "c" either).
+
+    Gymnasium-Robotics lists its rows north first, like our text format. A combined ``"c"`` cell is
+    read as free; if the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
+    """
+    symbols = {1: WALL, 0: FREE, "r": START, "g": GOAL, "c": FREE, "1": WALL, "0": FREE}
+    rows = []
+    for i, row in enumerate(maze_map):
+        out = []
+        for j, cell in enumerate(row):
+            if isinstance(cell, bool) or cell not in symbols:
+                raise MazeError(f"unknown maze_map entry {cell!r} (expected 1, 0, 'r', 'g' or 'c')",
+                                source=name, line=i + 1, column=j + 1)
+            out.append(symbols[cell])
+        rows.append("".join(out))
+    text = "".join(rows)
+    if START not in text or GOAL not in text:
+        free = [(i, j) for i, r in enumerate(rows) for j, c in enumerate(r) if c != WALL]
+        if len(free) < 2:
+            raise MazeError("maze_map has fewer than two free cells", source=name)
+        grid = [list(r) for r in rows]
+        if START not in text:
+            i, j = next(c for c in free if grid[c[0]][c[1]] == FREE)
+            grid[i][j] = START
+        if GOAL not in text:
+            i, j = next(c for c in reversed(free) if grid[c[0]][c[1]] == FREE)
+            grid[i][j] = GOAL
+        rows = ["".join(r) for r in grid]
+    return validate(Layout(tuple(rows), name), source=name)

@@ -1,0 +1,22 @@
+"""The ``hide`` command line: one typer app, each command group in its own module."""
+
+from __future__ import annotations
+
+import typer
+
+from hide_registry.cli import maze, registry, serve, train
+
+app = typer.Typer(
+    name="hide",
+    help="Modular hierarchical RL (HiDe): train, publish, compose, evaluate and serve planners and controllers.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+for module in (maze, train, registry, serve):
+    module.register(app)
+
+
+def main() -> None:
+    app()

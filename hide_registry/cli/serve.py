@@ -1,0 +1,7 @@
+"""`hide` commands: serve (being built)."""
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the app."""
