@@ -3,18 +3,23 @@
 Text format (see ``docs/design.md``): one character per cell, ``#`` wall, ``.`` free, ``S`` start,
 ``G`` goal. The **first line is the north row** (largest y), x grows to the right, the world origin is
 the maze centre. Several layouts in one file are separated by blank lines; lines starting with ``;``
-are comments. A layout has exactly one ``S`` and one ``G`` and the goal must be reachable from the
-start through free cells (4-connected moves between cell centres).
+are comments (a comment ``; name: NAME`` directly before a layout names it). A layout has exactly one
+``S`` and one ``G`` and the goal must be reachable from the start through free cells (4-connected
+moves between cell centres).
 """
 
 from __future__ import annotations
 
+import os
+import re
+import tempfile
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 WALL, FREE, START, GOAL = "#", ".", "S", "G"
+_NAME_COMMENT = re.compile(r"^;\s*name:\s*(\S.*)$")
 SYMBOLS = frozenset(WALL + FREE + START + GOAL)
 
 
@@ -31,6 +36,7 @@ class MazeError(ValueError):
         if column is not None:
             where.append(f"column {column}")
         super().__init__(f"{', '.join(where)}: {message}")
+        self.message = message  # without the location prefix
         self.source, self.layout, self.line, self.column = source, layout, line, column
 
 
@@ -121,31 +127,41 @@ class Layout:
 
 
 def validate(layout: Layout, *, source: str = "<maze>", index: int | None = None,
-             first_line: int = 1) -> Layout:
-    """Check a layout and return it; raise :class:`MazeError` naming line and column otherwise."""
+             first_line: int = 1, line_numbers: Sequence[int] | None = None) -> Layout:
+    """Check a layout and return it; raise :class:`MazeError` naming line and column otherwise.
+
+    ``line_numbers[i]`` is the file line of row ``i`` (needed when comment lines sit inside a
+    layout); without it, row ``i`` is taken to be on line ``first_line + i``.
+    """
     if not layout.rows:
         raise MazeError("empty layout", source=source, layout=index)
+
+    def line_of(i: int) -> int:
+        return line_numbers[i] if line_numbers is not None else first_line + i
+
     width = len(layout.rows[0])
     for i, row in enumerate(layout.rows):
         if len(row) != width:
             raise MazeError(f"ragged row: {len(row)} cells, the first row has {width}", source=source,
-                            layout=index, line=first_line + i, column=min(len(row), width) + 1)
+                            layout=index, line=line_of(i), column=min(len(row), width) + 1)
         for j, c in enumerate(row):
             if c not in SYMBOLS:
                 raise MazeError(f"unknown symbol {c!r} (expected one of '#', '.', 'S', 'G')", source=source,
-                                layout=index, line=first_line + i, column=j + 1)
+                                layout=index, line=line_of(i), column=j + 1)
     for sym, label in ((START, "start"), (GOAL, "goal")):
         cells = layout.find(sym)
         if not cells:
-            raise MazeError(f"no {label} ({sym!r}) in the layout", source=source, layout=index)
+            # Nothing to point at: name the layout's first line so the user finds the block.
+            raise MazeError(f"no {label} ({sym!r}) in the layout", source=source, layout=index,
+                            line=line_of(0), column=1)
         if len(cells) > 1:
             (i, j) = cells[1]
             raise MazeError(f"more than one {label} ({sym!r}): {len(cells)} found", source=source,
-                            layout=index, line=first_line + i, column=j + 1)
+                            layout=index, line=line_of(i), column=j + 1)
     if layout.path_length() is None:
         gi, gj = layout.goal
         raise MazeError("the goal is unreachable from the start", source=source, layout=index,
-                        line=first_line + gi, column=gj + 1)
+                        line=line_of(gi), column=gj + 1)
     return layout
 
 
@@ -153,25 +169,33 @@ def parse_maze_text(text: str, source: str = "<maze>") -> list[Layout]:
     """Parse every layout of a ``.maze`` text; raise :class:`MazeError` on the first bad one."""
     layouts: list[Layout] = []
     block: list[str] = []
-    block_start = 0
+    block_lines: list[int] = []
+    pending_name: str | None = None
 
     def flush() -> None:
+        nonlocal pending_name
         if block:
             index = len(layouts)
-            layouts.append(validate(Layout(tuple(block), f"{Path(source).stem}[{index}]"),
-                                    source=source, index=index, first_line=block_start))
+            name = pending_name or f"{Path(source).stem}[{index}]"
+            layouts.append(validate(Layout(tuple(block), name), source=source, index=index,
+                                    first_line=block_lines[0], line_numbers=list(block_lines)))
             block.clear()
+            block_lines.clear()
+            pending_name = None
 
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.rstrip("\r\n").rstrip()
         if line.startswith(";"):
+            # Optional convention: "; name: <name>" just before a layout names it.
+            named = _NAME_COMMENT.match(line)
+            if named and not block:
+                pending_name = named.group(1).strip()
             continue
         if not line:
             flush()
             continue
-        if not block:
-            block_start = lineno
         block.append(line)
+        block_lines.append(lineno)
     flush()
     if not layouts:
         raise MazeError("no layout found", source=source)
@@ -184,29 +208,50 @@ def load_maze_file(path: str | Path) -> list[Layout]:
     return parse_maze_text(path.read_text(encoding="utf-8"), source=str(path))
 
 
-def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "") -> None:
-    """Write layouts to a ``.maze`` file atomically (temp file + rename)."""
+def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "",
+                    names: bool = False) -> None:
+    """Write layouts to a ``.maze`` file atomically (temp file + rename).
+
+    With ``names=True`` each layout is preceded by a ``; name: ...`` comment so that reading the
+    file back restores the names.
+    """
     path = Path(path)
-    lines = [f"; {h}" for h in header.splitlines()] if header else []
-    body = "\n\n".join(layout.to_text() for layout in layouts)
-    text = "\n".join(lines) + ("\n" if lines else "") + body + "\n"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    lines = [f"; {h}" if h else ";" for h in header.splitlines()] if header else []
+    blocks = [(f"; name: {layout.name}\n" if names and layout.name else "") + layout.to_text()
+              for layout in layouts]
+    text = "\n".join(lines) + ("\n" if lines else "") + "\n\n".join(blocks) + "\n"
+    # A unique temp file in the target folder: concurrent writers never share it, and the final
+    # rename stays on one file system (atomic).
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
 
 
 def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") -> Layout:
     """Convert a Gymnasium-Robotics ``maze_map`` (1 wall, 0 free, "r" reset, "g" goal, "c" either).
 
-    Gymnasium-Robotics lists its rows north first, like our text format. A combined ``"c"`` cell is
-    read as free; if the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
+    Gymnasium-Robotics lists its rows north first, like our text format. Errors name the map row as
+    ``line`` and the entry as ``column`` (both from 1). A combined ``"c"`` cell is read as free; if the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
     """
     symbols = {1: WALL, 0: FREE, "r": START, "g": GOAL, "c": FREE, "1": WALL, "0": FREE}
+    if hasattr(maze_map, "tolist"):  # a numpy array
+        maze_map = maze_map.tolist()
+    if isinstance(maze_map, str | bytes) or not isinstance(maze_map, Sequence) or not maze_map:
+        raise MazeError("maze_map must be a non-empty list of rows", source=name)
     rows = []
     for i, row in enumerate(maze_map):
+        if isinstance(row, str | bytes) or not isinstance(row, Sequence):
+            raise MazeError(f"maze_map row must be a list, got {row!r}", source=name, line=i + 1)
         out = []
         for j, cell in enumerate(row):
-            if isinstance(cell, bool) or cell not in symbols:
+            if isinstance(cell, bool) or not isinstance(cell, Hashable) or cell not in symbols:
                 raise MazeError(f"unknown maze_map entry {cell!r} (expected 1, 0, 'r', 'g' or 'c')",
                                 source=name, line=i + 1, column=j + 1)
             out.append(symbols[cell])

@@ -1,7 +1,168 @@
-"""`hide` commands: maze (being built)."""
+"""`hide maze …`: check layout files, generate random layouts, draw a layout."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from agents.maze import Layout, MazeError, write_maze_file
+
+maze_app = typer.Typer(help="Maze layouts: validate .maze / maze_map JSON files, generate random sets, draw.",
+                       no_args_is_help=True)
+
+
+def _fail(message: str, as_json: bool) -> None:
+    """Report an error (JSON on stdout with --json, text on stderr otherwise) and exit 1."""
+    if as_json:
+        typer.echo(json.dumps({"ok": False, "error": message, "layouts": 0}))
+    else:
+        Console(stderr=True).print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code=1)
+
+
+def _read(path: Path, as_json: bool = False) -> list[Layout]:
+    # Imported here so `hide --help` does not load the bundled suites.
+    from agents.layouts import read_layouts
+
+    if not path.is_file():
+        _fail(f"{path}: no such file", as_json)
+    try:
+        return read_layouts(path)
+    except MazeError as exc:
+        _fail(str(exc), as_json)
+    except (OSError, UnicodeDecodeError) as exc:
+        _fail(f"{path}: cannot read: {exc}", as_json)
+    raise AssertionError("unreachable")
+
+
+def _describe(index: int, layout: Layout, cell_size: float) -> dict:
+    return {
+        "index": index,
+        "name": layout.name,
+        "rows": layout.n_rows,
+        "cols": layout.n_cols,
+        "start": list(layout.start),
+        "goal": list(layout.goal),
+        "start_xy": list(layout.cell_center(*layout.start, cell_size)),
+        "goal_xy": list(layout.cell_center(*layout.goal, cell_size)),
+        "path_length": layout.path_length(),
+        "free_cells": len(layout.free_cells()),
+    }
+
+
+@maze_app.command("check")
+def check(
+    file: Annotated[Path, typer.Argument(help=".maze file, or Gymnasium-Robotics maze_map JSON (.json)")],
+    as_json: Annotated[bool, typer.Option("--json", help="print a JSON summary instead of a table")] = False,
+    cell_size: Annotated[float, typer.Option(help="cell size in metres for the world positions")] = 4.0,
+) -> None:
+    """Validate a layout file and list its layouts (size, start, goal, shortest path)."""
+    layouts = _read(file, as_json)
+    items = [_describe(i, lay, cell_size) for i, lay in enumerate(layouts)]
+    lengths = [it["path_length"] for it in items]
+    if as_json:
+        typer.echo(json.dumps({"ok": True, "file": str(file), "layouts": len(layouts), "cell_size": cell_size,
+                               "path_length": {"min": min(lengths), "max": max(lengths),
+                                               "mean": sum(lengths) / len(lengths)},
+                               "items": items}))
+        return
+    table = Table(title=f"{file} — {len(layouts)} layout(s) OK", title_justify="left")
+    for col, justify in (("index", "right"), ("name", "left"), ("size", "right"), ("start (r,c)", "right"),
+                         ("goal (r,c)", "right"), (f"start xy (m, {cell_size:g} m cells)", "right"),
+                         ("goal xy (m)", "right"), ("path (moves)", "right")):
+        table.add_column(col, justify=justify)
+    for it in items:
+        table.add_row(str(it["index"]), it["name"], f"{it['rows']}×{it['cols']}",
+                      "({}, {})".format(*it["start"]), "({}, {})".format(*it["goal"]),
+                      "({:+g}, {:+g})".format(*it["start_xy"]), "({:+g}, {:+g})".format(*it["goal_xy"]),
+                      str(it["path_length"]))
+    Console(width=max(120, Console().width)).print(table)
+
+
+@maze_app.command("random")
+def random_cmd(
+    count: Annotated[int, typer.Option("--count", min=1, help="number of layouts")],
+    seed: Annotated[int, typer.Option("--seed", help="seed of numpy.random.default_rng")],
+    out: Annotated[Path, typer.Option("--out", help="the .maze file to write (atomically)")],
+    size: Annotated[int, typer.Option("--size", help="side in cells, wall fence included")] = 6,
+    p_free: Annotated[float, typer.Option("--p-free", help="probability that an interior cell is free")] = 0.8,
+    min_distance: Annotated[int, typer.Option("--min-distance", help="minimum BFS distance (moves + 1)")] = 3,
+) -> None:
+    """Generate seeded random layouts (the paper's "Maze Random") into a .maze file."""
+    from agents.generator import random_header, random_layouts
+
+    try:
+        layouts = random_layouts(count, seed, size=size, p_free=p_free, min_distance=min_distance)
+    except (ValueError, RuntimeError) as exc:
+        _fail(str(exc), False)
+    if not out.parent.is_dir():
+        _fail(f"{out.parent}: no such folder", False)
+    write_maze_file(out, layouts, header=random_header(count, seed, size, p_free, min_distance, out.name))
+    lengths = [lay.path_length() for lay in layouts]
+    typer.echo(f"wrote {count} layouts to {out} (path length {min(lengths)}–{max(lengths)} moves, "
+               f"mean {sum(lengths) / len(lengths):.2f})")
+
+
+@maze_app.command("show")
+def show(
+    file: Annotated[Path, typer.Argument(help=".maze or maze_map JSON file")],
+    out: Annotated[Path, typer.Option("--out", help="image to write (.png, .svg, .pdf)")],
+    index: Annotated[int, typer.Option("--index", help="which layout of the file")] = 0,
+    cell_size: Annotated[float, typer.Option(help="cell size in metres (axis units)")] = 4.0,
+    path: Annotated[bool, typer.Option(help="draw the shortest start→goal cell path")] = True,
+) -> None:
+    """Draw one layout top-down in world coordinates (north up) with start, goal and shortest path."""
+    layouts = _read(file)
+    if not 0 <= index < len(layouts):
+        _fail(f"--index {index} out of range: {file} has {len(layouts)} layout(s)", False)
+    layout = layouts[index]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.grid import occupancy
+
+    hx, hy = layout.extent(cell_size)
+    fig, ax = plt.subplots(figsize=(max(3.0, layout.n_cols * 0.6), max(3.0, layout.n_rows * 0.6)))
+    # Image row 0 is north; extent maps it onto the world frame so the axes read metres.
+    ax.imshow(occupancy(layout, 1), cmap="gray", vmin=0, vmax=1, extent=(-hx, hx, -hy, hy),
+              interpolation="nearest")
+    if path:
+        cells = _shortest_path(layout)
+        xy = [layout.cell_center(i, j, cell_size) for i, j in cells]
+        ax.plot([p[0] for p in xy], [p[1] for p in xy], "-", color="tab:blue", lw=2, alpha=0.7)
+    for cell, color, label in ((layout.start, "tab:green", "start"), (layout.goal, "tab:red", "goal")):
+        x, y = layout.cell_center(*cell, cell_size)
+        ax.plot(x, y, "o", color=color, ms=10, label=f"{label} ({x:+g}, {y:+g})")
+    ax.set_title(layout.name)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize="small")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    typer.echo(f"wrote {out}")
+
+
+def _shortest_path(layout: Layout) -> list[tuple[int, int]]:
+    """Cells of one shortest 4-connected start→goal path (walk back down the BFS distances)."""
+    dist = layout.cell_distances(layout.start)
+    cell = layout.goal
+    cells = [cell]
+    while cell != layout.start:
+        i, j = cell
+        cell = next(n for n in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1))
+                    if dist.get(n) == dist[cell] - 1)
+        cells.append(cell)
+    return cells[::-1]
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to the app."""
+    """Add the ``maze`` command group to the app."""
+    app.add_typer(maze_app, name="maze")

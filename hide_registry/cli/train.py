@@ -1,7 +1,66 @@
-"""`hide` commands: train (being built)."""
+"""`hide train`: joint HiDe training, resumable (run the same command again to continue)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
 
 import typer
 
+from hide_registry.hac import TrainConfig
+
+
+def _parse_overrides(items: list[str]) -> dict[str, object]:
+    """``key=value`` pairs → typed TrainConfig overrides (types from the dataclass fields)."""
+    types = {f.name: f.type for f in fields(TrainConfig)}
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in types:
+            raise typer.BadParameter(f"{item!r}: expected key=value with key one of {sorted(types)}")
+        kind = types[key]
+        try:
+            out[key] = {"int": int, "float": float, "str": str}[str(kind)](raw) if str(kind) != "bool" else (
+                raw.lower() in ("1", "true", "yes"))
+        except ValueError as exc:
+            raise typer.BadParameter(f"{item!r}: {exc}") from exc
+    return out
+
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to the app."""
+    """Add ``hide train``."""
+
+    @app.command("train")
+    def train(
+        body: str = typer.Argument(..., help="Body to train: ball or ant."),
+        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple or complex."),
+        seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
+        episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
+        run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
+        set_: list[str] = typer.Option([], "--set", help="Override any TrainConfig field: --set planner_updates=20."),
+        stop_after: float = typer.Option(None, help="Stop (after checkpointing) after this many minutes."),
+        progress: bool = typer.Option(True, help="Show a progress bar."),
+    ) -> None:
+        """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation)."""
+        from hide_registry.hac import Trainer
+        from hide_registry.training_export import export_run
+
+        overrides = _parse_overrides(set_)
+        if episodes is not None:
+            overrides["episodes"] = episodes
+        if body not in ("ball", "ant"):
+            raise typer.BadParameter(f"unknown body {body!r}; expected ball or ant")
+        config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
+        run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
+        trainer = Trainer(config, run_dir)
+        if trainer.counters.episode:
+            typer.echo(f"resuming {run_dir} at episode {trainer.counters.episode} "
+                       f"({trainer.counters.env_steps:,} env steps)")
+        counters = trainer.train(progress=progress, stop_after_s=None if stop_after is None else stop_after * 60)
+        export = export_run(trainer)
+        typer.echo(json.dumps({"run_dir": str(run_dir), "episode": counters.episode,
+                               "env_steps": counters.env_steps, "wall_clock_s": round(counters.wall_clock_s, 1),
+                               "reached_target_at": counters.reached_target_at,
+                               "export": {k: str(v) for k, v in export.items()}}, indent=2))

@@ -1,0 +1,142 @@
+"""The ant: the gym-style 8-joint quadruped with the reference's weak motors (gear 16).
+
+Torso sphere r = 0.25 m on a free joint at z = 0.75; four legs along the diagonals, each an
+auxiliary segment, a thigh (hinge ``hip_k`` about z, ±30°) and a shin (hinge ``ankle_k``, 30..70° on
+legs 1 and 4, −70..−30° on legs 2 and 3 — the sign conventions of gym's ant, positive or negative
+always meaning "foot down"). Capsules r = 0.08, density 5, friction (1, 0.5, 0.5); joints armature 1,
+damping 1. Eight motors, ``ctrlrange [−1, 1]``, gear 16, in gym's actuator order
+(hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3).
+
+Integration (see ``docs``/report): the reference runs RK4 at 0.02 s with 10 substeps (0.2 s per
+action). RK4 evaluates the full dynamics — collision detection included — four times per substep,
+so that is 40 evaluations per action, 2× gym's ``Ant-v5`` (5 RK4 substeps). We keep the 0.2 s
+control period (the paper's time scale: H = 40 actions = 8 s per subgoal) and integrate with
+``implicitfast`` at the same 0.02 s timestep: joint damping and actuator terms are implicit, so
+the heavily damped, high-armature joints stay stable, and contacts are resolved by MuJoCo's
+constraint solver each substep exactly as with RK4 (MuJoCo's soft contacts clamp their time constant
+to ≥ 2·timestep either way). ``bench/bench_env.py --ant-integrators`` compares the behaviour
+(displacement, height, flips under random actions) of this choice with the reference's RK4.
+
+Proprioception (27): ``z, quat(w, x, y, z), 8 joint angles, 6 free-joint velocities, 8 joint
+velocities`` — ``qpos[2:15]`` and ``qvel[0:14]``; the world xy ``qpos[0:2]`` goes to the planner only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.bodies.base import Binding, Body, BodySpec, assets_xml, maze_world_xml
+from agents.maze import Layout
+
+TIMESTEP = 0.02
+FRAME_SKIP = 10
+INTEGRATOR = "implicitfast"
+
+# (leg index, in-plane direction, ankle axis, ankle range in degrees); gym's naming and signs.
+_LEGS = (
+    (1, (1.0, 1.0), (-1.0, 1.0), (30.0, 70.0)),
+    (2, (-1.0, 1.0), (1.0, 1.0), (-70.0, -30.0)),
+    (3, (-1.0, -1.0), (-1.0, 1.0), (-70.0, -30.0)),
+    (4, (1.0, -1.0), (1.0, 1.0), (30.0, 70.0)),
+)
+_ACTUATOR_ORDER = (4, 1, 2, 3)
+JOINT_NAMES = tuple(f"{kind}_{k}" for k, *_ in _LEGS for kind in ("hip", "ankle"))
+"""Hinge joints in qpos order."""
+
+
+def _leg_xml(index: int, d: tuple[float, float], axis: tuple[float, float],
+             ankle_range: tuple[float, float]) -> str:
+    dx, dy = d
+    a, t, s = 0.2, 0.2, 0.4  # per-axis extent of the auxiliary segment, thigh and shin
+    return f"""
+      <body name="leg{index}" pos="0 0 0">
+        <geom name="aux{index}" type="capsule" fromto="0 0 0 {a * dx} {a * dy} 0"/>
+        <body name="thigh{index}" pos="{a * dx} {a * dy} 0">
+          <joint name="hip_{index}" type="hinge" axis="0 0 1" range="-30 30"/>
+          <geom name="thigh{index}" type="capsule" fromto="0 0 0 {t * dx} {t * dy} 0"/>
+          <body name="shin{index}" pos="{t * dx} {t * dy} 0">
+            <joint name="ankle_{index}" type="hinge" axis="{axis[0]} {axis[1]} 0"
+                   range="{ankle_range[0]} {ankle_range[1]}"/>
+            <geom name="shin{index}" type="capsule" fromto="0 0 0 {s * dx} {s * dy} 0"/>
+          </body>
+        </body>
+      </body>"""
+
+
+class Ant(Body):
+    """Gym-style ant (see the module docstring); ``timestep``/``frame_skip``/``integrator`` are
+    parameters only so the benchmark can compare integration schemes — environments use the defaults."""
+
+    def __init__(self, timestep: float = TIMESTEP, frame_skip: int = FRAME_SKIP,
+                 integrator: str = INTEGRATOR) -> None:
+        if integrator not in ("Euler", "RK4", "implicit", "implicitfast"):
+            raise ValueError(f"unknown MuJoCo integrator {integrator!r} "
+                             "(expected Euler, RK4, implicit or implicitfast)")
+        if timestep <= 0 or frame_skip < 1:
+            raise ValueError(f"need timestep > 0 and frame_skip >= 1, got {timestep}, {frame_skip}")
+        self.spec = BodySpec(
+            name="ant",
+            observation=(("z", 1), ("quat", 4), ("joint_pos", 8), ("root_vel", 6), ("joint_vel", 8)),
+            action_dim=8, action_low=-1.0, action_high=1.0,
+            control_period=timestep * frame_skip, timestep=timestep, frame_skip=frame_skip,
+            integrator=integrator,
+        )
+
+    def model_xml(self, layout: Layout, cell_size: float) -> str:
+        world = maze_world_xml(layout, cell_size, floor_contype=0, floor_conaffinity=1)
+        legs = "".join(_leg_xml(*leg) for leg in _LEGS)
+        motors = "\n    ".join(
+            f'<motor name="{kind}_{k}" joint="{kind}_{k}" gear="16" ctrlrange="-1 1"/>'
+            for k in _ACTUATOR_ORDER for kind in ("hip", "ankle"))
+        sp = self.spec
+        return f"""<mujoco model="hide_ant">
+  <compiler angle="degree" autolimits="true"/>
+  <option timestep="{sp.timestep}" integrator="{sp.integrator}"/>
+  {assets_xml(cell_size)}
+  <default>
+    <joint armature="1" damping="1"/>
+    <geom density="5" friction="1 0.5 0.5" size="0.08" contype="1" conaffinity="0" condim="3"
+          material="body"/>
+  </default>
+  <worldbody>
+    {world}
+    <body name="torso" pos="0 0 0.75">
+      <freejoint name="root"/>
+      <geom name="torso" type="sphere" size="0.25"/>{legs}
+    </body>
+  </worldbody>
+  <actuator>
+    {motors}
+  </actuator>
+</mujoco>
+"""
+
+    def bind(self, model: Any, data: Any) -> Binding:
+        qpos, qvel = data.qpos, data.qvel
+        pos, vel = qpos[2:15], qvel[0:14]
+        concat = np.concatenate
+        torso = model.body("torso").id
+        up_z = data.xmat[torso, 8:9]  # z component of the torso's z axis (row-major R[2, 2])
+
+        def observe() -> np.ndarray:
+            return concat((pos, vel))
+
+        def extra_info() -> dict[str, Any]:
+            # Flipped = the torso's "up" axis points below the horizon. Reported, never terminal
+            # (as in the paper, where flips are the ant's main failure).
+            return {"flipped": bool(up_z[0] < 0.0)}
+
+        return Binding(observe=observe, qpos=qpos, qvel=qvel, ctrl=data.ctrl, extra_info=extra_info)
+
+    def reset(self, model: Any, data: Any, rng: np.random.Generator, xy: tuple[float, float]) -> None:
+        # Reference (§5.3): qpos0 + U(−0.1, 0.1) on every entry, qvel ~ N(0, 0.1²), xy then set to
+        # the start. We renormalise the perturbed quaternion (MuJoCo would at the first step) so the
+        # first observation already holds a unit quaternion.
+        data.qpos[:] = model.qpos0 + rng.uniform(-0.1, 0.1, size=model.nq)
+        quat = data.qpos[3:7]
+        quat /= np.linalg.norm(quat)
+        data.qpos[0:2] = xy
+        data.qvel[:] = rng.normal(0.0, 0.1, size=model.nv)
+        data.ctrl[:] = 0.0

@@ -1,0 +1,406 @@
+"""Joint HiDe training of a planner and a controller with HAC machinery — how an episode runs.
+
+Read top to bottom: :class:`TrainConfig` (every knob, documented), then :class:`Trainer`, whose
+``run_episode`` is one training episode of the two-level hierarchy:
+
+1. the **planner** sees the occupancy grid, the body's world xy and the end goal, and proposes a
+   subgoal pixel (explored in training); the controller gets it *relative* to its position;
+2. the **controller** sees only proprioception + the relative subgoal and acts for at most ``H``
+   steps, until the subgoal or the end goal is reached;
+3. after each controller attempt we store, for the controller, every primitive transition plus two
+   **hindsight goal** copies (future, final); for the planner, the **hindsight action** transition
+   (the subgoal if reached, else where the body actually got), two hindsight goal copies, and the
+   **penalty** transition when the controller failed a subgoal it believed reachable
+   (the reference's ``Q_penalize`` rule, which stands in for subgoal testing at the top level);
+4. after the episode both layers are updated (jointly, every episode).
+
+Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpointed atomically to
+``<run_dir>/checkpoint.safetensors`` + ``checkpoint.json``; running the same command again resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from agents.grid import GridFrame, occupancy
+from agents.maze import Layout
+from hide_registry.hierarchy import HierarchicalAgent, evaluate
+
+CHECKPOINT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (recorded in checkpoints and published manifests)."""
+
+    body: str = "ball"
+    """Body to train: ``ball`` or ``ant``."""
+    maze: str = "complex"
+    """Suite whose ``training`` layout is trained on (``simple`` / ``complex``)."""
+    seed: int = 0
+    """Seeds numpy, torch, the environment resets and exploration."""
+    episodes: int = 1500
+    """Training episodes in total (the run stops at this many, or at ``max_env_steps``)."""
+    max_env_steps: int = 2_000_000
+    """Hard budget on primitive environment steps."""
+    horizon: int = 40
+    """H: primitive steps per subgoal, and planner attempts per training episode."""
+    episode_step_cap: int = 1000
+    """Primitive steps per episode (reference: 1000 for the complex maze)."""
+    subgoal_threshold: float = 0.5
+    """Controller reach test |subgoal − xy|∞ ≤ this (metres)."""
+    goal_threshold: float = 1.0
+    """End-goal test |goal − xy|∞ ≤ this (metres) — the paper's success test."""
+    controller_updates: int = 40
+    """Controller gradient steps after each episode."""
+    planner_updates: int = 40
+    """Planner gradient steps after each episode."""
+    controller_batch: int = 1024
+    planner_batch: int = 256
+    warmup_transitions: int = 250
+    """No gradient step until a buffer holds this many transitions."""
+    controller_buffer: int = 1_000_000
+    planner_buffer: int = 66_500
+    planner_random_prob: float = 0.2
+    """Probability of a uniformly random subgoal (free pixel within ``planner_random_radius``)."""
+    planner_random_radius: float = 8.0
+    """Metres: how far from the body a random exploratory subgoal may lie."""
+    planner_noise: float = 0.5
+    """Std (metres) of the Gaussian noise added to the greedy subgoal in training."""
+    penalty_margin: float = 2.0
+    """Penalise a failed subgoal when the controller's Q at issue time was ≥ −H + this."""
+    window: str = "learned"
+    """Attention window: ``learned`` or a fixed variant (``fixed3``, ``fixed5``, ``fixed9``, ``none``)."""
+    window_loss: str = "bellman"
+    """How the learned window is trained (see planners.window)."""
+    eval_every: int = 100
+    """Episodes between greedy evaluations on the training layout."""
+    eval_episodes: int = 10
+    checkpoint_every_s: float = 120.0
+    """Seconds of wall-clock between checkpoints (also written at every evaluation and at the end)."""
+    target_success: float = 0.9
+    """Success rate whose first crossing (env steps, wall-clock) is reported."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown training config keys: {sorted(unknown)}")
+        return cls(**data)
+
+
+@dataclass
+class Counters:
+    episode: int = 0
+    env_steps: int = 0
+    wall_clock_s: float = 0.0
+    controller_updates: int = 0
+    planner_updates: int = 0
+    reached_target_at: dict[str, float] | None = None
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+@dataclass
+class _Segment:
+    """One controller attempt toward one subgoal (the unit of the controller's hindsight)."""
+
+    obs: list[np.ndarray] = field(default_factory=list)
+    xy: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+
+
+def _body_layouts(maze: str) -> Layout:
+    from agents.layouts import get_layout
+
+    return get_layout(maze, "training")
+
+
+class Trainer:
+    """Owns the environment, both layers, their learners and buffers, and the checkpoint."""
+
+    def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
+        from agents.maze_env import MazeEnv
+        from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
+        from controllers.replay import ReplayBuffer
+        from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+        from planners.planner import HiDePlanner, PlannerConfig
+
+        self.config = c = config
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+
+        self.layout = _body_layouts(c.maze)
+        self.env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap)
+        spec = self.env.unwrapped.body_spec
+        self.cell_size = self.env.unwrapped.cell_size
+
+        self.planner = HiDePlanner(PlannerConfig(body=c.body, horizon=c.horizon, window=c.window,
+                                                 window_loss=c.window_loss,
+                                                 cell_size=self.cell_size,
+                                                 subgoal_threshold=c.subgoal_threshold))
+        self.planner_learner = PlannerLearner(self.planner, PlannerLearnerConfig(batch_size=c.planner_batch))
+        self.ppc = self.planner.config.pixels_per_cell
+        self.grid = occupancy(self.layout, self.ppc)
+        self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.ppc)
+        self.planner_replay = PlannerReplay(c.planner_buffer)
+        self.grid_id = self.planner_replay.add_grid(self.grid)
+
+        obs_dim = sum(size for _, size in spec.observation)
+        self.controller = Controller(ControllerConfig(
+            obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
+            action_high=spec.action_high, horizon=c.horizon, body=c.body,
+            observation=tuple(spec.observation), control_period=spec.control_period,
+            goal_threshold=c.subgoal_threshold))
+        self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch))
+        self.controller_replay = ReplayBuffer(
+            {"obs": (obs_dim,), "goal": (2,), "action": (spec.action_dim,), "reward": (), "next_obs": (obs_dim,),
+             "next_goal": (2,), "done": ()}, c.controller_buffer)
+        self.counters = Counters()
+        self._last_checkpoint = time.perf_counter()
+        self.load_checkpoint()
+
+    # --- the planner's view ------------------------------------------------------------------
+    def _pixel(self, xy: np.ndarray) -> np.ndarray:
+        rc = self.frame.pixel_index(xy)
+        return np.clip(rc, 0, [self.frame.height - 1, self.frame.width - 1])
+
+    def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Explored planner decision: an absolute subgoal (world metres) at a pixel centre."""
+        c = self.config
+        if self.rng.random() < c.planner_random_prob:
+            free = np.argwhere(self.grid > 0.5)
+            centres = self.frame.pixel_center(free)
+            near = free[np.max(np.abs(centres - xy), axis=1) <= c.planner_random_radius]
+            rc = near[self.rng.integers(len(near))] if len(near) else free[self.rng.integers(len(free))]
+            return self.frame.pixel_center(rc)
+        plan = self.planner.plan(self.grid, self.frame, xy, goal)
+        noisy = np.asarray(plan.absolute) + self.rng.normal(0.0, c.planner_noise, size=2)
+        return self.frame.pixel_center(self._pixel(noisy))
+
+    # --- one training episode ----------------------------------------------------------------
+    def run_episode(self) -> dict[str, float]:
+        c, env = self.config, self.env
+        H = c.horizon
+        episode_seed = int(c.seed * 1_000_003 + self.counters.episode)
+        obs, _ = env.reset(seed=episode_seed, options={"layout": self.layout})
+        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+        attempts: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []  # (xy0, subgoal, xy1, reached)
+        steps, success = 0, False
+
+        for _attempt in range(H):
+            subgoal = self.propose_subgoal(xy, goal)
+            xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
+            believed = self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
+            seg = _Segment(obs=[obs0], xy=[xy0])
+            reached = False
+            for _ in range(H):
+                rel = (subgoal - xy).astype(np.float32)
+                action = self.controller_learner.explore(self.controller.act(seg.obs[-1], rel), self.rng)
+                obs, _, terminated, truncated, info = env.step(action)
+                steps += 1
+                xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+                seg.actions.append(np.asarray(action, dtype=np.float32))
+                seg.obs.append(np.asarray(obs["observation"], dtype=np.float32))
+                seg.xy.append(xy)
+                reached = bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
+                success = bool(info.get("is_success", False))
+                if reached or success or truncated or steps >= c.episode_step_cap:
+                    break
+            self._store_controller_segment(seg, subgoal)
+            attempts.append((xy0, subgoal, xy.copy(), reached))
+            failed_all_steps = not reached and len(seg.actions) >= H
+            if failed_all_steps and believed >= -H + c.penalty_margin:
+                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True)
+            if success or steps >= c.episode_step_cap:
+                break
+        self._store_planner_attempts(attempts, goal)
+        self.counters.env_steps += steps
+        return {"success": float(success), "steps": float(steps)}
+
+    # --- transitions -------------------------------------------------------------------------
+    def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray) -> None:
+        """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals)."""
+        c, n = self.config, len(seg.actions)
+        xy = np.stack(seg.xy)  # n + 1 positions
+        obs = np.stack(seg.obs)
+        actions = np.stack(seg.actions)
+        targets = [np.repeat(subgoal[None], n, axis=0)]
+        future = self.rng.integers(np.arange(n), n) + 1  # achieved position after a step k..n-1
+        targets.append(xy[future])
+        if n > 1:
+            targets.append(np.repeat(xy[n][None], n, axis=0))
+        for target in targets:
+            goal = (target - xy[:-1]).astype(np.float32)
+            next_goal = (target - xy[1:]).astype(np.float32)
+            hit = np.max(np.abs(next_goal), axis=1) <= c.subgoal_threshold
+            self.controller_replay.add_batch(obs=obs[:-1], goal=goal, action=actions,
+                                             reward=np.where(hit, 0.0, -1.0).astype(np.float32),
+                                             next_obs=obs[1:], next_goal=next_goal,
+                                             done=hit.astype(np.float32))
+
+    def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
+                       reward: float, done: bool) -> None:
+        to_rc = self.frame.world_to_pixel
+        self.planner_replay.add(grid_id=self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
+                                action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
+                                done=float(done), displacement=to_rc(xy1) - to_rc(xy0))
+
+    def _store_planner_attempts(self, attempts: list, goal: np.ndarray) -> None:
+        """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
+        c, n = self.config, len(attempts)
+        for k, (xy0, subgoal, xy1, reached) in enumerate(attempts):
+            action = subgoal if reached else xy1
+            goals = [goal, attempts[int(self.rng.integers(k, n))][2]]
+            if n > 1:
+                goals.append(attempts[-1][2])
+            for g in goals:
+                hit = bool(np.max(np.abs(g - xy1)) <= c.goal_threshold)
+                self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit)
+
+    # --- learning ----------------------------------------------------------------------------
+    def update(self) -> dict[str, float]:
+        c, out = self.config, {}
+        if len(self.controller_replay) >= c.warmup_transitions:
+            stats = self.controller_learner.updates(self.controller_replay, c.controller_updates, self.rng)
+            self.counters.controller_updates += c.controller_updates
+            out.update({f"controller/{k}": v for k, v in stats.items()})
+        if len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0:
+            for _ in range(c.planner_updates):
+                stats = self.planner_learner.update(self.planner_replay.sample(c.planner_batch, self.rng))
+            self.counters.planner_updates += c.planner_updates
+            out.update({f"planner/{k}": v for k, v in stats.items()})
+        return out
+
+    def greedy_eval(self, layouts: list[Layout] | None = None, episodes: int | None = None,
+                    seed: int = 10_000) -> Any:
+        agent = HierarchicalAgent(self.planner, self.controller, horizon=self.config.horizon)
+        layouts = layouts or [self.layout]
+        return evaluate(agent, self.config.body, layouts, episodes or self.config.eval_episodes,
+                        seed=seed, max_steps=self.config.episode_step_cap)
+
+    # --- the loop ----------------------------------------------------------------------------
+    def train(self, progress: bool = True, stop_after_s: float | None = None) -> Counters:
+        """Train until the episode/step budget is spent (or ``stop_after_s`` of wall-clock passed)."""
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        c, k = self.config, self.counters
+        recent: list[float] = []
+        started = time.perf_counter()
+        wall0 = k.wall_clock_s
+        columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
+                   TextColumn("{task.fields[status]}"), TimeElapsedColumn()]
+        with Progress(*columns, disable=not progress, transient=False) as bar:
+            task = bar.add_task(f"train {c.body}/{c.maze} seed {c.seed}", total=c.episodes,
+                                completed=k.episode, status="")
+            while k.episode < c.episodes and k.env_steps < c.max_env_steps:
+                t_ep = time.perf_counter()
+                stats = self.run_episode()
+                losses = self.update()
+                k.episode += 1
+                k.wall_clock_s = wall0 + time.perf_counter() - started
+                recent = (recent + [stats["success"]])[-50:]
+                sps = stats["steps"] / max(time.perf_counter() - t_ep, 1e-9)
+                bar.update(task, completed=k.episode, status=(
+                    f"{k.env_steps:,} steps | {sps:,.0f} steps/s | train success {np.mean(recent):.0%}"))
+                if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
+                    self._evaluate_and_log(losses, float(np.mean(recent)))
+                    self.save_checkpoint()
+                elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
+                    self.save_checkpoint()
+                if stop_after_s is not None and time.perf_counter() - started >= stop_after_s:
+                    break
+        self.save_checkpoint()
+        return k
+
+    def _evaluate_and_log(self, losses: dict[str, float], train_success: float) -> None:
+        k = self.counters
+        result = self.greedy_eval()
+        row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
+               "train_success": train_success, "eval_success": result.success_rate,
+               "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
+        k.history.append(row)
+        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
+            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
+                                   "wall_clock_s": round(k.wall_clock_s, 2)}
+        path = self.run_dir / "progress.csv"
+        keys = sorted({key for r in k.history for key in r})
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=keys)
+            writer.writeheader()
+            writer.writerows(k.history)
+        tmp.replace(path)
+
+    # --- checkpoints -------------------------------------------------------------------------
+    def _checkpoint_paths(self) -> tuple[Path, Path]:
+        return self.run_dir / "checkpoint.safetensors", self.run_dir / "checkpoint.json"
+
+    def save_checkpoint(self) -> None:
+        """Write everything needed to resume, atomically (weights first, then the JSON that names them)."""
+        tensors: dict[str, torch.Tensor] = {}
+        for prefix, part in (("planner_learner", self.planner_learner.checkpoint_tensors()),
+                             ("controller_learner", self.controller_learner.checkpoint_tensors()),
+                             ("planner_replay", self.planner_replay.state_tensors()),
+                             ("controller_replay", self.controller_replay.state_tensors())):
+            tensors.update({f"{prefix}/{key}": t.contiguous() for key, t in part.items()})
+        tensors["rng/torch"] = torch.get_rng_state()
+        weights, meta = self._checkpoint_paths()
+        tag = f"{self.counters.episode:08d}"
+        tmp_w = weights.with_name(f".{weights.name}.{tag}.tmp")
+        save_file(tensors, str(tmp_w))
+        final_w = weights.with_name(f"checkpoint-{tag}.safetensors")
+        os.replace(tmp_w, final_w)
+        state = {"version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "weights": final_w.name,
+                 "counters": asdict(self.counters), "numpy_rng": self.rng.bit_generator.state}
+        tmp_m = meta.with_name(f".{meta.name}.tmp")
+        tmp_m.write_text(json.dumps(state))
+        os.replace(tmp_m, meta)
+        for old in self.run_dir.glob("checkpoint-*.safetensors"):
+            if old.name != final_w.name:
+                old.unlink(missing_ok=True)
+        self._last_checkpoint = time.perf_counter()
+
+    def load_checkpoint(self) -> bool:
+        """Resume from ``checkpoint.json`` if present; refuse one made with a different config."""
+        _, meta = self._checkpoint_paths()
+        if not meta.exists():
+            return False
+        state = json.loads(meta.read_text())
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{meta}: checkpoint version {state.get('version')} is not {CHECKPOINT_VERSION}")
+        saved = TrainConfig.from_dict(state["config"])
+        if saved != self.config:
+            diff = {k: (v, getattr(self.config, k)) for k, v in saved.to_dict().items()
+                    if getattr(self.config, k) != v}
+            raise ValueError(f"{self.run_dir} holds a run with another config {diff}; "
+                             "use a new --run-dir or the same options")
+        tensors = load_file(str(self.run_dir / state["weights"]))
+
+        def part(prefix: str) -> dict[str, torch.Tensor]:
+            return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + "/")}
+
+        self.planner_learner.load_checkpoint_tensors(part("planner_learner"))
+        self.controller_learner.load_checkpoint_tensors(part("controller_learner"))
+        self.planner_replay.load_state_tensors(part("planner_replay"))
+        self.controller_replay.load_state_tensors(part("controller_replay"))
+        torch.set_rng_state(tensors["rng/torch"])
+        self.rng.bit_generator.state = state["numpy_rng"]
+        self.counters = Counters(**state["counters"])
+        return True

@@ -1,0 +1,198 @@
+"""How a composed agent acts: the planner proposes a subgoal, the controller acts toward it.
+
+This is the one code path for acting — training evaluation, ``hide eval``, and the ``/v1/act``
+endpoint all go through :class:`HierarchicalAgent`. The functional decomposition is enforced here:
+the planner gets only the occupancy grid, the body's world xy and the goal; the controller gets only
+the body's proprioception and the subgoal relative to its current position.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from agents.grid import GridFrame, occupancy
+from agents.maze import Layout
+
+
+class SubgoalAdapter(Protocol):
+    """An explicit, recorded unit change between a planner's world and a controller's world."""
+
+    scale: float
+    """Planner metres per controller metre (e.g. 4 m maze cells planning for 0.05 m table cells: 80)."""
+
+
+@dataclass
+class PlanStep:
+    """One planner decision, kept for pictures and the REST API."""
+
+    step: int
+    position: tuple[float, float]
+    subgoal: tuple[float, float]
+    covariance: list[list[float]] | None = None
+
+
+class HierarchicalAgent:
+    """A planner on top of a controller, re-planning every ``horizon`` steps or when the subgoal is reached.
+
+    ``adapter.scale`` (if given) maps the controller's world (metres) into the planner's world:
+    the planner sees ``xy * scale`` on a grid of its own cell size; subgoals come back divided by it.
+    """
+
+    def __init__(self, planner: Any, controller: Any, *, adapter: SubgoalAdapter | None = None,
+                 horizon: int | None = None, threshold: float | None = None) -> None:
+        self.planner = planner
+        self.controller = controller
+        self.adapter = adapter
+        ctrl_iface = controller.interface()
+        self.horizon = int(horizon or ctrl_iface.horizon)
+        self.threshold = float(threshold if threshold is not None else ctrl_iface.subgoal.threshold)
+        self.scale = float(adapter.scale) if adapter is not None else 1.0
+        self._grid: np.ndarray | None = None
+        self._frame: GridFrame | None = None
+        self.subgoal: np.ndarray | None = None
+        self.plans: list[PlanStep] = []
+        self._since_plan = 0
+        self._steps = 0
+
+    # --- episode state ----------------------------------------------------------------------
+    def reset(self, layout: Layout, cell_size: float) -> None:
+        """Start an episode on ``layout`` whose cells are ``cell_size`` metres in the body's world."""
+        grid_spec = self.planner.interface().grid
+        ppc = grid_spec.pixels_per_cell
+        self._grid = occupancy(layout, ppc)
+        self._frame = GridFrame.for_layout(layout, cell_size * self.scale, ppc)
+        self.subgoal = None
+        self.plans = []
+        self._since_plan = 0
+        self._steps = 0
+
+    def replan(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``."""
+        if self._grid is None or self._frame is None:
+            raise RuntimeError("call reset(layout, cell_size) before acting")
+        result = self.planner.plan(self._grid, self._frame, np.asarray(xy) * self.scale,
+                                   np.asarray(goal) * self.scale)
+        self.subgoal = np.asarray(result.absolute, dtype=np.float64) / self.scale
+        cov = getattr(result, "covariance", None)
+        self.plans.append(PlanStep(self._steps, (float(xy[0]), float(xy[1])),
+                                   (float(self.subgoal[0]), float(self.subgoal[1])),
+                                   None if cov is None else np.asarray(cov).tolist()))
+        self._since_plan = 0
+        return self.subgoal
+
+    def needs_plan(self, xy: np.ndarray) -> bool:
+        """True at the start, after ``horizon`` steps on one subgoal, or once the subgoal is reached."""
+        if self.subgoal is None or self._since_plan >= self.horizon:
+            return True
+        return bool(np.max(np.abs(self.subgoal - xy)) <= self.threshold)
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The primitive action for a dict observation (``observation``, ``achieved_goal``, ``desired_goal``)."""
+        xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+        if self.needs_plan(xy):
+            self.replan(xy, np.asarray(obs["desired_goal"], dtype=np.float64))
+        relative = self.subgoal - xy
+        self._since_plan += 1
+        self._steps += 1
+        return self.controller.act(np.asarray(obs["observation"], dtype=np.float32),
+                                   relative.astype(np.float32))
+
+
+@dataclass
+class EpisodeRecord:
+    layout: str
+    success: bool
+    steps: int
+    cause: str
+    """``success``, ``timeout``, ``flipped`` (ant on its back at the end) or ``stuck`` (barely moved)."""
+    final_distance: float
+    trajectory: list[tuple[float, float]] = field(default_factory=list, repr=False)
+    subgoals: list[tuple[float, float]] = field(default_factory=list, repr=False)
+
+
+@dataclass
+class EvalResult:
+    episodes: int
+    successes: int
+    success_rate: float
+    mean_steps_success: float | None
+    seed: int
+    wall_clock_s: float
+    causes: dict[str, int]
+    records: list[EpisodeRecord] = field(default_factory=list, repr=False)
+
+    def to_dict(self, with_records: bool = False) -> dict[str, Any]:
+        out = {k: v for k, v in asdict(self).items() if k != "records"}
+        if with_records:
+            out["records"] = [{k: v for k, v in asdict(r).items() if k not in ("trajectory", "subgoals")}
+                              for r in self.records]
+        return out
+
+
+def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, max_steps: int,
+                keep_trajectory: bool = False) -> EpisodeRecord:
+    """One greedy episode of ``agent`` in ``env`` on ``layout``."""
+    obs, info = env.reset(seed=seed, options={"layout": layout})
+    base = env.unwrapped
+    agent.reset(layout, base.cell_size)
+    start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
+    trajectory = [tuple(map(float, start))]
+    success, steps, flipped = False, 0, False
+    for steps in range(1, max_steps + 1):  # noqa: B007 - steps is used after the loop
+        obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        if keep_trajectory:
+            trajectory.append(tuple(map(float, obs["achieved_goal"])))
+        flipped = bool(info.get("flipped", False))
+        if info.get("is_success", False):
+            success = True
+            break
+        if terminated or truncated:
+            break
+    final = np.asarray(obs["achieved_goal"], dtype=np.float64)
+    distance = float(np.max(np.abs(final - np.asarray(obs["desired_goal"]))))
+    if success:
+        cause = "success"
+    elif flipped:
+        cause = "flipped"
+    elif float(np.max(np.abs(final - start))) < 0.5 * base.cell_size:
+        cause = "stuck"
+    else:
+        cause = "timeout"
+    return EpisodeRecord(layout.name, success, steps, cause, distance, trajectory if keep_trajectory else [],
+                         [p.subgoal for p in agent.plans] if keep_trajectory else [])
+
+
+def evaluate(agent: HierarchicalAgent, body: str, layouts: Sequence[Layout], episodes: int | None = None,
+             seed: int = 0, max_steps: int = 1000, keep_trajectories: bool = False,
+             env: Any = None, progress: Any = None) -> EvalResult:
+    """Greedy episodes, one per layout in turn (``episodes`` defaults to one per layout).
+
+    Success is the paper's test, ``|goal − xy|∞ ≤ 1 m``, reported by the environment.
+    """
+    from agents.maze_env import MazeEnv  # heavy import kept local: the registry CLI loads fast
+
+    layouts = list(layouts)
+    if not layouts:
+        raise ValueError("evaluate() needs at least one layout")
+    episodes = len(layouts) if episodes is None else int(episodes)
+    env = env or MazeEnv(body=body, layouts=layouts[0], max_steps=max_steps)
+    t0 = time.perf_counter()
+    records = []
+    for ep in range(episodes):
+        records.append(run_episode(env, agent, layouts[ep % len(layouts)], seed + ep, max_steps,
+                                   keep_trajectories))
+        if progress is not None:
+            progress(ep + 1, episodes, records[-1])
+    successes = sum(r.success for r in records)
+    steps = [r.steps for r in records if r.success]
+    causes: dict[str, int] = {}
+    for r in records:
+        causes[r.cause] = causes.get(r.cause, 0) + 1
+    return EvalResult(episodes, successes, successes / episodes if episodes else 0.0,
+                      float(np.mean(steps)) if steps else None, seed, time.perf_counter() - t0, causes,
+                      records)

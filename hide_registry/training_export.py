@@ -1,0 +1,31 @@
+"""Turn a training run into unversioned artifact directories that ``hide import`` can publish."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from hide_registry.artifact import save_artifact
+from hide_registry.layers import export_layer
+
+
+def training_record(trainer: Any) -> dict[str, Any]:
+    """What made these weights: config, seed, budget used and when the target was first reached."""
+    k = trainer.counters
+    return {"config": trainer.config.to_dict(), "seed": trainer.config.seed, "episodes": k.episode,
+            "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 1),
+            "controller_updates": k.controller_updates, "planner_updates": k.planner_updates,
+            "reached_target_at": k.reached_target_at,
+            "command": f"hide train {trainer.config.body} --maze {trainer.config.maze} --seed {trainer.config.seed}"}
+
+
+def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str, Path]:
+    """Write ``<run_dir>/export/{planner,controller}`` artifacts (weights + manifest, hashed)."""
+    out = {}
+    record = training_record(trainer)
+    for kind, layer in (("planner", trainer.planner), ("controller", trainer.controller)):
+        tensors, manifest = export_layer(layer, training=record, results=results or {})
+        directory = Path(trainer.run_dir) / "export" / kind
+        save_artifact(directory, tensors, manifest)
+        out[kind] = directory
+    return out
