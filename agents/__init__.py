@@ -1,1 +1,40 @@
-"""agents."""
+"""agents: bodies, maze layouts and grids, and the gymnasium environments.
+
+Importing the package registers the gymnasium ids (entry-point strings only: MuJoCo and the env
+module load when an env is made):
+
+* ``hide/BallMaze-{suite}-{variant}-v0``, ``hide/AntMaze-{suite}-{variant}-v0`` for suite
+  ``simple``/``complex`` and variant ``training``/``backward``/``flipped``/``rotated``;
+  ``hide/BallMaze-{suite}-v0`` / ``hide/AntMaze-{suite}-v0`` alias the training variant;
+* ``hide/BallArena-v0``, ``hide/AntArena-v0``: an open 10×10-cell room with random start and goal.
+
+Episode length is the env's own ``max_steps`` (1000 by default; pass ``max_steps=`` to
+``gymnasium.make``), so no ``TimeLimit`` wrapper is added.
+"""
+
+SUITES = ("simple", "complex")
+VARIANTS = ("training", "backward", "flipped", "rotated")
+_BODIES = {"ball": "Ball", "ant": "Ant"}
+
+
+def _register_envs() -> None:
+    from gymnasium.envs.registration import register, registry
+
+    def add(env_id: str, entry_point: str, **kwargs: object) -> None:
+        if env_id not in registry:  # re-imports (e.g. importlib.reload) must not fail
+            register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True)
+
+    for body, title in _BODIES.items():
+        for suite in SUITES:
+            add(f"hide/{title}Maze-{suite}-v0", "agents.maze_env:make_maze_env",
+                body=body, suite=suite, variant="training")
+            for variant in VARIANTS:
+                add(f"hide/{title}Maze-{suite}-{variant}-v0", "agents.maze_env:make_maze_env",
+                    body=body, suite=suite, variant=variant)
+        add(f"hide/{title}Arena-v0", "agents.maze_env:make_arena_env", body=body)
+
+
+try:
+    _register_envs()
+except ImportError:  # gymnasium missing: layouts and grids still work, envs are unavailable
+    pass

@@ -67,7 +67,8 @@ def random_layouts(count: int, seed: int, size: int = 6, p_free: float = 0.8,
 
 def random_header(count: int, seed: int, size: int, p_free: float, min_distance: int, out_name: str) -> str:
     """The header ``hide maze random`` writes: the command that reproduces the file."""
-    return (f"{count} random mazes (agents.generator): interior {size - 2}x{size - 2} cells free with p={p_free},\n"
+    n = size - 2
+    return (f"{count} random mazes (agents.generator): interior {n}x{n} cells free with p={p_free},\n"
             f"wall fence, S/G on distinct free cells, BFS distance (moves+1) >= {min_distance}.\n"
             f"made by: hide maze random --count {count} --seed {seed} --size {size} --p-free {p_free} "
             f"--min-distance {min_distance} --out {out_name}")

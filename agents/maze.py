@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
+import secrets
 from collections import deque
 from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass
@@ -221,8 +221,10 @@ def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "
               for layout in layouts]
     text = "\n".join(lines) + ("\n" if lines else "") + "\n\n".join(blocks) + "\n"
     # A unique temp file in the target folder: concurrent writers never share it, and the final
-    # rename stays on one file system (atomic).
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # rename stays on one file system (atomic). os.open with 0o666 keeps the user's umask (mkstemp
+    # would make the file private, 0o600).
+    tmp_name = str(path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"))
+    fd = os.open(tmp_name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
@@ -238,7 +240,8 @@ def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") 
     """Convert a Gymnasium-Robotics ``maze_map`` (1 wall, 0 free, "r" reset, "g" goal, "c" either).
 
     Gymnasium-Robotics lists its rows north first, like our text format. Errors name the map row as
-    ``line`` and the entry as ``column`` (both from 1). A combined ``"c"`` cell is read as free; if the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
+    ``line`` and the entry as ``column`` (both from 1). A combined ``"c"`` cell is read as free; if
+    the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
     """
     symbols = {1: WALL, 0: FREE, "r": START, "g": GOAL, "c": FREE, "1": WALL, "0": FREE}
     if hasattr(maze_map, "tolist"):  # a numpy array

@@ -155,7 +155,8 @@ def _fsync_write(path: Path, data: bytes) -> None:
 def encode_weights(tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> bytes:
     """Serialise tensors as safetensors bytes; ``metadata`` values must be strings."""
     metadata = dict(metadata or {})
-    bad = {k: type(v).__name__ for k, v in metadata.items() if not isinstance(k, str) or not isinstance(v, str)}
+    bad = {k: type(v).__name__ for k, v in metadata.items()
+           if not isinstance(k, str) or not isinstance(v, str)}
     if bad:
         raise ArtifactError(f"safetensors __metadata__ holds strings only; non-string values: {bad}")
     tensor_table(tensors)  # dtype/type checks with a clear message before safetensors complains
@@ -238,7 +239,7 @@ def save_artifact(directory: str | os.PathLike[str], tensors: dict[str, torch.Te
 def sniff_foreign(data: bytes) -> str | None:
     """Name the format of a file that is not safetensors but a known unsafe one, else ``None``."""
     if data[:1] == b"\x80" and len(data) > 1 and 2 <= data[1] <= 5:
-        return "a Python pickle (protocol %d)" % data[1]
+        return f"a Python pickle (protocol {data[1]})"
     if data[:4] == b"PK\x03\x04" or data[:4] == b"PK\x05\x06":
         return "a zip archive (torch.save format)"
     if data[:6] == b"\x93NUMPY":
@@ -269,7 +270,8 @@ def parse_safetensors_header(data: bytes, source: str) -> tuple[dict[str, Any], 
     if n > _MAX_HEADER:
         raise ArtifactError(f"{source} is not a safetensors file (header length {n} is implausible)")
     if 8 + n > len(data):
-        raise ArtifactError(f"{source} is truncated: its header needs {8 + n} bytes, the file has {len(data)}")
+        raise ArtifactError(f"{source} is truncated: its header needs {8 + n} bytes, the file has "
+                            f"{len(data)}")
     try:
         header = json.loads(data[8:8 + n].decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -291,7 +293,8 @@ def parse_safetensors_header(data: bytes, source: str) -> tuple[dict[str, Any], 
         for s in shape:
             count *= s
         if dtype in _DTYPE_BYTES and stop - start != count * _DTYPE_BYTES[dtype]:
-            raise ArtifactError(f"{source}: tensor {key!r} has {stop - start} bytes for shape {shape} {dtype}")
+            raise ArtifactError(f"{source}: tensor {key!r} has {stop - start} bytes for shape {shape} "
+                                f"{dtype}")
         end = max(end, stop)
     if end > body:
         raise ArtifactError(f"{source} is truncated: tensor data needs {end} bytes, only {body} present")

@@ -7,15 +7,17 @@ always meaning "foot down"). Capsules r = 0.08, density 5, friction (1, 0.5, 0.5
 damping 1. Eight motors, ``ctrlrange [−1, 1]``, gear 16, in gym's actuator order
 (hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3).
 
-Integration (see ``docs``/report): the reference runs RK4 at 0.02 s with 10 substeps (0.2 s per
-action). RK4 evaluates the full dynamics — collision detection included — four times per substep,
-so that is 40 evaluations per action, 2× gym's ``Ant-v5`` (5 RK4 substeps). We keep the 0.2 s
-control period (the paper's time scale: H = 40 actions = 8 s per subgoal) and integrate with
-``implicitfast`` at the same 0.02 s timestep: joint damping and actuator terms are implicit, so
-the heavily damped, high-armature joints stay stable, and contacts are resolved by MuJoCo's
-constraint solver each substep exactly as with RK4 (MuJoCo's soft contacts clamp their time constant
-to ≥ 2·timestep either way). ``bench/bench_env.py --ant-integrators`` compares the behaviour
-(displacement, height, flips under random actions) of this choice with the reference's RK4.
+Integration: the reference runs RK4 at 0.02 s with 10 substeps (0.2 s per action). RK4 evaluates
+the full dynamics — collision detection included — four times per substep: 40 evaluations per
+action, twice gym's ``Ant-v5`` (5 RK4 substeps of 0.01 s). We keep the 0.2 s control period (the
+paper's time scale: H = 40 actions = 8 s per subgoal) and the 0.02 s timestep, but integrate with
+MuJoCo's semi-implicit Euler, ~4× cheaper per substep. It is stable here because MuJoCo's Euler
+integrates joint damping implicitly (the joints are heavily damped, armature 1) and contacts are
+resolved by the constraint solver every substep, as with RK4 (soft contacts clamp their time constant
+to ≥ 2·timestep either way). For this model ``implicitfast`` gives the very same trajectory (motors
+have no velocity terms), so Euler loses nothing. ``bench/bench_env.py --ant-integrators`` compares
+its behaviour under random actions (net speed, torso height, flips, peak joint speed, warnings)
+with the reference's RK4.
 
 Proprioception (27): ``z, quat(w, x, y, z), 8 joint angles, 6 free-joint velocities, 8 joint
 velocities`` — ``qpos[2:15]`` and ``qvel[0:14]``; the world xy ``qpos[0:2]`` goes to the planner only.
@@ -32,7 +34,7 @@ from agents.maze import Layout
 
 TIMESTEP = 0.02
 FRAME_SKIP = 10
-INTEGRATOR = "implicitfast"
+INTEGRATOR = "Euler"
 
 # (leg index, in-plane direction, ankle axis, ankle range in degrees); gym's naming and signs.
 _LEGS = (

@@ -90,7 +90,7 @@ def random_cmd(
     seed: Annotated[int, typer.Option("--seed", help="seed of numpy.random.default_rng")],
     out: Annotated[Path, typer.Option("--out", help="the .maze file to write (atomically)")],
     size: Annotated[int, typer.Option("--size", help="side in cells, wall fence included")] = 6,
-    p_free: Annotated[float, typer.Option("--p-free", help="probability that an interior cell is free")] = 0.8,
+    p_free: Annotated[float, typer.Option("--p-free", help="chance that an interior cell is free")] = 0.8,
     min_distance: Annotated[int, typer.Option("--min-distance", help="minimum BFS distance (moves + 1)")] = 3,
 ) -> None:
     """Generate seeded random layouts (the paper's "Maze Random") into a .maze file."""

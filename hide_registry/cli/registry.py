@@ -1,7 +1,439 @@
-"""`hide` commands: registry (being built)."""
+"""`hide list|show|verify|alias|import|compose|eval`: the registry, the composer and evaluation.
+
+Every command takes ``--registry DIR`` (or ``$HIDE_REGISTRY``; default: the project's ``models/``).
+Exit codes: 0 ok, 1 a check failed or something was not found / is corrupt, 2 a usage error (bad
+reference or option). Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from hide_registry.artifact import KINDS, ArtifactError
+from hide_registry.refs import RefError, parse_ref
+from hide_registry.store import Registry, Resolved
+
+RegistryOpt = Annotated[Path | None, typer.Option(
+    "--registry", envvar="HIDE_REGISTRY", show_envvar=True,
+    help="registry root directory (default: the project's models/)")]
+JsonFlag = Annotated[bool, typer.Option("--json", help="print JSON instead of a table")]
+
+
+def _console() -> Console:
+    return Console(width=max(120, Console().width), highlight=False)
+
+
+def _fail(message: str, code: int = 1) -> None:
+    Console(stderr=True, highlight=False, soft_wrap=True).print(f"[red]error:[/red] {message}")
+    raise typer.Exit(code=code)
+
+
+@contextlib.contextmanager
+def _errors() -> Iterator[None]:
+    """Turn library errors into one line and an exit code (2 for usage, 1 for everything else)."""
+    try:
+        yield
+    except RefError as exc:
+        _fail(str(exc), 2)
+    except ArtifactError as exc:
+        _fail(str(exc), 1)
+    except (ValueError, OSError) as exc:
+        _fail(str(exc), 1)
+
+
+def _resolve_any(reg: Registry, text: str) -> Resolved:
+    """Resolve ``kind/name[@sel]``; a bare ``name[@sel]`` is accepted when exactly one kind has it."""
+    try:
+        return reg.resolve(text)
+    except RefError:
+        if "/" in text:
+            raise
+    found = []
+    for kind in KINDS:
+        with contextlib.suppress(ArtifactError):
+            found.append(reg.resolve(parse_ref(text, kind)))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ArtifactError(f"{text!r} matches nothing in {reg.root}; write kind/name, e.g. planner/{text}")
+    raise RefError(f"{text!r} is ambiguous: {', '.join(r.ref.base for r in found)}; add the kind")
+
+
+def _short(sha: str | None) -> str:
+    return (sha or "")[:12]
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (dict, list)):
+        return json.dumps(value, separators=(", ", ": "))
+    return "" if value is None else str(value)
+
+
+# ------------------------------------------------------------------------------------------------
+# list / show / verify / alias / import
+# ------------------------------------------------------------------------------------------------
+def list_cmd(
+    kind: Annotated[str | None, typer.Option("--kind", help="planner, controller or agent")] = None,
+    as_json: JsonFlag = False,
+    registry: RegistryOpt = None,
+) -> None:
+    """List published layers and agents with their versions and aliases."""
+    with _errors():
+        if kind is not None and kind not in KINDS:
+            raise RefError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+        reg = Registry(registry)
+        rows = []
+        for entry in reg.list(kind):
+            latest = reg.resolve(f"{entry.kind}/{entry.name}@{entry.latest}")
+            iface = latest.manifest.get("interface") or {}
+            body = iface.get("body") if entry.kind != "agent" else (
+                f"{iface.get('planner', {}).get('body')}→{iface.get('controller', {}).get('body')}")
+            rows.append({"kind": entry.kind, "name": entry.name, "versions": entry.versions,
+                         "latest": entry.latest, "aliases": entry.aliases, "body": body,
+                         "layer_type": latest.manifest.get("layer_type"), "sha256": latest.sha256,
+                         "created": latest.manifest.get("created")})
+    if as_json:
+        typer.echo(json.dumps({"registry": str(reg.root), "entries": rows}, indent=2))
+        return
+    table = Table(title=f"registry {reg.root} — {len(rows)} entr{'y' if len(rows) == 1 else 'ies'}",
+                  title_justify="left")
+    for col in ("ref", "versions", "aliases", "body", "layer type", "sha256 (latest)", "created"):
+        table.add_column(col)
+    for r in rows:
+        aliases = ", ".join(f"{a}→{v}" for a, v in sorted(r["aliases"].items()))
+        table.add_row(f"{r['kind']}/{r['name']}", ", ".join(map(str, r["versions"])), aliases, str(r["body"]),
+                      str(r["layer_type"]), _short(r["sha256"]), str(r["created"]))
+    _console().print(table)
+
+
+def _interface_rows(iface: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    sub = iface.get("subgoal", {})
+    rows = [(f"{prefix}body", _fmt(iface.get("body"))),
+            (f"{prefix}subgoal",
+             f"dims {_fmt(sub.get('dims'))}, frame {sub.get('frame')}, units {sub.get('units')}"),
+            (f"{prefix}subgoal bounds", _fmt(sub.get("bounds"))),
+            (f"{prefix}reach threshold", _fmt(sub.get("threshold"))),
+            (f"{prefix}horizon H", _fmt(iface.get("horizon")))]
+    if iface.get("grid"):
+        rows.append((f"{prefix}grid", ", ".join(f"{k} {_fmt(v)}" for k, v in iface["grid"].items())))
+    if iface.get("observation"):
+        obs = iface["observation"]
+        rows.append((f"{prefix}observation", f"{sum(f['size'] for f in obs)}: "
+                     + ", ".join(f"{f['name']}({f['size']})" for f in obs)))
+    if iface.get("action"):
+        a = iface["action"]
+        rows.append((f"{prefix}action", f"{a['dim']} in [{_fmt(a['low'])}, {_fmt(a['high'])}]"))
+    if iface.get("control_period") is not None:
+        rows.append((f"{prefix}control period (s)", _fmt(iface["control_period"])))
+    if iface.get("extra"):
+        rows.append((f"{prefix}extra", _fmt(iface["extra"])))
+    return rows
+
+
+def show_cmd(
+    ref: Annotated[str, typer.Argument(help="kind/name[@version|@alias], e.g. planner/ball@3")],
+    as_json: JsonFlag = False,
+    registry: RegistryOpt = None,
+) -> None:
+    """Show one version's manifest: interface, training, results, weights hash."""
+    with _errors():
+        reg = Registry(registry)
+        res = _resolve_any(reg, ref)
+    m = res.manifest
+    if as_json:
+        typer.echo(json.dumps({"resolved": res.record(), "path": str(res.path), "manifest": m}, indent=2))
+        return
+    table = Table(title=f"{res.ref}  ({res.path})", title_justify="left", show_header=False)
+    table.add_column("field", style="bold")
+    table.add_column("value", overflow="fold")
+    n_params = sum(_numel(t["shape"]) for t in m.get("tensors", {}).values())
+    for key, value in (("ref", str(res.ref)), ("schema", m.get("schema")),
+                       ("layer type", m.get("layer_type")), ("sha256", m.get("sha256")),
+                       ("created", m.get("created")),
+                       ("code version", _fmt(m.get("code_version"))),
+                       ("tensors", f"{len(m.get('tensors', {}))} tensors, {n_params:,} parameters")):
+        table.add_row(key, _fmt(value))
+    if res.kind == "agent":
+        for role in ("planner", "controller"):
+            rec = m.get("layers", {}).get(role, {})
+            table.add_row(role, f"{rec.get('ref')}  sha256 {_short(rec.get('sha256'))}")
+        cfg = m.get("config", {})
+        table.add_row("adapter", _fmt(cfg.get("adapter")) or "none")
+        table.add_row("horizon H", _fmt(cfg.get("horizon")))
+        for role in ("planner", "controller"):
+            for k, v in _interface_rows(m.get("interface", {}).get(role, {}), f"{role} "):
+                table.add_row(k, v)
+    else:
+        for k, v in _interface_rows(m.get("interface") or {}):
+            table.add_row(k, v)
+        table.add_row("config", _fmt(m.get("config")))
+    for section in ("training", "results"):
+        for k, v in (m.get(section) or {}).items():
+            table.add_row(f"{section}.{k}", _fmt(v))
+    aliases = [a for a, v in reg.aliases(res.kind, res.name).items() if v == res.version]
+    if aliases:
+        table.add_row("aliases", ", ".join(sorted(aliases)))
+    _console().print(table)
+
+
+def _numel(shape: list[int]) -> int:
+    n = 1
+    for s in shape:
+        n *= int(s)
+    return n
+
+
+def verify_cmd(
+    ref: Annotated[str, typer.Argument(help="kind/name[@version|@alias]")],
+    registry: RegistryOpt = None,
+) -> None:
+    """Verify a version: sha256, schema, tensor keys, rebuild (strict); agents also check their layers."""
+    with _errors():
+        reg = Registry(registry)
+        res = _resolve_any(reg, ref)
+        reg.verify(res.ref)
+    typer.echo(f"ok {res.ref} sha256 {res.sha256}")
+
+
+def alias_cmd(
+    ref: Annotated[str, typer.Argument(help="kind/name@version to point at")],
+    name: Annotated[str, typer.Argument(help="the alias, e.g. stable")],
+    registry: RegistryOpt = None,
+) -> None:
+    """Point an alias (e.g. stable) at a version; `latest` is always the highest version."""
+    with _errors():
+        reg = Registry(registry)
+        res = reg.alias(_resolve_any(reg, ref).ref, name)
+    typer.echo(f"{res.ref.base}@{name} -> {res.version}")
+
+
+def import_cmd(
+    directory: Annotated[Path, typer.Argument(help="an exported artifact directory (model.safetensors + "
+                                                   "manifest.json), e.g. runs/ball-s0/export/planner")],
+    kind: Annotated[str | None, typer.Option("--kind", help="planner, controller or agent "
+                                                            "(must match the manifest)")] = None,
+    name: Annotated[str | None, typer.Option("--name", help="registry name (default: the manifest's)")]
+    = None,
+    registry: RegistryOpt = None,
+) -> None:
+    """Publish an exported artifact directory as the next version of kind/name (weights byte-identical)."""
+    with _errors():
+        if kind is not None and kind not in KINDS:
+            raise RefError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+        res = Registry(registry).import_artifact(directory, kind, name)
+    typer.echo(f"published {res.ref} sha256 {res.sha256}")
+
+
+# ------------------------------------------------------------------------------------------------
+# compose
+# ------------------------------------------------------------------------------------------------
+def _adapter_option(adapter: str, scale: float | None) -> Any:
+    from hide_registry.composer import Adapter
+
+    if scale is not None:
+        if adapter not in ("none", "scale"):
+            raise RefError("give either --adapter auto or --scale X, not both")
+        return Adapter(scale)
+    if adapter not in ("auto", "none"):
+        raise RefError(f"--adapter must be 'auto' or 'none', got {adapter!r} (or use --scale X)")
+    return adapter
+
+
+AdapterOpt = Annotated[str, typer.Option("--adapter", help="auto: insert the proposed scale adapter if "
+                                                           "the layers differ only by scale; none: never")]
+ScaleOpt = Annotated[float | None, typer.Option("--scale", help="explicit adapter: planner metres per "
+                                                                "controller metre")]
+HorizonOpt = Annotated[int | None, typer.Option("--horizon", min=1, help="steps per subgoal H (default: "
+                                                                         "the controller's)")]
+
+
+def _compat_table(result: Any) -> Table:
+    p, c = result.planner_interface, result.controller_interface
+    bad = {m.field.split("[")[0]: m for m in result.mismatches}
+    cell = c.extra.get("cell_size")
+    rows = [("subgoal.dims", list(p.subgoal.dims), list(c.subgoal.dims)),
+            ("subgoal.frame", p.subgoal.frame, c.subgoal.frame),
+            ("subgoal.units", p.subgoal.units, c.subgoal.units),
+            ("subgoal.bounds", [list(b) for b in p.subgoal.bounds], [list(b) for b in c.subgoal.bounds]),
+            ("subgoal.threshold", p.subgoal.threshold, c.subgoal.threshold),
+            ("grid.cell_size", p.grid.cell_size if p.grid else None, cell),
+            ("horizon", p.horizon, c.horizon), ("body", p.body, c.body)]
+    ok = "[green]ok[/green]" if result.ok else "[red]does not fit[/red]"
+    table = Table(title=f"{result.planner.ref} → {result.controller.ref}: {ok}", title_justify="left")
+    for col in ("field", "planner", "controller", "status"):
+        table.add_column(col, overflow="fold")
+    seen = set()
+    for fld, pv, cv in rows:
+        if fld in bad:
+            m = bad[fld]
+            seen.add(fld)
+            table.add_row(f"[red]{m.field}[/red]", _fmt(m.planner_value), _fmt(m.controller_value),
+                          f"[red]✗[/red] {m.why}")
+        else:
+            table.add_row(fld, _fmt(pv), _fmt(cv), "✓" if fld not in ("horizon", "body") else "")
+    for m in result.mismatches:  # fields outside the summary rows (kind, grid, action, scale, ...)
+        if m.field.split("[")[0] not in seen:
+            table.add_row(f"[red]{m.field}[/red]", _fmt(m.planner_value), _fmt(m.controller_value),
+                          f"[red]✗[/red] {m.why}")
+    return table
+
+
+def compose_cmd(
+    planner: Annotated[str, typer.Option("--planner", help="planner ref: ball = planner/ball@latest")],
+    controller: Annotated[str, typer.Option("--controller",
+                                            help="controller ref: ant = controller/ant@latest")],
+    check: Annotated[bool, typer.Option("--check", help="only check compatibility; save nothing")] = False,
+    name: Annotated[str | None, typer.Option("--name", help="agent name (default <planner>-<controller>)")]
+    = None,
+    adapter: AdapterOpt = "none",
+    scale: ScaleOpt = None,
+    horizon: HorizonOpt = None,
+    as_json: JsonFlag = False,
+    registry: RegistryOpt = None,
+) -> None:
+    """Check that a planner fits a controller and save the composed agent (agent/<name>).
+
+    Prints a structured diff and exits 1 when they do not fit; --check makes no change.
+    """
+    from hide_registry.composer import compose
+
+    with _errors():
+        reg = Registry(registry)
+        result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
+                         adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon)
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        console = _console()
+        console.print(_compat_table(result))
+        for note in result.notes:
+            console.print(f"note: {note}")
+        if result.proposed_adapter is not None:
+            console.print(f"hint: the layers differ by a scale; rerun with --adapter auto "
+                          f"(scale={result.proposed_adapter.scale:g}) or --scale X to insert an explicit "
+                          "adapter")
+        if result.agent is not None:
+            console.print(f"saved {result.agent.ref} (planner {result.planner.ref}, controller "
+                          f"{result.controller.ref})")
+        elif result.ok:
+            console.print("fits (--check: nothing saved)")
+    if not result.ok:
+        raise typer.Exit(code=1)
+
+
+# ------------------------------------------------------------------------------------------------
+# eval
+# ------------------------------------------------------------------------------------------------
+def eval_cmd(
+    mazes: Annotated[Path, typer.Option("--mazes", help=".maze file (or maze_map JSON) to evaluate on")],
+    ref: Annotated[str | None, typer.Argument(help="a composed agent, e.g. agent/ball-ant "
+                                                   "(or give --planner and --controller)")] = None,
+    episodes: Annotated[int | None, typer.Option("--episodes", min=1,
+                                                 help="episodes, one per layout in turn (default: one each)")]
+    = None,
+    seed: Annotated[int, typer.Option("--seed", help="base seed; episode i uses seed + i")] = 0,
+    max_steps: Annotated[int, typer.Option("--max-steps", min=1, help="primitive steps per episode")] = 1000,
+    json_out: Annotated[Path | None, typer.Option("--json", help="write the results as JSON to this file")]
+    = None,
+    planner: Annotated[str | None, typer.Option("--planner", help="planner ref (instead of REF)")] = None,
+    controller: Annotated[str | None, typer.Option("--controller", help="controller ref (instead of REF)")]
+    = None,
+    adapter: AdapterOpt = "none",
+    scale: ScaleOpt = None,
+    horizon: HorizonOpt = None,
+    registry: RegistryOpt = None,
+) -> None:
+    """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
+    from hide_registry.composer import CompositionError, assemble, open_agent
+
+    with _errors():
+        if (ref is None) == (planner is None and controller is None):
+            raise RefError("give either an agent REF or both --planner and --controller")
+        if ref is None and (planner is None or controller is None):
+            raise RefError("--planner and --controller go together")
+        if not mazes.is_file():
+            raise RefError(f"--mazes {mazes}: no such file")
+        from agents.layouts import read_layouts
+
+        layouts = read_layouts(mazes)
+        reg = Registry(registry)
+        if ref is not None:
+            agent, res, resolved = open_agent(reg, parse_ref(ref, "agent"))
+            label = str(res.ref)
+        else:
+            try:
+                agent, comp, resolved = assemble(reg, parse_ref(planner, "planner"),
+                                                 parse_ref(controller, "controller"),
+                                                 _adapter_option(adapter, scale), horizon)
+            except CompositionError as exc:
+                _console().print(_compat_table(exc.composition))
+                raise
+            label = f"{comp.planner.ref} + {comp.controller.ref}"
+        body = agent.controller.interface().body
+        n = episodes or len(layouts)
+        result = _evaluate_with_progress(agent, body, layouts, n, seed, max_steps, label)
+    record = result.to_dict(with_records=True)
+    record.update({"seed": seed, "resolved": resolved, "mazes": str(mazes), "layouts": len(layouts),
+                   "max_steps": max_steps, "body": body, "horizon": agent.horizon,
+                   "adapter": getattr(agent.adapter, "to_dict", lambda: None)()})
+    table = Table(title=f"eval {label} on {mazes} ({body})", title_justify="left", show_header=False)
+    table.add_column("field", style="bold")
+    table.add_column("value", overflow="fold")
+    rate = record["success_rate"]
+    for k, v in (("episodes", record["episodes"]), ("successes", record["successes"]),
+                 ("success rate", f"{rate:.3f}"),
+                 ("mean steps (successes)", _fmt(record["mean_steps_success"])),
+                 ("causes", _fmt(record.get("causes"))), ("seed", seed), ("max steps", max_steps),
+                 ("wall clock (s)", f"{record.get('wall_clock_s', 0.0):.1f}")):
+        table.add_row(k, _fmt(v))
+    for r in resolved:
+        table.add_row("resolved", f"{r['ref']}  sha256 {r['sha256']}")
+    _console().print(table)
+    if json_out is not None:
+        with _errors():
+            json_out.parent.mkdir(parents=True, exist_ok=True)
+            json_out.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+        typer.echo(f"wrote {json_out}")
+
+
+def _evaluate_with_progress(agent: Any, body: str, layouts: list, episodes: int, seed: int, max_steps: int,
+                            label: str) -> Any:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from hide_registry.hierarchy import evaluate
+
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("success {task.fields[rate]}"), TimeElapsedColumn()]
+    console = Console(stderr=True)
+    with Progress(*columns, console=console, disable=not sys.stderr.isatty(), transient=True) as bar:
+        task = bar.add_task(f"eval {label}", total=episodes, rate="-")
+        wins = [0]
+
+        def progress(done: int, total: int, record: Any) -> None:
+            wins[0] += bool(record.success)
+            bar.update(task, completed=done, rate=f"{wins[0] / done:.2f}")
+
+        return evaluate(agent, body, layouts, episodes=episodes, seed=seed, max_steps=max_steps,
+                        progress=progress)
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the app."""
+    app.command("list")(list_cmd)
+    app.command("show")(show_cmd)
+    app.command("verify")(verify_cmd)
+    app.command("alias")(alias_cmd)
+    app.command("import")(import_cmd)
+    app.command("compose")(compose_cmd)
+    app.command("eval")(eval_cmd)

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import typer
 
-from hide_registry.hac import TrainConfig
-
 
 def _parse_overrides(items: list[str]) -> dict[str, object]:
     """``key=value`` pairs → typed TrainConfig overrides (types from the dataclass fields)."""
+    from hide_registry.hac import TrainConfig  # torch loads only when training
+
     types = {f.name: f.type for f in fields(TrainConfig)}
     out: dict[str, object] = {}
     for item in items:
@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, help="Show a progress bar."),
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation)."""
-        from hide_registry.hac import Trainer
+        from hide_registry.hac import TrainConfig, Trainer
         from hide_registry.training_export import export_run
 
         overrides = _parse_overrides(set_)

@@ -1,0 +1,3 @@
+from hide_registry.cli import main
+
+main()

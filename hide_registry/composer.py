@@ -1,0 +1,380 @@
+"""The composer: do a planner and a controller fit, and the composed agent that records the answer.
+
+Compatibility is semantic, not equality of spaces (``docs/design.md``): the subgoal's dims, frame and
+units must agree, the bounds must overlap, the planner's reach threshold must not be finer than what
+the controller was trained to reach, and both must live at the same scale (maze cell size, subgoal
+range). A scale difference alone — a 4 m-cell maze planner on a 5 cm-cell table — can be bridged by an
+explicit :class:`Adapter` that the user asks for (``--adapter auto`` / ``--scale X``); it is recorded in
+the agent's manifest and never applied silently.
+
+A composed agent (``agent/<name>/<version>``) is a normal artifact whose manifest references its two
+layers by kind/name/version **and** sha256 (field ``layers``) and records ``config.adapter`` and
+``config.horizon``. Its ``model.safetensors`` holds no tensors (only ``__metadata__``): the weights live
+once, in the layer versions, and loading an agent checks that those still hash to what was composed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hide_registry.artifact import Artifact, ArtifactError, load_artifact, make_manifest
+from hide_registry.interface import InterfaceSpec
+from hide_registry.refs import Ref, validate_name
+from hide_registry.store import Registry, Resolved
+
+AGENT_LAYER_TYPE = "hide.agent.hierarchical"
+SCALE_TOLERANCE = 4.0
+"""Subgoal ranges whose widths differ by more than this factor are taken to be at different scales."""
+_REL = 1e-6
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """One reason a planner and a controller do not fit: the field, both values and why it matters."""
+
+    field: str
+    planner_value: Any
+    controller_value: Any
+    why: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"field": self.field, "planner": self.planner_value, "controller": self.controller_value,
+                "why": self.why}
+
+
+@dataclass(frozen=True)
+class Adapter:
+    """An explicit unit change between the controller's world and the planner's world.
+
+    ``planner_xy = scale * controller_xy + offset``: ``scale`` is planner metres per controller metre
+    (4 m maze cells planning for 0.05 m table cells: 80), as
+    :class:`hide_registry.hierarchy.HierarchicalAgent` expects. ``offset`` is in planner metres (0 when
+    both worlds are centred on the maze, our convention).
+    """
+
+    scale: float = 1.0
+    offset: tuple[float, ...] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
+            raise ArtifactError(f"adapter scale must be a positive finite number, got {self.scale!r}")
+        if not all(math.isfinite(o) for o in self.offset):
+            raise ArtifactError(f"adapter offset must be finite, got {self.offset!r}")
+
+    def to_planner(self, xy: np.ndarray) -> np.ndarray:
+        """Controller-world point(s) → planner world."""
+        return np.asarray(xy, dtype=np.float64) * self.scale + np.asarray(self.offset)
+
+    def to_controller(self, xy: np.ndarray) -> np.ndarray:
+        """Planner-world point(s) → controller world."""
+        return (np.asarray(xy, dtype=np.float64) - np.asarray(self.offset)) / self.scale
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"type": "scale_offset", "scale": float(self.scale), "offset": [float(o) for o in self.offset]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Adapter:
+        if data.get("type", "scale_offset") != "scale_offset":
+            raise ArtifactError(f"unknown adapter type {data.get('type')!r}; this hide knows 'scale_offset'")
+        return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))))
+
+    @property
+    def is_identity(self) -> bool:
+        return abs(self.scale - 1.0) <= _REL and not any(self.offset)
+
+
+def _controller_cell_size(spec: InterfaceSpec) -> float | None:
+    # Controllers carry the cell size of the task they were trained in as extra metadata (optional).
+    value = spec.extra.get("cell_size")
+    return float(value) if isinstance(value, (int, float)) else None
+
+
+def _widths(bounds: tuple[tuple[float, float], ...]) -> list[float]:
+    return [float(hi - lo) for lo, hi in bounds]
+
+
+def check_compatibility(planner: InterfaceSpec, controller: InterfaceSpec,
+                        adapter: Adapter | None = None) -> list[Mismatch]:
+    """Every reason ``planner`` cannot drive ``controller`` (through ``adapter`` if given); empty = fits."""
+    out: list[Mismatch] = []
+    ps, cs = planner.subgoal, controller.subgoal
+    scale = adapter.scale if adapter else 1.0
+    offset = list(adapter.offset) if adapter else [0.0] * len(ps.dims)
+    if planner.kind != "planner":
+        out.append(Mismatch("kind", planner.kind, controller.kind, "the first layer must be a planner"))
+    if controller.kind != "controller":
+        out.append(Mismatch("kind", planner.kind, controller.kind, "the second layer must be a controller"))
+    if planner.grid is None:
+        out.append(Mismatch("grid", None, "-",
+                            "a planner must declare the grid it reads (cell size, pixels)"))
+    if controller.action is None:
+        out.append(Mismatch("action", "-", None, "a controller must declare its action (dim, bounds)"))
+    if tuple(ps.dims) != tuple(cs.dims):
+        out.append(Mismatch("subgoal.dims", list(ps.dims), list(cs.dims),
+                            "the controller's goal must have the components the planner's subgoal has"))
+    if ps.frame != cs.frame:
+        out.append(Mismatch("subgoal.frame", ps.frame, cs.frame,
+                            "a relative subgoal read as absolute (or vice versa) sends the body elsewhere"))
+    if ps.units != cs.units:
+        out.append(Mismatch("subgoal.units", ps.units, cs.units,
+                            "subgoals would be read in the wrong units; re-export one layer in the "
+                            "other's units"))
+    if out:
+        return out  # bounds and scale comparisons are meaningless across different dims/frames/units
+
+    if len(offset) != len(ps.dims):
+        out.append(Mismatch("adapter.offset", list(offset), list(ps.dims), "one offset per subgoal dim"))
+        return out
+    mapped = [((lo - o) / scale, (hi - o) / scale) for (lo, hi), o in zip(ps.bounds, offset, strict=True)]
+    for dim, (plo, phi), (clo, chi) in zip(ps.dims, mapped, cs.bounds, strict=True):
+        if max(plo, clo) > min(phi, chi):
+            out.append(Mismatch(f"subgoal.bounds[{dim}]", [plo, phi], [clo, chi],
+                                "no subgoal the planner can emit lies in the range the controller was "
+                                "trained on"))
+    ratios = [pw / cw for pw, cw in zip(_widths(tuple(mapped)), _widths(cs.bounds), strict=True) if cw > 0]
+    p_cell = planner.grid.cell_size / scale if planner.grid else None
+    c_cell = _controller_cell_size(controller)
+    hint = _adapter_hint(planner, controller, adapter)
+    if p_cell is not None and c_cell is not None and abs(p_cell - c_cell) > _REL * max(p_cell, c_cell):
+        out.append(Mismatch("grid.cell_size", p_cell, c_cell,
+                            f"the planner was trained on {p_cell:g} m cells, the controller's task has "
+                            f"{c_cell:g} m cells: distances would be off by {p_cell / c_cell:g}×{hint}"))
+    elif ratios and (max(ratios) > SCALE_TOLERANCE or min(ratios) < 1 / SCALE_TOLERANCE):
+        worst = max(ratios, key=lambda r: abs(math.log(r)))
+        out.append(Mismatch("subgoal.scale", [list(b) for b in mapped], [list(b) for b in cs.bounds],
+                            f"the planner's subgoal range is {worst:.3g}× "
+                            f"the controller's: the layers live at different scales{hint}"))
+    p_thr = ps.threshold / scale
+    if p_thr < cs.threshold * (1 - _REL):
+        out.append(Mismatch("subgoal.threshold", p_thr, cs.threshold,
+                            f"the planner counts a subgoal as reached within {p_thr:g} {ps.units}, "
+                            f"finer than the {cs.threshold:g} {cs.units} the controller was trained "
+                            "to reach"))
+    return out
+
+
+def _adapter_hint(planner: InterfaceSpec, controller: InterfaceSpec, adapter: Adapter | None) -> str:
+    if adapter is not None:
+        return f" (with adapter scale={adapter.scale:g})"
+    proposal = propose_adapter(planner, controller)
+    return f"; --adapter auto would insert scale={proposal.scale:g}" if proposal else ""
+
+
+def propose_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> Adapter | None:
+    """The scale adapter that would bridge two layers differing only by scale, or ``None``.
+
+    From the cell sizes when both layers declare one (planner ``grid.cell_size``, controller
+    ``extra["cell_size"]``), else from the ratio of the subgoal ranges. ``None`` when no scale is
+    needed or when something other than scale (dims, frame, units) differs.
+    """
+    ps, cs = planner.subgoal, controller.subgoal
+    if tuple(ps.dims) != tuple(cs.dims) or ps.frame != cs.frame or ps.units != cs.units:
+        return None
+    c_cell = _controller_cell_size(controller)
+    if planner.grid is not None and c_cell:
+        scale = planner.grid.cell_size / c_cell
+    else:
+        ratios = [pw / cw for pw, cw in zip(_widths(ps.bounds), _widths(cs.bounds), strict=True)
+                  if cw > 0 and pw > 0]
+        if not ratios:
+            return None
+        scale = float(np.exp(np.mean(np.log(ratios))))  # geometric mean: symmetric in both directions
+        if 1 / SCALE_TOLERANCE <= scale <= SCALE_TOLERANCE:
+            return None
+    scale = float(f"{scale:.4g}")
+    if abs(scale - 1.0) <= 1e-3:
+        return None
+    return Adapter(scale, tuple(0.0 for _ in ps.dims))
+
+
+# ------------------------------------------------------------------------------------------------
+# composing with the registry
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class Composition:
+    """The outcome of :func:`compose`: what was checked, what it found and, if saved, the new agent."""
+
+    planner: Resolved
+    controller: Resolved
+    planner_interface: InterfaceSpec
+    controller_interface: InterfaceSpec
+    mismatches: list[Mismatch]
+    adapter: Adapter | None
+    proposed_adapter: Adapter | None = None
+    horizon: int = 0
+    agent: Resolved | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.mismatches
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"ok": self.ok, "planner": self.planner.record(), "controller": self.controller.record(),
+                "mismatches": [m.to_dict() for m in self.mismatches],
+                "adapter": self.adapter.to_dict() if self.adapter else None,
+                "proposed_adapter": self.proposed_adapter.to_dict() if self.proposed_adapter else None,
+                "horizon": self.horizon, "notes": list(self.notes),
+                "agent": self.agent.record() if self.agent else None}
+
+
+def _interface(resolved: Resolved) -> InterfaceSpec:
+    try:
+        return InterfaceSpec.from_dict(resolved.manifest["interface"])
+    except (ValueError, TypeError) as exc:
+        raise ArtifactError(f"{resolved.ref}: manifest interface is unreadable: {exc}") from exc
+
+
+def _adapter_arg(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSpec) -> Adapter | None:
+    if adapter is None or isinstance(adapter, Adapter):
+        return adapter
+    if adapter == "none":
+        return None
+    if adapter == "auto":
+        return propose_adapter(p, c)
+    raise ArtifactError(f"unknown adapter {adapter!r}; use 'auto', 'none' or a scale (--scale X)")
+
+
+def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
+               adapter: Adapter | str | None = None, horizon: int | None = None) -> Composition:
+    """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing."""
+    p_res = registry.resolve(planner_ref, "planner")
+    c_res = registry.resolve(controller_ref, "controller")
+    for res in (p_res, c_res):
+        load_artifact(res.path)  # integrity before semantics: a tampered layer is refused here
+    p, c = _interface(p_res), _interface(c_res)
+    chosen = _adapter_arg(adapter, p, c)
+    mismatches = check_compatibility(p, c, chosen)
+    proposed = propose_adapter(p, c) if chosen is None and mismatches else None
+    h = int(horizon) if horizon is not None else int(c.horizon)
+    if h < 1:
+        raise ArtifactError(f"horizon must be >= 1, got {h}")
+    notes = []
+    if p.horizon != c.horizon:
+        notes.append(f"planner trained with H={p.horizon}, controller with H={c.horizon}; "
+                     f"the agent uses H={h}")
+    if chosen is not None:
+        notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}")
+    return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes)
+
+
+def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
+            adapter: Adapter | str | None = None, check_only: bool = False,
+            horizon: int | None = None) -> Composition:
+    """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
+
+    ``name`` defaults to ``<planner name>-<controller name>``; ``adapter`` is ``None``/``"none"``,
+    ``"auto"`` (use :func:`propose_adapter`) or an explicit :class:`Adapter`. A pair that does not fit
+    is returned with ``mismatches`` filled and nothing saved.
+    """
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon)
+    agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
+    if check_only or not result.ok:
+        return result
+    manifest = make_manifest(
+        kind="agent", name=agent_name, layer_type=AGENT_LAYER_TYPE,
+        config={"horizon": result.horizon, "adapter": result.adapter.to_dict() if result.adapter else None},
+        interface={"planner": result.planner_interface.to_dict(),
+                   "controller": result.controller_interface.to_dict()},
+        layers={"planner": result.planner.record(), "controller": result.controller.record()},
+        training={}, results={},
+    )
+    result.agent = registry.publish("agent", agent_name, {}, manifest)
+    return result
+
+
+# ------------------------------------------------------------------------------------------------
+# loading composed agents
+# ------------------------------------------------------------------------------------------------
+def verify_agent(registry: Registry, artifact: Artifact, *, build: bool = True) -> tuple[Artifact, Artifact]:
+    """Check an agent artifact's references: each layer exists and still hashes to the recorded sha256."""
+    manifest = artifact.manifest
+    if manifest.get("kind") != "agent":
+        raise ArtifactError(f"expected an agent artifact, got a {manifest.get('kind')}")
+    if manifest.get("layer_type") != AGENT_LAYER_TYPE:
+        raise ArtifactError(f"unknown agent type {manifest.get('layer_type')!r}; expected {AGENT_LAYER_TYPE}")
+    if artifact.tensors:
+        raise ArtifactError(f"agent {manifest.get('name')} carries tensors ({', '.join(artifact.tensors)}); "
+                            "composed agents reference their layers and hold no weights")
+    layers = manifest.get("layers")
+    if not isinstance(layers, dict) or set(layers) != {"planner", "controller"}:
+        raise ArtifactError(f"agent {manifest.get('name')}: 'layers' must reference a planner and a "
+                            "controller")
+    out = []
+    for role in ("planner", "controller"):
+        rec = layers[role]
+        try:
+            ref = Ref(role, validate_name(rec["name"]), int(rec["version"]))
+            want = str(rec["sha256"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ArtifactError(f"agent {manifest.get('name')}: malformed {role} reference {rec!r}") from exc
+        if rec.get("kind", role) != role:
+            raise ArtifactError(f"agent {manifest.get('name')}: its {role} reference names a "
+                                f"{rec.get('kind')}")
+        resolved = registry.resolve(ref)
+        if resolved.sha256 != want:
+            raise ArtifactError(f"agent {manifest.get('name')} was composed with {ref} sha256 {want}, "
+                                f"but the registry's {ref} has sha256 {resolved.sha256}; recompose the agent")
+        layer_artifact = load_artifact(resolved.path, expected_sha256=want)
+        if build:
+            from hide_registry.layers import build_layer
+
+            build_layer(layer_artifact)
+        out.append(layer_artifact)
+    return out[0], out[1]
+
+
+def _make_agent(planner: Any, controller: Any, adapter: Adapter | None, horizon: int | None) -> Any:
+    from hide_registry.hierarchy import HierarchicalAgent  # the lead's module; heavy deps stay lazy
+
+    if adapter is not None and any(adapter.offset):
+        # HierarchicalAgent applies the scale only; refuse rather than drop an offset silently.
+        raise ArtifactError(f"adapter offset {list(adapter.offset)} is not supported by HierarchicalAgent")
+    return HierarchicalAgent(planner, controller, adapter=adapter, horizon=horizon)
+
+
+def open_agent(registry: Registry, ref: str | Ref) -> tuple[Any, Resolved, list[dict[str, Any]]]:
+    """Load a composed agent: (``HierarchicalAgent``, the agent's resolved version, layer records)."""
+    from hide_registry.layers import build_layer
+
+    resolved = registry.resolve(ref, "agent")
+    artifact = registry.load(resolved.ref)
+    p_art, c_art = verify_agent(registry, artifact, build=False)
+    config = artifact.manifest.get("config") or {}
+    adapter = Adapter.from_dict(config["adapter"]) if config.get("adapter") else None
+    agent = _make_agent(build_layer(p_art), build_layer(c_art), adapter, config.get("horizon"))
+    records = [resolved.record(), *(dict(artifact.manifest["layers"][r]) for r in ("planner", "controller"))]
+    return agent, resolved, records
+
+
+def load_agent(registry: Registry, ref: str | Ref) -> Any:
+    """The ``HierarchicalAgent`` a composed ``agent/...`` reference names, layer sha256s verified."""
+    return open_agent(registry, ref)[0]
+
+
+def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
+             adapter: Adapter | str | None = None,
+             horizon: int | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
+    """An in-memory agent from two layers (``hide eval --planner P --controller C``); nothing is saved.
+
+    Raises :class:`ArtifactError` listing the mismatches when the pair does not fit.
+    """
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon)
+    if not result.ok:
+        raise CompositionError(result)
+    agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),
+                        result.adapter, result.horizon)
+    return agent, result, [result.planner.record(), result.controller.record()]
+
+
+class CompositionError(ArtifactError):
+    """A pair that does not fit; ``composition.mismatches`` holds the structured diff."""
+
+    def __init__(self, composition: Composition) -> None:
+        self.composition = composition
+        fields = ", ".join(m.field for m in composition.mismatches)
+        super().__init__(f"{composition.planner.ref} does not fit {composition.controller.ref}: {fields}")

@@ -1,0 +1,387 @@
+"""The local registry: ``<root>/<kind>/<name>/<version>/`` artifact directories plus aliases.
+
+Layout::
+
+    <root>/planner/ball/1/{model.safetensors,manifest.json}
+    <root>/planner/ball/2/...
+    <root>/planner/ball/aliases.json        {"stable": 1}
+    <root>/.staging/<host>-<pid>-<random>/  in-flight publishes (ignored by list/resolve)
+
+The root is ``$HIDE_REGISTRY`` if set, else the project's ``models/`` (next to the installed package).
+
+Versions are integers, immutable once published. ``latest`` always means the highest published
+version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
+through :meth:`Registry.alias`.
+
+Publishing is atomic and safe under concurrency without a lock: the artifact is fully written into a
+private staging directory inside the root, then moved into place with one ``os.rename`` onto the next
+version number. ``rename`` onto an existing (non-empty) version directory fails, so two publishers that
+race for the same number see exactly one winner; the loser rewrites its manifest with the next number
+and tries again. A process killed at any point leaves either nothing or a complete version — at most a
+stale staging directory, which the next publish removes (its owner's pid is gone).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import shutil
+import socket
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+import hide_registry
+from hide_registry.artifact import (
+    KINDS,
+    MANIFEST,
+    WEIGHTS,
+    Artifact,
+    ArtifactError,
+    load_artifact,
+    pause_hook,
+    read_manifest,
+    utc_now,
+    write_artifact_files,
+    write_manifest,
+)
+from hide_registry.refs import LATEST, NAME_RE, Ref, parse_ref, validate_alias, validate_name
+
+ENV_VAR = "HIDE_REGISTRY"
+STAGING = ".staging"
+ALIASES = "aliases.json"
+STALE_AFTER_S = 24 * 3600.0
+"""Staging dirs of another host (shared filesystem) whose pid cannot be checked count as stale after this."""
+
+
+class NotFoundError(ArtifactError):
+    """A reference that names nothing in the registry (exit code 1 in the CLI)."""
+
+
+def default_root() -> Path:
+    """``$HIDE_REGISTRY`` if set, else the project's bundled ``models/`` directory."""
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env).expanduser()
+    return Path(hide_registry.__file__).resolve().parents[1] / "models"
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """A reference resolved to one exact version."""
+
+    ref: Ref
+    """With an integer ``selector``: ``planner/ball@3``."""
+    path: Path
+    manifest: dict[str, Any] = field(compare=False, repr=False)
+    requested: str = ""
+    """What the user asked for (``planner/ball@stable``)."""
+
+    @property
+    def kind(self) -> str:
+        return self.ref.kind
+
+    @property
+    def name(self) -> str:
+        return self.ref.name
+
+    @property
+    def version(self) -> int:
+        assert isinstance(self.ref.selector, int)
+        return self.ref.selector
+
+    @property
+    def sha256(self) -> str:
+        return self.manifest["sha256"]
+
+    def record(self) -> dict[str, Any]:
+        """The exact identity of this version, as written into agent manifests and eval JSON."""
+        return {"ref": str(self.ref), "kind": self.kind, "name": self.name, "version": self.version,
+                "sha256": self.sha256, "layer_type": self.manifest.get("layer_type")}
+
+
+@dataclass
+class Entry:
+    """One ``kind/name`` in the registry."""
+
+    kind: str
+    name: str
+    versions: list[int]
+    aliases: dict[str, int]
+
+    @property
+    def latest(self) -> int | None:
+        return max(self.versions) if self.versions else None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, owned by someone else
+    return True
+
+
+class Registry:
+    """A registry rooted at a directory (see the module docstring for the layout and guarantees)."""
+
+    def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
+        self.root = Path(root).expanduser() if root is not None else default_root()
+
+    def __repr__(self) -> str:
+        return f"Registry({str(self.root)!r})"
+
+    # ---------------------------------------------------------------------------------------------
+    # reading
+    # ---------------------------------------------------------------------------------------------
+    def _name_dir(self, kind: str, name: str) -> Path:
+        if kind not in KINDS:
+            raise ArtifactError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+        return self.root / kind / validate_name(name)
+
+    def versions(self, kind: str, name: str) -> list[int]:
+        """Published versions of ``kind/name``, ascending (empty if none)."""
+        d = self._name_dir(kind, name)
+        if not d.is_dir():
+            return []
+        return sorted(int(p.name) for p in d.iterdir() if p.name.isdigit() and (p / MANIFEST).is_file())
+
+    def aliases(self, kind: str, name: str) -> dict[str, int]:
+        """User aliases of ``kind/name`` (``latest`` is computed, not listed here)."""
+        path = self._name_dir(kind, name) / ALIASES
+        if not path.is_file():
+            return {}
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise ArtifactError(f"{path} is not valid JSON: {exc}") from exc
+        return {str(k): int(v) for k, v in data.items()}
+
+    def resolve(self, ref: str | Ref, kind: str | None = None) -> Resolved:
+        """The exact version a reference names; :class:`NotFoundError` listing what exists otherwise."""
+        parsed = ref if isinstance(ref, Ref) else parse_ref(ref, kind)
+        versions = self.versions(parsed.kind, parsed.name)
+        if not versions:
+            known = [e.name for e in self.list(parsed.kind)]
+            hint = f"; {parsed.kind}s here: {', '.join(known)}" if known else f"; no {parsed.kind}s published"
+            raise NotFoundError(f"{parsed.base} not found in registry {self.root}{hint}")
+        sel = parsed.selector
+        if sel == LATEST:
+            version = versions[-1]
+        elif isinstance(sel, int):
+            if sel not in versions:
+                raise NotFoundError(f"{parsed.base}@{sel} not found; versions: "
+                                    f"{', '.join(map(str, versions))}")
+            version = sel
+        else:
+            aliases = self.aliases(parsed.kind, parsed.name)
+            if sel not in aliases:
+                names = ", ".join([LATEST, *sorted(aliases)])
+                raise NotFoundError(f"{parsed.base} has no alias {sel!r}; aliases: {names}")
+            version = aliases[sel]
+            if version not in versions:
+                raise NotFoundError(f"alias {parsed.base}@{sel} points at version {version}, which is "
+                                    "missing")
+        path = self._name_dir(parsed.kind, parsed.name) / str(version)
+        return Resolved(Ref(parsed.kind, parsed.name, version), path, read_manifest(path),
+                        requested=str(ref))
+
+    def list(self, kind: str | None = None) -> list[Entry]:
+        """Every ``kind/name`` with at least one version, sorted; ``kind`` filters."""
+        if kind is not None and kind not in KINDS:
+            raise ArtifactError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+        out = []
+        for k in [kind] if kind else KINDS:
+            kdir = self.root / k
+            if not kdir.is_dir():
+                continue
+            for d in sorted(kdir.iterdir()):
+                if not d.is_dir() or not NAME_RE.match(d.name):
+                    continue  # staging/temp dirs start with '.', so they never show up
+                versions = self.versions(k, d.name)
+                if versions:
+                    out.append(Entry(k, d.name, versions, self.aliases(k, d.name)))
+        return out
+
+    def load(self, ref: str | Ref, kind: str | None = None) -> Artifact:
+        """The verified artifact a reference names (sha256, schema and keys checked)."""
+        resolved = self.resolve(ref, kind)
+        artifact = load_artifact(resolved.path)
+        self._check_location(resolved, artifact.manifest)
+        return artifact
+
+    def load_layer(self, ref: str | Ref, kind: str | None = None) -> Any:
+        """The planner/controller ``nn.Module`` a reference names, weights loaded strictly."""
+        from hide_registry.layers import build_layer
+
+        return build_layer(self.load(ref, kind))
+
+    def load_agent(self, ref: str | Ref) -> Any:
+        """The ``HierarchicalAgent`` a composed ``agent/...`` reference names (layer sha256s verified)."""
+        from hide_registry.composer import load_agent
+
+        return load_agent(self, ref)
+
+    def verify(self, ref: str | Ref, kind: str | None = None, *, build: bool = True) -> Resolved:
+        """Check a version fully: files, sha256, schema, keys, location; with ``build`` rebuild the layer
+        (strict keys); for agents, verify every referenced layer and its recorded sha256."""
+        resolved = self.resolve(ref, kind)
+        artifact = load_artifact(resolved.path)
+        self._check_location(resolved, artifact.manifest)
+        if resolved.kind == "agent":
+            from hide_registry.composer import verify_agent
+
+            verify_agent(self, artifact, build=build)
+        elif build:
+            from hide_registry.layers import build_layer
+
+            build_layer(artifact)
+        return resolved
+
+    @staticmethod
+    def _check_location(resolved: Resolved, manifest: dict[str, Any]) -> None:
+        # A directory copied by hand under another name/version would otherwise pass every hash check.
+        got = (manifest.get("kind"), manifest.get("name"), manifest.get("version"))
+        want = (resolved.kind, resolved.name, resolved.version)
+        if got != want:
+            raise ArtifactError(f"{resolved.path}: manifest says {got[0]}/{got[1]}@{got[2]} but it is stored "
+                                f"as {want[0]}/{want[1]}@{want[2]}")
+
+    # ---------------------------------------------------------------------------------------------
+    # writing
+    # ---------------------------------------------------------------------------------------------
+    def publish(self, kind: str, name: str, tensors: dict[str, torch.Tensor], manifest: dict[str, Any],
+                metadata: dict[str, str] | None = None) -> Resolved:
+        """Publish a new version of ``kind/name``; returns the version it got (atomic, concurrent-safe)."""
+        def fill(stage: Path, base: dict[str, Any]) -> dict[str, Any]:
+            return write_artifact_files(stage, tensors, base, metadata)
+
+        return self._publish(kind, name, manifest, fill)
+
+    def import_artifact(self, directory: str | os.PathLike[str], kind: str | None = None,
+                        name: str | None = None) -> Resolved:
+        """Publish an exported (unversioned) artifact directory as a new version, byte for byte.
+
+        The weights file is copied unchanged, so the sha256 a training run reported stays valid.
+        """
+        src = Path(directory)
+        artifact = load_artifact(src)  # verifies before anything is written
+        mkind = artifact.manifest["kind"]
+        if kind is not None and kind != mkind:
+            raise ArtifactError(f"{src} holds a {mkind}, not a {kind}")
+        target_name = name or artifact.manifest.get("name")
+        if not target_name:
+            raise ArtifactError(f"{src}: the manifest has no name; pass --name")
+        data = (src / WEIGHTS).read_bytes()
+
+        def fill(stage: Path, base: dict[str, Any]) -> dict[str, Any]:
+            with open(stage / WEIGHTS, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            base["imported"] = {"from": str(src.resolve()), "at": utc_now()}
+            return base
+
+        return self._publish(mkind, target_name, dict(artifact.manifest), fill)
+
+    def _publish(self, kind: str, name: str, manifest: dict[str, Any],
+                 fill: Callable[[Path, dict[str, Any]], dict[str, Any]]) -> Resolved:
+        name_dir = self._name_dir(kind, name)
+        self.clean_staging()
+        stage = self._new_stage()
+        try:
+            base = dict(manifest, kind=kind, name=name, version=None)
+            final = fill(stage, base)
+            name_dir.mkdir(parents=True, exist_ok=True)
+            pause_hook("staged")
+            for _ in range(10_000):
+                existing = [int(p.name) for p in name_dir.iterdir() if p.name.isdigit()]
+                version = max(existing, default=0) + 1
+                final["version"] = version
+                write_manifest(stage, final)
+                try:
+                    os.rename(stage, name_dir / str(version))
+                except OSError as exc:
+                    if exc.errno in (errno.EEXIST, errno.ENOTEMPTY):
+                        continue  # another publisher took this number first: take the next
+                    raise ArtifactError(f"could not publish into {name_dir}: {exc.strerror}") from exc
+                _fsync_dir(name_dir)
+                return Resolved(Ref(kind, name, version), name_dir / str(version), final,
+                                requested=f"{kind}/{name}")
+            raise ArtifactError(f"could not claim a version number in {name_dir}")
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+
+    def _new_stage(self) -> Path:
+        staging = self.root / STAGING
+        staging.mkdir(parents=True, exist_ok=True)
+        stage = staging / f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+        stage.mkdir()
+        return stage
+
+    def clean_staging(self) -> list[Path]:
+        """Remove staging dirs whose publisher is gone (dead pid on this host, or older than a day)."""
+        staging = self.root / STAGING
+        removed: list[Path] = []
+        if not staging.is_dir():
+            return removed
+        host = socket.gethostname()
+        for d in staging.iterdir():
+            owner_host, _, rest = d.name.rpartition("-")[0].rpartition("-")
+            try:
+                pid = int(rest)
+            except ValueError:
+                pid = -1
+            try:
+                age = time.time() - d.stat().st_mtime
+            except FileNotFoundError:
+                continue  # its publisher just finished
+            stale = (owner_host == host and pid > 0 and not _pid_alive(pid)) or age > STALE_AFTER_S
+            if stale:
+                shutil.rmtree(d, ignore_errors=True)
+                removed.append(d)
+        return removed
+
+    def alias(self, ref: str | Ref, alias: str, kind: str | None = None) -> Resolved:
+        """Point ``alias`` (e.g. ``stable``) at the version ``ref`` resolves to; returns that version."""
+        validate_alias(alias)
+        resolved = self.resolve(ref, kind)
+        name_dir = self._name_dir(resolved.kind, resolved.name)
+        with _locked(name_dir / ".aliases.lock"):
+            aliases = self.aliases(resolved.kind, resolved.name)
+            aliases[alias] = resolved.version
+            tmp = name_dir / f".{ALIASES}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+            tmp.write_text(json.dumps(dict(sorted(aliases.items())), indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp, name_dir / ALIASES)  # atomic: readers see the old or the new file
+        return resolved
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):  # not every filesystem supports fsync on directories
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    # The alias file is read-modify-write; the lock serialises concurrent `hide alias` calls.
+    with open(path, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

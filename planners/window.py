@@ -1,0 +1,197 @@
+"""The attention window: where on the value map the planner may put its next subgoal.
+
+Learned window (paper eq. 5-6, made to actually learn): a small CNN looks at a fixed-size patch
+(``patch`` × ``patch`` pixels, default 15) of ``[1 + V, occupancy, Δrow, Δcol]`` centred on the
+agent's pixel (outside the grid: walls with value 0; Δ = offset of each patch pixel centre from the
+agent's continuous position, so the net knows where inside its pixel the agent is), then global mean +
+max pooling and one linear layer → ``(z₁, z₂, z₃)``. Because the only fully connected layer sits after
+the global pooling, the same weights run on any grid size or shape. Σ (pixel units, axes
+``(row, col)``) is
+
+    σ_row, σ_col = σ_min + (σ_max − σ_min)·sigmoid(z₁,₂)      (bounded and smooth: no dead gradient)
+    ρ = ρ_max · tanh(z₃)
+
+The mask is evaluated at pixel centres ``(r + ½, c + ½)`` with d = centre − position and Mahalanobis
+distance ``q = dᵀΣ⁻¹d``:
+
+* ``"ellipse"`` (default): ``m = sigmoid((c² − q)/T)`` — ≈ 1 inside the c-σ ellipse, ≈ 0 outside, a
+  soft boundary of width T. Inside, ``m·(1+V)`` ≈ ``1+V``, so the argmax makes progress to the goal as
+  with the reference's hard window, while the Bellman error at pixels near the boundary moves Σ.
+* ``"gaussian"``: ``m = exp(−q/2)``, the density normalised to a peak of 1 (the paper's "M · V"
+  literally); it also prefers pixels near the agent, so subgoals are shorter.
+
+Both are zero beyond ``truncate`` σ (q > truncate²), which bounds how far a subgoal can be
+(``reach_px``). Fixed windows are hard squares of 3, 5 or 9 **pixels** per side centred on the agent's
+pixel (at the paper's 1 px/m: 3 m, 5 m, 9 m), like the paper's HiDe-3×3/5×5/9×9 ablation; ``"none"``
+lets the whole map through (the subgoal is then the goal itself).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+WindowKind = Literal["learned", "fixed3", "fixed5", "fixed9", "none"]
+MaskShape = Literal["ellipse", "gaussian"]
+FIXED_SIZES = {"fixed3": 3, "fixed5": 5, "fixed9": 9}
+
+
+@dataclass
+class WindowParams:
+    """Per-sample Gaussian window parameters in pixels (each (B,))."""
+
+    sigma_row: torch.Tensor
+    sigma_col: torch.Tensor
+    rho: torch.Tensor
+
+    def covariance(self) -> torch.Tensor:
+        """(B, 2, 2) covariance in px², axes (row, col)."""
+        sr, sc, rho = self.sigma_row, self.sigma_col, self.rho
+        off = rho * sr * sc
+        return torch.stack([torch.stack([sr * sr, off], -1), torch.stack([off, sc * sc], -1)], -2)
+
+    def detach(self) -> WindowParams:
+        return WindowParams(self.sigma_row.detach(), self.sigma_col.detach(), self.rho.detach())
+
+    def mahalanobis2(self, d_row: torch.Tensor, d_col: torch.Tensor) -> torch.Tensor:
+        """Squared Mahalanobis distance of offsets; d_* broadcast against (B, 1, 1) or (B,)."""
+        shape = (-1,) + (1,) * (d_row.dim() - 1)
+        sr, sc, rho = (t.view(shape) for t in (self.sigma_row, self.sigma_col, self.rho))
+        a, b = d_row / sr, d_col / sc
+        return (a * a - 2 * rho * a * b + b * b) / (1 - rho * rho)
+
+    def nll(self, disp_rc: torch.Tensor) -> torch.Tensor:
+        """Negative log-likelihood (B,) of displacements (B, 2) in px under N(0, Σ)."""
+        q = self.mahalanobis2(disp_rc[:, 0], disp_rc[:, 1])
+        return (0.5 * q + math.log(2 * math.pi) + torch.log(self.sigma_row) + torch.log(self.sigma_col)
+                + 0.5 * torch.log1p(-self.rho * self.rho))
+
+
+def crop_patches(maps: torch.Tensor, pos_rc: torch.Tensor, size: int, fill: float = 0.0) -> torch.Tensor:
+    """Crop (B, C, size, size) patches of ``maps`` (B, C, H, W) centred on the pixels containing ``pos_rc``."""
+    b, c, h, w = maps.shape
+    half = size // 2
+    padded = F.pad(maps, (half, half, half, half), value=fill)
+    idx = torch.floor(pos_rc).long().clamp_min(0)
+    idx = torch.minimum(idx, torch.tensor([h - 1, w - 1], device=maps.device))
+    ar = torch.arange(size, device=maps.device)
+    rows = (idx[:, 0:1] + ar).view(b, 1, size, 1)   # padded coords: pixel r is at r + half
+    cols = (idx[:, 1:2] + ar).view(b, 1, 1, size)
+    bi = torch.arange(b, device=maps.device).view(b, 1, 1, 1)
+    ci = torch.arange(c, device=maps.device).view(1, c, 1, 1)
+    return padded[bi, ci, rows, cols]
+
+
+def pixel_offsets(pos_rc: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, H, 1) row and (B, 1, W) column offsets of pixel centres from ``pos_rc``."""
+    dr = (torch.arange(h, device=pos_rc.device, dtype=pos_rc.dtype) + 0.5).view(1, h, 1) - pos_rc[:, 0].view(-1, 1, 1)
+    dc = (torch.arange(w, device=pos_rc.device, dtype=pos_rc.dtype) + 0.5).view(1, 1, w) - pos_rc[:, 1].view(-1, 1, 1)
+    return dr, dc
+
+
+class AttentionWindow(nn.Module):
+    """Window of one kind; ``learned`` owns the size-agnostic covariance network."""
+
+    def __init__(self, kind: WindowKind = "learned", *, patch: int = 15, channels: int = 16,
+                 sigma_min: float = 0.5, sigma_max: float = 6.0, sigma_init: float = 2.0,
+                 rho_max: float = 0.9, shape: MaskShape = "ellipse", radius: float = 2.0,
+                 temperature: float = 0.25, truncate: float = 3.0) -> None:
+        super().__init__()
+        if kind not in ("learned", "none") and kind not in FIXED_SIZES:
+            raise ValueError(f"unknown window {kind!r}; expected learned, fixed3, fixed5, fixed9 or none")
+        if shape not in ("ellipse", "gaussian"):
+            raise ValueError(f"unknown mask shape {shape!r}; expected ellipse or gaussian")
+        if patch < 3 or patch % 2 == 0:
+            raise ValueError(f"patch must be an odd size >= 3, got {patch}")
+        if not 0 < sigma_min < sigma_init < sigma_max:
+            raise ValueError(f"need 0 < sigma_min < sigma_init < sigma_max, got {sigma_min}, {sigma_init}, {sigma_max}")
+        self.kind, self.patch, self.shape = kind, patch, shape
+        self.sigma_min, self.sigma_max, self.rho_max = sigma_min, sigma_max, rho_max
+        self.radius, self.temperature, self.truncate = radius, temperature, truncate
+        if kind == "learned":
+            ch = channels
+            self.net = nn.Sequential(
+                nn.Conv2d(4, ch, 3, padding=1), nn.ReLU(),
+                nn.Conv2d(ch, ch, 3, stride=2, padding=1), nn.ReLU(),
+                nn.Conv2d(ch, ch, 3, padding=1), nn.ReLU(),
+            )
+            self.head = nn.Linear(2 * ch, 3)
+            with torch.no_grad():  # start as an isotropic window of sigma_init px
+                self.head.weight.mul_(0.1)
+                frac = (sigma_init - sigma_min) / (sigma_max - sigma_min)
+                self.head.bias.copy_(torch.tensor([math.log(frac / (1 - frac))] * 2 + [0.0]))
+
+    @property
+    def reach_px(self) -> float:
+        """Largest |Δrow| or |Δcol| (px) from the agent's position to a selectable pixel centre."""
+        if self.kind in FIXED_SIZES:
+            return FIXED_SIZES[self.kind] // 2 + 1.0
+        if self.kind == "learned":
+            return self.truncate * self.sigma_max
+        return math.inf
+
+    def params(self, value: torch.Tensor, grid: torch.Tensor, pos_rc: torch.Tensor) -> WindowParams | None:
+        """Σ parameters from the patch around the agent; ``None`` for fixed windows and ``none``."""
+        if self.kind != "learned":
+            return None
+        b = grid.shape[0]
+        half = self.patch // 2
+        patch = crop_patches(torch.stack([1.0 + value, grid], 1), pos_rc, self.patch)
+        # sub-pixel offsets of the patch pixel centres from the agent, in units of the patch half size
+        frac = pos_rc - torch.floor(pos_rc)
+        ar = torch.arange(self.patch, device=grid.device, dtype=grid.dtype) - half + 0.5
+        dr = ((ar.view(1, -1) - frac[:, 0:1]) / half).view(b, 1, self.patch, 1).expand(b, 1, self.patch, self.patch)
+        dc = ((ar.view(1, -1) - frac[:, 1:2]) / half).view(b, 1, 1, self.patch).expand(b, 1, self.patch, self.patch)
+        h = self.net(torch.cat([patch, dr, dc], 1))
+        z = self.head(torch.cat([h.mean((2, 3)), h.amax((2, 3))], 1))
+        span = self.sigma_max - self.sigma_min
+        sr = self.sigma_min + span * torch.sigmoid(z[:, 0])
+        sc = self.sigma_min + span * torch.sigmoid(z[:, 1])
+        return WindowParams(sr, sc, self.rho_max * torch.tanh(z[:, 2]))
+
+    def _soft(self, q: torch.Tensor) -> torch.Tensor:
+        if self.shape == "ellipse":
+            m = torch.sigmoid((self.radius ** 2 - q) / self.temperature)
+        else:
+            m = torch.exp(-0.5 * q)
+        return torch.where(q <= self.truncate ** 2, m, torch.zeros_like(m))
+
+    def mask(self, params: WindowParams | None, pos_rc: torch.Tensor, h: int, w: int) -> torch.Tensor:
+        """(B, H, W) mask in [0, 1] around ``pos_rc`` (differentiable in Σ for the learned window)."""
+        b = pos_rc.shape[0]
+        if self.kind == "none":
+            return torch.ones(b, h, w, device=pos_rc.device)
+        if self.kind in FIXED_SIZES:
+            half = FIXED_SIZES[self.kind] // 2
+            idx = torch.floor(pos_rc).long()
+            rr = torch.arange(h, device=pos_rc.device).view(1, h, 1)
+            cc = torch.arange(w, device=pos_rc.device).view(1, 1, w)
+            inside = ((rr - idx[:, 0].view(b, 1, 1)).abs() <= half) & ((cc - idx[:, 1].view(b, 1, 1)).abs() <= half)
+            return inside.float()
+        assert params is not None
+        dr, dc = pixel_offsets(pos_rc.float(), h, w)
+        return self._soft(params.mahalanobis2(dr, dc))
+
+    def mask_at(self, params: WindowParams | None, pos_rc: torch.Tensor, pix_rc: torch.Tensor) -> torch.Tensor:
+        """(B,) mask value at integer pixels ``pix_rc`` (B, 2) — what Q(s, a) needs, without the full map."""
+        b = pos_rc.shape[0]
+        if self.kind == "none":
+            return torch.ones(b, device=pos_rc.device)
+        if self.kind in FIXED_SIZES:
+            half = FIXED_SIZES[self.kind] // 2
+            idx = torch.floor(pos_rc).long()
+            return ((pix_rc - idx).abs() <= half).all(1).float()
+        assert params is not None
+        d = pix_rc.float() + 0.5 - pos_rc.float()
+        return self._soft(params.mahalanobis2(d[:, 0], d[:, 1]))
+
+    def fixed_covariance(self, b: int, h: int, w: int, device: torch.device | None = None) -> torch.Tensor:
+        """Covariance (B, 2, 2) px² of the uniform distribution over a hard window (or the whole grid)."""
+        side_r, side_c = (float(h), float(w)) if self.kind == "none" else (float(FIXED_SIZES[self.kind]),) * 2
+        cov = torch.diag(torch.tensor([side_r ** 2 / 12.0, side_c ** 2 / 12.0], device=device))
+        return cov.expand(b, 2, 2).clone()

@@ -1,0 +1,204 @@
+"""Request and response schemas of the REST API (pydantic v2), and the error format.
+
+The request models are strict where a mistake would otherwise pass silently: unknown fields are
+rejected (a typo such as ``return_valuemap`` gets a 422 naming it), floats must be finite (Python's
+``json`` module accepts the non-standard ``NaN``/``Infinity`` literals, pydantic is told to refuse them),
+and sizes are capped so that the parser cannot be made to allocate without bound.
+
+Every error response has one shape (:class:`ErrorBody`)::
+
+    {"error": {"code": "invalid_grid", "message": "grid row 2 has 4 cells, row 0 has 5", "field": "grid[2]"}}
+
+``code`` is a stable machine-readable word, ``message`` is for people and names the bad value,
+``field`` points at the offending request field (``null`` when the request as a whole is wrong).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+
+# Hard caps that bound parsing cost whatever the server's configured limits are; the configured,
+# usually smaller, grid limit is checked afterwards with a message naming it (see server.app).
+MAX_GRID_SIDE_HARD = 1024
+MAX_REF_LENGTH = 200
+MAX_OBSERVATION = 4096
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+XY = Annotated[list[Finite], Field(min_length=2, max_length=2, description="world [x, y] in metres")]
+GridRow = Annotated[str, StringConstraints(min_length=1, max_length=MAX_GRID_SIDE_HARD)]
+Grid = Annotated[
+    list[GridRow],
+    Field(min_length=1, max_length=MAX_GRID_SIDE_HARD,
+          description="maze rows, north row first; '#' wall, '.' free, 'S'/'G' free (start/goal markers)",
+          examples=[["#####", "#S..#", "###.#", "#G..#", "#####"]]),
+]
+Ref = Annotated[str, StringConstraints(min_length=1, max_length=MAX_REF_LENGTH)]
+CellSize = Annotated[float, Field(gt=0.0, le=1.0e4, allow_inf_nan=False,
+                                  description="metres per grid cell in the caller's world")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------------------------------
+# errors
+# --------------------------------------------------------------------------------------------------
+class ErrorDetail(BaseModel):
+    code: str = Field(description="stable machine-readable error code, e.g. invalid_grid, not_found")
+    message: str = Field(description="what is wrong, naming the bad value")
+    field: str | None = Field(None, description="the offending request field, e.g. grid[2] or pose")
+
+
+class ErrorBody(BaseModel):
+    error: ErrorDetail
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorBody, "description": text}
+    for code, text in ((400, "malformed request (e.g. invalid JSON)"), (404, "unknown model or resource"),
+                       (413, "request body too large"), (422, "a field has a bad value"))
+}
+
+
+# --------------------------------------------------------------------------------------------------
+# subgoal
+# --------------------------------------------------------------------------------------------------
+class SubgoalRequest(_Strict):
+    """``POST /v1/subgoal`` (contract)."""
+
+    planner: Ref = Field("ball", description="planner reference: name, planner/name, name@3 or name@alias")
+    grid: Grid
+    cell_size: CellSize = 4.0
+    pose: XY = Field(description="the agent's world [x, y] (metres, origin at the grid centre, +y north)")
+    goal: XY = Field(description="the goal's world [x, y]")
+    return_value_map: bool = Field(False, description="include the planner's value map (pixels, north row first)")
+    return_covariance: bool = Field(True, description="include the attention window's covariance (m²)")
+
+
+class ModelInfo(BaseModel):
+    ref: str = Field(description="exact reference, e.g. planner/ball@3")
+    version: int
+    sha256: str = Field(description="sha256 of the model.safetensors that answered")
+
+
+class ScaleInfo(BaseModel):
+    """The explicit unit change between the caller's cells and the planner's training cells."""
+
+    request_cell_size: float
+    planner_cell_size: float
+    factor: float = Field(description="planner metres per caller metre; applied to pose/goal, undone on output")
+
+
+class SubgoalResponse(BaseModel):
+    subgoal: list[float] = Field(description="[dx, dy] relative to the pose, metres")
+    frame: Literal["relative"] = "relative"
+    absolute: list[float] = Field(description="the subgoal in world [x, y], metres")
+    pixel: list[int] = Field(description="[row, col] of the chosen pixel in the planner's image")
+    model: ModelInfo
+    scale: ScaleInfo
+    covariance: list[list[float]] | None = Field(None, description="window covariance in world x/y, m²")
+    value_map: list[list[float]] | None = Field(None, description="value per pixel, north row first")
+    pixels_per_cell: int
+
+
+# --------------------------------------------------------------------------------------------------
+# subgoal chain (viewer)
+# --------------------------------------------------------------------------------------------------
+class PlanPathRequest(_Strict):
+    """``POST /v1/plan_path``: iterate the planner from ``pose``, jumping to each absolute subgoal."""
+
+    planner: Ref = "ball"
+    grid: Grid
+    cell_size: CellSize = 4.0
+    pose: XY
+    goal: XY
+    max_steps: int = Field(32, ge=1, le=256, description="planner calls at most")
+    tolerance: Annotated[float, Field(gt=0.0, le=1.0e4, allow_inf_nan=False)] | None = Field(
+        None, description="goal reached when |goal - pose|∞ ≤ tolerance (default: cell_size / 4, i.e. 1 m "
+                          "at 4 m cells, the paper's test)")
+    return_value_map: bool = True
+
+
+class PathStep(BaseModel):
+    pose: list[float]
+    subgoal: list[float]
+    absolute: list[float]
+    covariance: list[list[float]]
+
+
+class PlanPathResponse(BaseModel):
+    steps: list[PathStep]
+    reached: bool
+    stop: Literal["reached", "max_steps", "stalled"]
+    model: ModelInfo
+    scale: ScaleInfo
+    value_map: list[list[float]] | None = None
+    pixels_per_cell: int
+
+
+# --------------------------------------------------------------------------------------------------
+# acting
+# --------------------------------------------------------------------------------------------------
+Observation = Annotated[list[Finite], Field(min_length=1, max_length=MAX_OBSERVATION,
+                                            description="the body's proprioceptive observation")]
+
+
+class SessionRequest(_Strict):
+    """``POST /v1/sessions``: bind a composed agent to a maze for a run of ``/v1/act`` calls."""
+
+    agent: Ref = Field(description="composed agent reference, e.g. agent/ball-ball or ball-ball@2")
+    grid: Grid
+    cell_size: CellSize = 4.0
+
+
+class SessionResponse(BaseModel):
+    session: str
+    expires_in: float = Field(description="seconds of inactivity after which the session is dropped")
+    agent: ModelInfo
+    horizon: int = Field(description="H: primitive steps per subgoal before a forced re-plan")
+    observation_dim: int
+    action_dim: int
+
+
+class ActRequest(_Strict):
+    """``POST /v1/act``: with ``session`` (stateful) or with ``agent`` + ``grid`` (stateless, plans every call)."""
+
+    session: Annotated[str, StringConstraints(min_length=1, max_length=128)] | None = None
+    agent: Ref | None = None
+    grid: Grid | None = None
+    cell_size: CellSize = 4.0
+    observation: Observation
+    position: XY = Field(description="the body's world [x, y] (the achieved goal)")
+    goal: XY
+
+
+class ActResponse(BaseModel):
+    action: list[float]
+    subgoal: list[float] = Field(description="the current subgoal, world [x, y] (absolute)")
+    subgoal_relative: list[float] = Field(description="the current subgoal relative to position")
+    replanned: bool = Field(description="whether the planner chose a new subgoal on this call")
+    steps: int = Field(description="actions taken in this session (1 for stateless calls)")
+    session: str | None = None
+    expires_in: float | None = None
+
+
+# --------------------------------------------------------------------------------------------------
+# registry
+# --------------------------------------------------------------------------------------------------
+class PublishRequest(_Strict):
+    """``POST /v1/models/{kind}/{name}``: a manifest and the base64 of ``model.safetensors``."""
+
+    manifest: dict[str, Any] = Field(description="the artifact's manifest.json (its sha256 must match the weights)")
+    weights_b64: Annotated[str, StringConstraints(min_length=1)] = Field(
+        description="standard base64 of model.safetensors")
+
+
+class PublishResponse(BaseModel):
+    ref: str
+    kind: str
+    name: str
+    version: int
+    sha256: str
