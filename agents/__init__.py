@@ -12,6 +12,12 @@ Episode length is the env's own ``max_steps`` (1000 by default; pass ``max_steps
 ``gymnasium.make``), so no ``TimeLimit`` wrapper is added.
 """
 
+import os
+
+# Headless rendering by default (the renderers use EGL); MuJoCo reads this once, at its first import,
+# so it is set as early as possible. An explicit MUJOCO_GL from the caller wins.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 SUITES = ("simple", "complex")
 VARIANTS = ("training", "backward", "flipped", "rotated")
 _BODIES = {"ball": "Ball", "ant": "Ant"}

@@ -12,6 +12,8 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first `import mujoco` to take effect
 
+import atexit  # noqa: E402
+import weakref  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -21,15 +23,41 @@ import numpy as np  # noqa: E402
 
 from agents.maze import Layout  # noqa: E402
 
+_LIVE_RENDERERS: weakref.WeakSet[mujoco.Renderer] = weakref.WeakSet()
+_AT_EXIT_REGISTERED = False
+
+
+def _close_live_renderers() -> None:
+    # A renderer garbage-collected during interpreter teardown frees its EGL context after MuJoCo's
+    # own exit hook terminated the EGL display, and prints an ignored EGLError; closing the
+    # survivors first avoids that. Registered after the first context exists, so it runs before
+    # MuJoCo's hook (exit hooks run last-registered first).
+    for renderer in list(_LIVE_RENDERERS):
+        renderer.close()
+
 
 def make_renderer(model: mujoco.MjModel, height: int = 480, width: int = 480) -> mujoco.Renderer:
-    """An offscreen renderer for ``model`` (frame size ``height × width``)."""
+    """An offscreen renderer for ``model`` (frame size ``height × width``); closed at exit if still open."""
     if height < 16 or width < 16:
         raise ValueError(f"frame size must be at least 16×16 pixels, got {height}×{width}")
     if height > model.vis.global_.offheight or width > model.vis.global_.offwidth:
         raise ValueError(f"frame size {height}×{width} exceeds the model's offscreen buffer "
                          f"{model.vis.global_.offheight}×{model.vis.global_.offwidth}")
-    return mujoco.Renderer(model, height, width)
+    global _AT_EXIT_REGISTERED
+    backend = os.environ.get("MUJOCO_GL", "").lower()
+    context = getattr(mujoco, "GLContext", None)
+    if backend == "egl" and (context is None or context.__module__ != "mujoco.egl"):
+        # MuJoCo was imported before MUJOCO_GL=egl was set and bound another backend (GLFW aborts
+        # the whole process without a display): fail with a message instead.
+        raise RuntimeError("MuJoCo was imported before MUJOCO_GL=egl took effect (its GL backend is "
+                           f"{getattr(context, '__module__', None)!r}); set MUJOCO_GL=egl in the "
+                           "environment or import agents before mujoco")
+    renderer = mujoco.Renderer(model, height, width)
+    _LIVE_RENDERERS.add(renderer)
+    if not _AT_EXIT_REGISTERED:
+        atexit.register(_close_live_renderers)
+        _AT_EXIT_REGISTERED = True
+    return renderer
 
 
 def render_top_down(renderer: mujoco.Renderer, data: mujoco.MjData, camera: str = "top") -> np.ndarray:

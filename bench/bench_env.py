@@ -10,7 +10,7 @@ RK4 (0.02 s × 10) and alternatives with the same 0.2 s control period it report
 ant does under uniformly random actions (planar speed, torso height, episodes with a flip, peak
 joint speed, MuJoCo warnings) — a cheaper scheme should behave like RK4, not faster or more wildly.
 
-    .venv/bin/python bench/bench_env.py [--steps 3000] [--repeats 5] [--ant-integrators]
+    .venv/bin/python bench/bench_env.py [--steps 2000] [--repeats 7] [--ant-integrators]
 
 Writes ``results/bench/env.json``.
 """
@@ -79,6 +79,8 @@ def bench_speed(steps: int, repeats: int, seed: int) -> list[dict[str, Any]]:
                      "integrator": mujoco.mjtIntegrator(u.model.opt.integrator).name.removeprefix("mjINT_"),
                      "timestep": float(u.model.opt.timestep),
                      "steps_per_s": med["wrapped"], "steps_per_s_unwrapped": med["unwrapped"],
+                     "best_steps_per_s": max(rates[env_id]["wrapped"]),
+                     "best_ratio_to_ant_v5": max(rates[env_id]["wrapped"]) / max(rates["Ant-v5"]["wrapped"]),
                      "ratio_to_ant_v5": med["wrapped"] / ref["wrapped"],
                      "ratio_to_ant_v5_unwrapped": med["unwrapped"] / ref["unwrapped"],
                      "sim_seconds_per_wall_second": med["wrapped"] * period,
@@ -92,6 +94,13 @@ SCHEMES = (("RK4 0.02 s × 10 (reference)", 0.02, 10, "RK4"),
            ("implicitfast 0.02 s × 10", 0.02, 10, "implicitfast"),
            ("Euler 0.01 s × 20", 0.01, 20, "Euler"),
            ("RK4 0.01 s × 20", 0.01, 20, "RK4"))
+
+
+def _trot(t: int, period: int = 6) -> np.ndarray:
+    """Open-loop trot in actuator order (hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3)."""
+    ph = 2 * np.pi * t / period
+    a, b = (np.sin(ph), np.cos(ph)), (np.sin(ph + np.pi), np.cos(ph + np.pi))
+    return np.array([*a, *b, *a, *b])
 
 
 def bench_ant_integrators(episodes: int, length: int, seed: int) -> list[dict[str, Any]]:
@@ -117,12 +126,26 @@ def bench_ant_integrators(episodes: int, length: int, seed: int) -> list[dict[st
             steps += length
             speeds.append(float(np.linalg.norm(obs["achieved_goal"] - start)) / (length * env.control_period))
             flips += flipped
+        # An open-loop trot (diagonal legs in antiphase, 6 actions = 1.2 s per cycle): does the ant
+        # still walk, and about as fast as with RK4?
+        gait, gait_flips = [], 0
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=seed + ep, options={"start": (0.0, 0.0), "goal": (100.0, 100.0)})
+            start = obs["achieved_goal"]
+            flipped = False
+            for t in range(length):
+                obs, _, _, _, info = env.step(_trot(t))
+                flipped |= info["flipped"]
+            gait_flips += flipped
+            gait.append(float(np.linalg.norm(obs["achieved_goal"] - start)) / (length * env.control_period))
         warnings = int(sum(w.number for w in env.data.warning))
         rows.append({"scheme": label, "timestep": dt, "substeps": skip, "integrator": integrator,
                      "steps_per_s": steps / elapsed, "net_speed_m_per_s": float(np.mean(speeds)),
                      "torso_z_mean": float(np.mean(heights)), "torso_z_p5": float(np.percentile(heights, 5)),
                      "torso_z_p95": float(np.percentile(heights, 95)),
                      "episodes_with_flip": flips / episodes, "peak_joint_speed": peak,
+                     "trot_speed_m_per_s": float(np.mean(gait)), "trot_speed_std": float(np.std(gait)),
+                     "trot_episodes_with_flip": gait_flips / episodes,
                      "mujoco_warnings": warnings})
         env.close()
     return rows
@@ -130,8 +153,8 @@ def bench_ant_integrators(episodes: int, length: int, seed: int) -> list[dict[st
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=3000, help="random actions per env per repeat")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=2000, help="random actions per env per repeat")
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ant-integrators", action="store_true", help="also compare ant integration schemes")
     ap.add_argument("--episodes", type=int, default=20, help="episodes per scheme (--ant-integrators)")
@@ -140,26 +163,29 @@ def main() -> None:
     args = ap.parse_args()
 
     rows = bench_speed(args.steps, args.repeats, args.seed)
-    print(f"env speed, {args.steps} random actions × {args.repeats} repeats (median)")
-    print(f"{'env':<22}{'ctrl period':>12}{'substeps':>9}{'integrator':>14}{'steps/s':>10}"
-          f"{'unwrapped':>11}{'÷ Ant-v5':>10}{'sim s / s':>10}")
+    print(f"env speed, {args.steps} random actions × {args.repeats} interleaved repeats "
+          "(median; best = fastest repeat); steps/s and ratios through gymnasium.make")
+    print(f"{'env':<22}{'ctrl period':>12}{'substeps':>9}{'integrator':>13}{'steps/s':>9}"
+          f"{'unwrapped':>10}{'÷ Ant-v5':>9}{'best':>8}{'best ÷':>8}{'sim s/s':>8}")
     for r in rows:
-        print(f"{r['env']:<22}{r['control_period_s']:>11.2f}s{r['substeps']:>9}{r['integrator']:>14}"
-              f"{r['steps_per_s']:>10.0f}{r['steps_per_s_unwrapped']:>11.0f}{r['ratio_to_ant_v5']:>9.2f}×"
-              f"{r['sim_seconds_per_wall_second']:>10.0f}")
+        print(f"{r['env']:<22}{r['control_period_s']:>11.2f}s{r['substeps']:>9}{r['integrator']:>13}"
+              f"{r['steps_per_s']:>9.0f}{r['steps_per_s_unwrapped']:>10.0f}{r['ratio_to_ant_v5']:>8.2f}×"
+              f"{r['best_steps_per_s']:>8.0f}{r['best_ratio_to_ant_v5']:>7.2f}×"
+              f"{r['sim_seconds_per_wall_second']:>8.0f}")
     out: dict[str, Any] = {"steps": args.steps, "repeats": args.repeats, "seed": args.seed,
                            "machine": platform.processor() or platform.machine(),
                            "mujoco": mujoco.__version__, "gymnasium": gym.__version__, "speed": rows}
     if args.ant_integrators:
         irows = bench_ant_integrators(args.episodes, args.length, args.seed)
-        print(f"\nant integration schemes, {args.episodes} episodes × {args.length} random actions "
-              "(0.2 s each) from rest in an open arena")
+        print(f"\nant integration schemes, {args.episodes} episodes × {args.length} actions (0.2 s each) "
+              "from rest in an open arena: uniform random actions, then an open-loop trot")
         print(f"{'scheme':<32}{'steps/s':>9}{'net m/s':>9}{'z mean':>8}{'z p5':>7}{'z p95':>7}"
-              f"{'flip eps':>9}{'peak |qd|':>10}{'warn':>6}")
+              f"{'flip eps':>9}{'peak |qd|':>10}{'warn':>6}{'trot m/s':>14}")
         for r in irows:
             print(f"{r['scheme']:<32}{r['steps_per_s']:>9.0f}{r['net_speed_m_per_s']:>9.3f}"
                   f"{r['torso_z_mean']:>8.3f}{r['torso_z_p5']:>7.3f}{r['torso_z_p95']:>7.3f}"
-                  f"{r['episodes_with_flip']:>9.2f}{r['peak_joint_speed']:>10.2f}{r['mujoco_warnings']:>6}")
+                  f"{r['episodes_with_flip']:>9.2f}{r['peak_joint_speed']:>10.2f}{r['mujoco_warnings']:>6}"
+                  f"{r['trot_speed_m_per_s']:>8.3f}±{r['trot_speed_std']:.3f}")
         out["ant_integrators"] = {"episodes": args.episodes, "length": args.length, "rows": irows}
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)

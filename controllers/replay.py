@@ -108,12 +108,14 @@ class ReplayBuffer:
     def add(self, **row: Any) -> None:
         """Append one row; every field must be given, each with the field's shape."""
         self._check_keys(row)
-        i = self._ptr
-        for name, value in row.items():
+        arrays = {k: np.asarray(v) for k, v in row.items()}
+        for name, arr in arrays.items():   # validate everything first: a bad field must not half-write a row
             f = self._fields[name]
-            arr = np.asarray(value)
             if arr.size != f.width:
                 raise ValueError(f"replay field {name!r}: expected shape {f.shape}, got {arr.shape}")
+        i = self._ptr
+        for name, arr in arrays.items():
+            f = self._fields[name]
             self._groups[f.dtype][i, f.start:f.start + f.width] = arr.reshape(-1)
         self._ptr = (i + 1) % self.capacity
         self._size = min(self._size + 1, self.capacity)
@@ -134,6 +136,8 @@ class ReplayBuffer:
             f = self._fields[name]
             if int(np.prod(a.shape[1:], dtype=np.int64)) != f.width:
                 raise ValueError(f"replay field {name!r}: rows must have shape {f.shape}, got {a.shape[1:]}")
+        for name, a in arrays.items():
+            f = self._fields[name]
             self._groups[f.dtype][idx, f.start:f.start + f.width] = a[skip:].reshape(n - skip, f.width)
         self._ptr = int((self._ptr + n) % self.capacity)
         self._size = min(self._size + n, self.capacity)

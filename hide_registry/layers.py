@@ -74,9 +74,13 @@ def _config_class(cls: type) -> type | None:
     except Exception:  # unresolvable forward references: fall through to the error below
         hints = {}
     params = [p for p in inspect.signature(cls.__init__).parameters.values() if p.name != "self"]
-    if params and isinstance(hints.get(params[0].name), type):
-        return hints[params[0].name]
-    return None
+    if not params:
+        return None
+    hint = hints.get(params[0].name)
+    # `config: PlannerConfig | None = None` → the non-None member of the union
+    candidates = [hint] if isinstance(hint, type) else [a for a in typing.get_args(hint) if a is not type(None)]
+    found = [c for c in candidates if isinstance(c, type) and hasattr(c, "from_dict")]
+    return found[0] if len(found) == 1 else None
 
 
 def construct(cls: type[nn.Module], config: dict[str, Any]) -> nn.Module:

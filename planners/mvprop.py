@@ -154,10 +154,9 @@ def _forward_serial(p, goal, u, order, parent):  # pragma: no cover - thin numba
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _forward_parallel(p, goal, u, order, parent):  # pragma: no cover - thin numba wrapper
+def _forward_parallel(p, goal, u, order, parent, n_chunks):  # pragma: no cover - thin numba wrapper
     b_, h, w = p.shape
     n = h * w
-    n_chunks = min(b_, numba.get_num_threads() * 4)
     for k in numba.prange(n_chunks):
         heap_key = np.empty(8 * n + 1, np.float32)
         heap_idx = np.empty(8 * n + 1, np.int32)
@@ -222,8 +221,11 @@ def propagate_numba(p: np.ndarray, goal_flat: np.ndarray) -> tuple[np.ndarray, n
     u = np.empty((b, h * w), np.float32)
     order = np.empty((b, h * w), np.int32)
     parent = np.empty((b, h * w), np.int32)
-    fn = _forward_parallel if b >= _PARALLEL_MIN_BATCH else _forward_serial
-    fn(p, goal_flat, u, order, parent)
+    if b >= _PARALLEL_MIN_BATCH:
+        # a few chunks per thread: scratch arrays are allocated per chunk, not per grid
+        _forward_parallel(p, goal_flat, u, order, parent, min(b, numba.get_num_threads() * 4))
+    else:
+        _forward_serial(p, goal_flat, u, order, parent)
     return u.reshape(b, h, w), order, parent
 
 

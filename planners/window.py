@@ -97,7 +97,7 @@ def pixel_offsets(pos_rc: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, t
 class AttentionWindow(nn.Module):
     """Window of one kind; ``learned`` owns the size-agnostic covariance network."""
 
-    def __init__(self, kind: WindowKind = "learned", *, patch: int = 15, channels: int = 16,
+    def __init__(self, kind: WindowKind = "learned", *, patch: int = 15, channels: int = 8,
                  sigma_min: float = 0.5, sigma_max: float = 6.0, sigma_init: float = 2.0,
                  rho_max: float = 0.9, shape: MaskShape = "ellipse", radius: float = 2.0,
                  temperature: float = 0.25, truncate: float = 3.0) -> None:

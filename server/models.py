@@ -81,6 +81,9 @@ class ParsedGrid:
     rows: tuple[str, ...]
     layout: Layout
     _images: dict[int, np.ndarray] = field(default_factory=dict)
+    _tensors: dict[int, Any] = field(default_factory=dict)
+    values: LRU[tuple[Any, int, int], Any] = field(default_factory=lambda: LRU(64))
+    """Value maps per (planner version key, goal row, goal col): they depend on grid and goal only, not the pose."""
 
     @property
     def n_rows(self) -> int:
@@ -99,6 +102,16 @@ class ParsedGrid:
             img.setflags(write=False)  # shared: a planner that wrote into it would corrupt later requests
             self._images[pixels_per_cell] = img
         return img
+
+    def tensor(self, pixels_per_cell: int) -> Any:
+        """The occupancy as a (1, H, W) float32 torch tensor (shared, never written)."""
+        t = self._tensors.get(pixels_per_cell)
+        if t is None:
+            import torch
+
+            t = torch.from_numpy(self.image(pixels_per_cell).copy())[None]
+            self._tensors[pixels_per_cell] = t
+        return t
 
     def locate(self, xy: list[float], cell_size: float, what: str) -> tuple[int, int]:
         """The (row, col) cell holding world ``xy``; :class:`InputError` if outside the grid or in a wall."""
@@ -164,6 +177,11 @@ class LoadedPlanner:
     cell_size: float
     pixels_per_cell: int
     threshold: float
+
+    @property
+    def key(self) -> tuple[str, int, str]:
+        """(name, version, sha256): identifies the exact planner version."""
+        return (self.resolved.name, self.resolved.version, self.resolved.sha256)
 
     @property
     def info(self) -> dict[str, Any]:

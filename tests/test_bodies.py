@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-import mujoco
-import numpy as np
-import pytest
+import os
 
-from agents.bodies import BODY_NAMES, get_body, wall_rectangles
-from agents.maze import Layout, validate
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco's first import, for the render tests after us
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from agents.bodies import BODY_NAMES, get_body, wall_rectangles  # noqa: E402
+from agents.maze import Layout, validate  # noqa: E402
 
 COMPLEX = validate(Layout(("######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"), "complex"))
 ODD = validate(Layout(("#######", "#S..#.#", "##.##.#", "#..#..#", "#.#G#.#", "#.....#", "#######"), "odd"))

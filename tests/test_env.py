@@ -61,7 +61,7 @@ def test_success_box_is_linf_one_metre() -> None:
     for (dx, dy), inside in [((0.9, 0.9), True), ((-0.95, 0.3), True), ((1.2, 0.0), False),
                              ((0.0, -1.2), False)]:
         env.teleport((dx, -4.0 + dy))
-        assert env.step(np.zeros(2, np.float32))[4]["is_success"] is inside, xy
+        assert env.step(np.zeros(2, np.float32))[4]["is_success"] is inside, (dx, dy)
 
 
 def test_truncation_at_max_steps(env: MazeEnv) -> None:

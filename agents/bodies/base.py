@@ -173,15 +173,16 @@ def maze_world_xml(layout: Layout, cell_size: float, *, floor_contype: int = 0,
 
 def assets_xml(cell_size: float) -> str:
     """Materials and visual options; the floor checker squares are one maze cell wide."""
-    rep = _f(1.0 / (2 * cell_size))  # texuniform: repeats per metre; a checker texture is 2×2 squares
+    rep = _f(1.0 / cell_size)  # texuniform repeats per metre; measured: one checker square per cell
     return f"""<asset>
     <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1="0.82 0.84 0.86"
              rgb2="0.74 0.76 0.78"/>
     <material name="floor" texture="grid" texrepeat="{rep} {rep}" texuniform="true" reflectance="0"/>
-    <material name="wall" rgba="0.25 0.27 0.32 1" reflectance="0"/>
+    <material name="wall" rgba="0.12 0.13 0.17 1" specular="0" reflectance="0"/>
     <material name="body" rgba="0.95 0.6 0.15 1" reflectance="0"/>
   </asset>
   <visual>
     <quality shadowsize="0"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0 0 0"/>
     <global offwidth="1024" offheight="1024"/>
   </visual>"""

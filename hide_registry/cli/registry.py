@@ -281,7 +281,9 @@ def _compat_table(result: Any) -> Table:
             table.add_row(f"[red]{m.field}[/red]", _fmt(m.planner_value), _fmt(m.controller_value),
                           f"[red]✗[/red] {m.why}")
         else:
-            table.add_row(fld, _fmt(pv), _fmt(cv), "✓" if fld not in ("horizon", "body") else "")
+            # horizon/body are informative; a field only one side declares was not compared
+            compared = fld not in ("horizon", "body") and pv is not None and cv is not None
+            table.add_row(fld, _fmt(pv), _fmt(cv), "✓" if compared else "")
     for m in result.mismatches:  # fields outside the summary rows (kind, grid, action, scale, ...)
         if m.field.split("[")[0] not in seen:
             table.add_row(f"[red]{m.field}[/red]", _fmt(m.planner_value), _fmt(m.controller_value),

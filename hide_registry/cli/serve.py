@@ -1,7 +1,283 @@
-"""`hide` commands: serve (being built)."""
+"""`hide serve` (REST API + web viewer), `hide publish REF --to URL` and `hide pull REF --from URL`.
+
+``hide publish`` uploads a local version to a registry server (``POST /v1/models/{kind}/{name}`` with a
+bearer token); ``hide pull`` downloads one, checks its sha256 and publishes it into the local registry.
+A composed agent travels with its two layers: they are pushed/pulled first and the agent's layer
+references are rewritten to the version numbers they have on the receiving side (the sha256s, which
+loading checks, are unchanged). Bytes that the receiving side already holds under the same name are
+not duplicated: the existing version is reused and reported.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
+from hide_registry.artifact import MANIFEST, WEIGHTS, ArtifactError
+
+TOKEN_ENV = "HIDE_PUBLISH_TOKEN"
+
+
+class RemoteError(RuntimeError):
+    """A registry server refused or failed a request; the message carries its error JSON."""
+
+
+def _raise_for(resp: Any, what: str) -> None:
+    if resp.status_code < 400:
+        return
+    try:
+        err = resp.json()["error"]
+        detail = f"{err['code']}: {err['message']}"
+    except (ValueError, KeyError, TypeError):
+        detail = resp.text[:300]
+    raise RemoteError(f"{what}: HTTP {resp.status_code} — {detail}")
+
+
+def _client(url: str, timeout: float = 60.0) -> Any:
+    import httpx
+
+    return httpx.Client(base_url=url.rstrip("/"), timeout=timeout)
+
+
+# --------------------------------------------------------------------------------------------------
+# push
+# --------------------------------------------------------------------------------------------------
+def _upload(client: Any, kind: str, name: str, manifest: dict[str, Any], blob: bytes,
+            token: str | None) -> dict[str, Any]:
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    body = {"manifest": manifest, "weights_b64": base64.b64encode(blob).decode("ascii")}
+    resp = client.post(f"/v1/models/{kind}/{name}", json=body, headers=headers)
+    _raise_for(resp, f"publishing {kind}/{name}")
+    return resp.json()
+
+
+def push(registry: Any, ref: str, url: str, token: str | None) -> list[dict[str, Any]]:
+    """Upload ``ref`` (and, for an agent, its layers first) to the server at ``url``; returns what it made."""
+    from hide_registry.refs import parse_ref
+
+    parsed = parse_ref(ref)
+    resolved = registry.resolve(parsed)
+    artifact = registry.load(resolved.ref)  # verified locally before anything is sent
+    manifest = dict(artifact.manifest)
+    done: list[dict[str, Any]] = []
+    with _client(url) as client:
+        if resolved.kind == "agent":
+            from hide_registry.composer import verify_agent
+
+            verify_agent(registry, artifact, build=False)
+            layers = {}
+            for role in ("planner", "controller"):
+                rec = dict(manifest["layers"][role])
+                sub = push(registry, f"{role}/{rec['name']}@{rec['version']}", url, token)
+                remote = sub[-1]
+                rec.update(version=remote["version"], ref=remote["ref"])
+                layers[role] = rec
+                done.extend(sub)
+            manifest["layers"] = layers
+            # The agent's own weights file holds no tensors; its manifest changed (layer versions), so it is
+            # re-encoded here and the sha256 recomputed — exactly what Registry.publish would write.
+            from hide_registry.artifact import SCHEMA, encode_weights
+
+            blob = encode_weights({}, {"hide.schema": SCHEMA, "hide.kind": "agent",
+                                       "hide.layer_type": manifest["layer_type"]})
+            manifest["sha256"] = hashlib.sha256(blob).hexdigest()
+            manifest["tensors"] = {}
+        else:
+            blob = (resolved.path / WEIGHTS).read_bytes()
+        done.append(_upload(client, resolved.kind, resolved.name, manifest, blob, token))
+    return done
+
+
+# --------------------------------------------------------------------------------------------------
+# pull
+# --------------------------------------------------------------------------------------------------
+def _fetch(client: Any, kind: str, name: str, selector: str) -> tuple[dict[str, Any], bytes, str]:
+    resp = client.get(f"/v1/models/{kind}/{name}/{selector}")
+    _raise_for(resp, f"looking up {kind}/{name}@{selector}")
+    info = resp.json()
+    manifest, remote_ref = info["manifest"], info["ref"]
+    version = manifest["version"]
+    resp = client.get(f"/v1/models/{kind}/{name}/{version}/files/{WEIGHTS}")
+    _raise_for(resp, f"downloading {remote_ref}")
+    blob = resp.content
+    digest = hashlib.sha256(blob).hexdigest()
+    if digest != manifest.get("sha256"):
+        raise ArtifactError(f"{remote_ref} from {client.base_url}: the downloaded weights hash to {digest}, "
+                            f"the manifest says {manifest.get('sha256')}; refusing it (corrupted in transit or "
+                            "on the server)")
+    header_sha = resp.headers.get("x-hide-sha256")
+    if header_sha and header_sha != digest:
+        raise ArtifactError(f"{remote_ref}: X-Hide-Sha256 {header_sha} differs from the content's {digest}")
+    return manifest, blob, remote_ref
+
+
+def _local_twin(registry: Any, kind: str, name: str, sha: str) -> Any:
+    for v in registry.versions(kind, name):
+        res = registry.resolve(f"{kind}/{name}@{v}")
+        if res.sha256 == sha:
+            return res
+    return None
+
+
+def pull(registry: Any, ref: str, url: str) -> list[dict[str, Any]]:
+    """Download ``ref`` from the server at ``url`` (verifying sha256) into ``registry``; returns what it made."""
+    from hide_registry.artifact import load_artifact
+    from hide_registry.refs import parse_ref
+
+    parsed = parse_ref(ref)
+    done: list[dict[str, Any]] = []
+    with _client(url) as client:
+        manifest, blob, remote_ref = _fetch(client, parsed.kind, parsed.name, str(parsed.selector))
+        source = f"{url.rstrip('/')}/{remote_ref}"
+        if parsed.kind == "agent":
+            layers = {}
+            for role in ("planner", "controller"):
+                rec = dict(manifest["layers"][role])
+                sub = pull(registry, f"{role}/{rec['name']}@{rec['version']}", url)
+                local = sub[-1]
+                if local["sha256"] != rec["sha256"]:
+                    raise ArtifactError(f"{remote_ref} references {role} sha256 {rec['sha256']} but the server "
+                                        f"delivered {local['sha256']}")
+                rec.update(version=local["version"], ref=local["ref"])
+                layers[role] = rec
+                done.extend(sub)
+            manifest = dict(manifest, layers=layers, pulled={"from": source})
+            for key in ("sha256", "tensors", "version"):
+                manifest.pop(key, None)
+            res = registry.publish("agent", parsed.name, {}, manifest)
+            registry.verify(res.ref)
+            done.append({"ref": str(res.ref), "version": res.version, "sha256": res.sha256, "created": True,
+                         "from": source})
+            return done
+        twin = _local_twin(registry, parsed.kind, parsed.name, manifest["sha256"])
+        if twin is not None:
+            done.append({"ref": str(twin.ref), "version": twin.version, "sha256": twin.sha256, "created": False,
+                         "from": source})
+            return done
+        tmp = Path(tempfile.mkdtemp(prefix="hide-pull-"))
+        try:
+            (tmp / WEIGHTS).write_bytes(blob)
+            (tmp / MANIFEST).write_text(json.dumps(dict(manifest, pulled={"from": source}), allow_nan=False),
+                                        encoding="utf-8")
+            load_artifact(tmp, expected_sha256=manifest["sha256"])  # schema/framing/tensor table, no pickle
+            res = registry.import_artifact(tmp, parsed.kind, parsed.name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        registry.verify(res.ref)  # rebuilds the layer: a config this hide cannot build fails here
+        done.append({"ref": str(res.ref), "version": res.version, "sha256": res.sha256, "created": True,
+                     "from": source})
+    return done
+
+
+# --------------------------------------------------------------------------------------------------
+# commands
+# --------------------------------------------------------------------------------------------------
+def _registry(path: Path | None) -> Any:
+    from hide_registry.store import Registry
+
+    return Registry(path)
+
+
+def _fail(message: str, code: int = 1) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code=code)
+
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to the app."""
+    """Add ``hide serve``, ``hide publish`` and ``hide pull``."""
+
+    @app.command("serve")
+    def serve(
+        registry: Annotated[Path | None, typer.Option("--registry", help="registry root (default: $HIDE_REGISTRY "
+                                                      "or the bundled models/)")] = None,
+        host: Annotated[str, typer.Option(help="interface to bind (0.0.0.0 for every interface)")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(help="TCP port")] = 8000,
+        token_env: Annotated[str | None, typer.Option("--token-env", help="name of an environment variable "
+                                                      "holding the publish token (enables uploads)")] = None,
+        publish_token: Annotated[str | None, typer.Option("--publish-token", help="the publish token itself "
+                                                          "(visible in the process list: prefer --token-env)")] = None,
+        default_planner: Annotated[str, typer.Option(help="planner /readyz loads")] = "ball",
+        max_grid: Annotated[int, typer.Option(help="largest grid side accepted, cells")] = 128,
+        max_sessions: Annotated[int, typer.Option(help="open /v1/act sessions at most")] = 64,
+        session_ttl: Annotated[float, typer.Option(help="seconds a session lives without use")] = 600.0,
+        access_log: Annotated[bool, typer.Option(help="log every request")] = False,
+    ) -> None:
+        """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
+        import uvicorn
+
+        from server.app import ServerConfig, create_app
+
+        token = publish_token
+        if token_env:
+            token = os.environ.get(token_env)
+            if not token:
+                _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
+        if registry is not None and not registry.is_dir():
+            _fail(f"--registry {registry}: no such directory", 2)
+        app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
+                                       max_grid_side=max_grid, max_sessions=max_sessions,
+                                       session_ttl_s=session_ttl))
+        root = app_.state.hide.registry.root
+        typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
+                   f"{'enabled' if token else 'disabled'})", err=True)
+        # One worker: on a small machine the clients share the cores; uvloop + httptools keep each request lean.
+        uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
+                    access_log=access_log, log_level="info" if access_log else "warning")
+
+    @app.command("publish")
+    def publish_cmd(
+        ref: Annotated[str, typer.Argument(help="local reference, e.g. planner/ball@3 or agent/ball-ball")],
+        to: Annotated[str, typer.Option("--to", help="registry server URL, e.g. http://host:8000")],
+        token: Annotated[str | None, typer.Option("--token", envvar=TOKEN_ENV,
+                                                  help=f"publish token (or ${TOKEN_ENV})")] = None,
+        registry: Annotated[Path | None, typer.Option("--registry", help="local registry root")] = None,
+    ) -> None:
+        """Upload a local version to a registry server (an agent takes its layers along)."""
+        from hide_registry.refs import RefError
+
+        try:
+            results = push(_registry(registry), ref, to, token)
+        except RefError as exc:
+            _fail(str(exc), 2)
+        except (ArtifactError, RemoteError, OSError) as exc:
+            _fail(str(exc))
+        except Exception as exc:  # httpx transport errors: connection refused, timeouts
+            _fail(f"{to}: {type(exc).__name__}: {exc}")
+        for r in results:
+            verb = "published" if r.get("created", True) else "already there as"
+            typer.echo(f"{verb} {r['ref']} (sha256 {r['sha256'][:12]}…) on {to}")
+
+    @app.command("pull")
+    def pull_cmd(
+        ref: Annotated[str, typer.Argument(help="remote reference, e.g. planner/ball, planner/ball@2")],
+        from_: Annotated[str, typer.Option("--from", help="registry server URL")],
+        registry: Annotated[Path | None, typer.Option("--registry", help="local registry root")] = None,
+        as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
+    ) -> None:
+        """Download a version from a registry server (sha256 checked) and publish it locally."""
+        from hide_registry.refs import RefError
+
+        try:
+            results = pull(_registry(registry), ref, from_)
+        except RefError as exc:
+            _fail(str(exc), 2)
+        except (ArtifactError, RemoteError, OSError) as exc:
+            _fail(str(exc))
+        except Exception as exc:
+            _fail(f"{from_}: {type(exc).__name__}: {exc}")
+        if as_json:
+            typer.echo(json.dumps(results))
+            return
+        for r in results:
+            verb = "pulled" if r["created"] else "already have"
+            typer.echo(f"{verb} {r['ref']} (sha256 {r['sha256'][:12]}…) from {r['from']}")
+        sys.stdout.flush()

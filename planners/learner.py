@@ -1,0 +1,289 @@
+"""PlannerLearner: double DQN over pixels for :class:`HiDePlanner`, and its replay buffer.
+
+Per update (batch of planner transitions s = (grid, goal, pos) → a pixel → s' = (grid, goal, pos')):
+
+* ``Q(s, a) = H · (m_s(a) · (1 + V(a)) − 1)`` with the online planner (V depends on (grid, goal)
+  only, so one value map per distinct (grid, goal) pair in the batch serves s and s');
+* ``a' = argmax`` of the online Q at s' (double DQN), evaluated by the target planner (its own value
+  map and window): ``y = clip(r + γ(1 − done) Q_target(s', a'), −H, 0)``;
+* loss = MSE(Q, y) (the soft mask carries this error into Σ), plus with ``window_loss`` =
+  ``likelihood``/``both`` the negative log-likelihood of the displacement the controller actually
+  achieved (``achieved_disp``, pixels, relative to the start position) under N(0, Σ(s)) — with
+  ``likelihood`` alone Σ is detached from the Bellman term;
+* Adam on all planner parameters, then a Polyak update of the target after every step.
+
+Checkpoints are flat ``dict[str, Tensor]`` (safetensors-ready, nothing pickled).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from planners.planner import HiDePlanner
+
+WindowLoss = Literal["bellman", "likelihood", "both"]
+
+
+@dataclass(frozen=True)
+class PlannerLearnerConfig:
+    lr: float = 1e-3
+    gamma: float = 0.98
+    tau: float = 0.05
+    batch_size: int = 1024
+    window_loss: WindowLoss = "bellman"
+    likelihood_weight: float = 1.0
+    min_buffer: int = 250
+    """Transitions the buffer should hold before updates start (the reference's 250)."""
+
+    def __post_init__(self) -> None:
+        if self.window_loss not in ("bellman", "likelihood", "both"):
+            raise ValueError(f"window_loss must be bellman, likelihood or both, got {self.window_loss!r}")
+        if not (0 < self.tau <= 1 and 0 <= self.gamma <= 1 and self.lr > 0 and self.batch_size > 0):
+            raise ValueError(f"bad learner config: {self}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PlannerLearnerConfig:
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown PlannerLearnerConfig keys: {unknown}")
+        return cls(**data)
+
+
+_REQUIRED = ("goal_rc", "pos_rc", "action_rc", "reward", "next_pos_rc", "done")
+
+
+class PlannerLearner:
+    """Double DQN for a :class:`HiDePlanner` (the planner is trained in place)."""
+
+    def __init__(self, planner: HiDePlanner, config: PlannerLearnerConfig | None = None) -> None:
+        self.planner = planner
+        self.config = config or PlannerLearnerConfig()
+        self.target = copy.deepcopy(planner)
+        for prm in self.target.parameters():
+            prm.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(planner.parameters(), lr=self.config.lr)
+        self.updates = 0
+
+    # ---- one update -------------------------------------------------------------------------------
+
+    def _grids(self, batch: dict[str, torch.Tensor]
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(unique grids (U,H,W), unique goals (U,2), inverse (B,)) and per-sample grids (B,H,W)."""
+        goal = batch["goal_rc"].long()
+        if "grids" in batch and "grid_id" in batch:
+            table, gid = batch["grids"].float(), batch["grid_id"].long()
+            _, h, w = table.shape
+            key = gid * (h * w) + goal[:, 0] * w + goal[:, 1]
+            uniq, inv = torch.unique(key, return_inverse=True)
+            flat = uniq % (h * w)
+            return table[uniq // (h * w)], torch.stack([flat // w, flat % w], 1), inv, table[gid]
+        if "grid" not in batch:
+            raise KeyError("batch needs 'grid' (B,H,W) or 'grids' (G,H,W) + 'grid_id' (B,)")
+        grid = batch["grid"].float()
+        return grid, goal, torch.arange(grid.shape[0], device=grid.device), grid
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One gradient step on a batch (see module docstring for the keys); returns metrics."""
+        missing = [k for k in _REQUIRED if k not in batch]
+        if missing:
+            raise KeyError(f"planner batch is missing {missing}")
+        cfg, hz = self.config, float(self.planner.config.horizon)
+        ugrid, ugoal, inv, grid = self._grids(batch)
+        b, h, w = grid.shape
+        pos, npos = batch["pos_rc"].float(), batch["next_pos_rc"].float()
+        act = batch["action_rc"].long()
+        if ((act[:, 0] < 0) | (act[:, 0] >= h) | (act[:, 1] < 0) | (act[:, 1] >= w)).any():
+            raise ValueError(f"action_rc outside the {h}×{w} grid")
+        reward, done = batch["reward"].float(), batch["done"].float()
+        bi = torch.arange(b, device=grid.device)
+
+        value = self.planner.value_map(ugrid, ugoal)[inv]                       # (B,H,W), grad
+        win_s = self.planner.attention.params(value.detach(), grid, pos)
+        bell_params = win_s.detach() if (win_s is not None and cfg.window_loss == "likelihood") else win_s
+        m_a = self.planner.attention.mask_at(bell_params, pos, act)
+        q = hz * (m_a * (1.0 + value[bi, act[:, 0], act[:, 1]]) - 1.0)
+
+        with torch.no_grad():
+            v_det = value.detach()
+            on_next = self.planner.window(grid, v_det, npos)
+            a_next = self.planner.argmax_pixel(self.planner.q_from(v_det, on_next.mask))
+            v_tgt = self.target.value_map(ugrid, ugoal)[inv]
+            tgt_params = self.target.attention.params(v_tgt, grid, npos)
+            m_next = self.target.attention.mask_at(tgt_params, npos, a_next)
+            q_next = hz * (m_next * (1.0 + v_tgt[bi, a_next[:, 0], a_next[:, 1]]) - 1.0)
+            y = (reward + (1.0 - done) * cfg.gamma * q_next).clamp(-hz, 0.0)
+
+        loss_bellman = F.mse_loss(q, y)
+        loss = loss_bellman
+        metrics: dict[str, float] = {}
+        if cfg.window_loss in ("likelihood", "both") and win_s is not None:
+            if "achieved_disp" not in batch:
+                raise KeyError(f"window_loss={cfg.window_loss!r} needs 'achieved_disp' (B,2) px in the batch")
+            disp = batch["achieved_disp"].float()
+            ok = torch.isfinite(disp).all(1)
+            if ok.any():
+                nll = win_s.nll(torch.where(ok[:, None], disp, torch.zeros_like(disp)))[ok].mean()
+                loss = loss + cfg.likelihood_weight * nll
+                metrics["nll"] = float(nll.detach())
+
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self._polyak()
+        self.updates += 1
+        metrics.update(loss=float(loss), bellman=float(loss_bellman), q_mean=float(q.mean()),
+                       target_mean=float(y.mean()))
+        if win_s is not None:
+            metrics.update(sigma_row=float(win_s.sigma_row.mean()), sigma_col=float(win_s.sigma_col.mean()),
+                           rho=float(win_s.rho.mean()))
+        return metrics
+
+    @torch.no_grad()
+    def _polyak(self) -> None:
+        tau = self.config.tau
+        for tp, p in zip(self.target.parameters(), self.planner.parameters(), strict=True):
+            tp.mul_(1.0 - tau).add_(p, alpha=tau)
+
+    # ---- checkpoints ------------------------------------------------------------------------------
+
+    def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
+        """Online + target weights and the flattened Adam state, as named tensors (no pickle)."""
+        out: dict[str, torch.Tensor] = {}
+        for k, v in self.planner.state_dict().items():
+            out[f"online.{k}"] = v.detach().clone()
+        for k, v in self.target.state_dict().items():
+            out[f"target.{k}"] = v.detach().clone()
+        for idx, st in self.optimizer.state_dict()["state"].items():
+            for name, val in st.items():
+                t = val.detach().clone() if torch.is_tensor(val) else torch.tensor(val)
+                out[f"adam.{idx}.{name}"] = t
+        out["learner.updates"] = torch.tensor(self.updates, dtype=torch.int64)
+        return out
+
+    def load_checkpoint_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
+        """Restore from :meth:`checkpoint_tensors` output (strict: missing/unexpected keys raise)."""
+        online = {k[7:]: v for k, v in tensors.items() if k.startswith("online.")}
+        target = {k[7:]: v for k, v in tensors.items() if k.startswith("target.")}
+        self.planner.load_state_dict(online, strict=True)
+        self.target.load_state_dict(target, strict=True)
+        state: dict[int, dict[str, torch.Tensor]] = {}
+        for k, v in tensors.items():
+            if k.startswith("adam."):
+                _, idx, name = k.split(".", 2)
+                state.setdefault(int(idx), {})[name] = v.clone()
+        n_params = len(list(self.planner.parameters()))
+        if any(i >= n_params for i in state):
+            raise ValueError(f"checkpoint has Adam state for {max(state) + 1} params, planner has {n_params}")
+        groups = self.optimizer.state_dict()["param_groups"]
+        self.optimizer.load_state_dict({"state": state, "param_groups": groups})
+        unexpected = [k for k in tensors if not k.startswith(("online.", "target.", "adam.", "learner."))]
+        if unexpected:
+            raise ValueError(f"unexpected checkpoint keys: {unexpected[:5]}")
+        self.updates = int(tensors["learner.updates"]) if "learner.updates" in tensors else 0
+
+
+class PlannerReplay:
+    """Ring buffer of planner transitions; grids are stored once in a table and referenced by id.
+
+    All grids share one shape (a batch needs one), fixed by the first grid added.
+    ``achieved_disp`` (px, the displacement the controller achieved from the start position) is NaN
+    where unknown; the likelihood loss skips those rows.
+    """
+
+    FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
+        "grid_id": ((), np.int64), "goal_rc": ((2,), np.int64), "pos_rc": ((2,), np.float32),
+        "action_rc": ((2,), np.int64), "reward": ((), np.float32), "next_pos_rc": ((2,), np.float32),
+        "done": ((), np.float32), "achieved_disp": ((2,), np.float32),
+    }
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self.data = {k: np.zeros((capacity, *shape), dtype) for k, (shape, dtype) in self.FIELDS.items()}
+        self.size = 0
+        self.ptr = 0
+        self._grids: list[np.ndarray] = []
+        self._grid_index: dict[bytes, int] = {}
+        self._table: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.size
+
+    @property
+    def grid_shape(self) -> tuple[int, int] | None:
+        return tuple(self._grids[0].shape) if self._grids else None  # type: ignore[return-value]
+
+    def add_grid(self, grid: np.ndarray) -> int:
+        """Id of ``grid`` in the table (added once; identical grids share an id)."""
+        g = np.ascontiguousarray(grid, dtype=np.float32)
+        if g.ndim != 2:
+            raise ValueError(f"grid must be (H, W), got shape {g.shape}")
+        if self._grids and g.shape != self._grids[0].shape:
+            raise ValueError(f"grid shape {g.shape} differs from the buffer's {self._grids[0].shape}")
+        key = g.tobytes()
+        if key not in self._grid_index:
+            self._grid_index[key] = len(self._grids)
+            self._grids.append(g)
+            self._table = None
+        return self._grid_index[key]
+
+    def add(self, grid: np.ndarray | int, goal_rc, pos_rc, action_rc, reward: float, next_pos_rc,
+            done: bool, achieved_disp=None) -> None:
+        """Store one transition; ``grid`` is an occupancy image or an id from :meth:`add_grid`."""
+        gid = grid if isinstance(grid, (int, np.integer)) else self.add_grid(grid)
+        if not 0 <= gid < len(self._grids):
+            raise ValueError(f"unknown grid id {gid} (table holds {len(self._grids)})")
+        i = self.ptr
+        row = {"grid_id": gid, "goal_rc": goal_rc, "pos_rc": pos_rc, "action_rc": action_rc, "reward": reward,
+               "next_pos_rc": next_pos_rc, "done": float(done),
+               "achieved_disp": (np.nan, np.nan) if achieved_disp is None else achieved_disp}
+        for k, v in row.items():
+            self.data[k][i] = v
+        self.ptr = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def table(self) -> torch.Tensor:
+        """(G, H, W) float32 grid table."""
+        if self._table is None:
+            self._table = torch.from_numpy(np.stack(self._grids)) if self._grids else torch.zeros(0, 0, 0)
+        return self._table
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        """``n`` transitions uniformly with replacement, as tensors plus the grid table ``grids``."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty PlannerReplay")
+        idx = rng.integers(0, self.size, size=n)
+        out = {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
+        out["grids"] = self.table()
+        return out
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Tensors only (for safetensors): the used rows, the grid table and (size, ptr)."""
+        out = {f"data.{k}": torch.from_numpy(v[: self.size].copy()) for k, v in self.data.items()}
+        out["grids"] = self.table().clone()
+        out["meta"] = torch.tensor([self.size, self.ptr, self.capacity], dtype=torch.int64)
+        return out
+
+    def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
+        size, ptr, capacity = (int(x) for x in d["meta"])
+        if capacity != self.capacity:
+            raise ValueError(f"checkpoint capacity {capacity} != buffer capacity {self.capacity}")
+        for k in self.FIELDS:
+            arr = d[f"data.{k}"].numpy()
+            if arr.shape[0] != size:
+                raise ValueError(f"field {k} has {arr.shape[0]} rows, meta says {size}")
+            self.data[k][:size] = arr
+        self.size, self.ptr = size, ptr
+        self._grids, self._grid_index, self._table = [], {}, None
+        for g in d["grids"].numpy():
+            self.add_grid(g)

@@ -1,0 +1,281 @@
+"""HiDePlanner: occupancy grid + goal → MVProp value map → attention window → subgoal.
+
+``Q(s, a) = H · (m(a) · (1 + V(a)) − 1)`` over pixels ``a`` (``m`` the window mask around the agent,
+``V`` ∈ [−1, 0] the value map), so Q ∈ [−H, 0]; the greedy subgoal is the argmax pixel, returned as the
+world position of that pixel's **centre** (the reference used the pixel's north-west corner), relative
+to the agent (HiDe) or absolute (HiDe-A). Everything is fully convolutional, so a planner trained on
+6×6 mazes runs on any grid size and shape.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.grid import GridFrame
+from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from planners.mvprop import MVProp
+from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
+
+SubgoalFrame = Literal["relative", "absolute"]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything needed to rebuild a :class:`HiDePlanner` (JSON via :meth:`to_dict`)."""
+
+    window: WindowKind = "learned"
+    """``learned`` Gaussian window, hard ``fixed3``/``fixed5``/``fixed9`` pixel squares, or ``none``."""
+    subgoal_frame: SubgoalFrame = "relative"
+    """``relative`` (HiDe): subgoal − position; ``absolute`` (HiDe-A): world xy."""
+    horizon: int = 40
+    """H: the Q scale (primitive steps per subgoal of the controller below)."""
+    cell_size: float = 4.0
+    pixels_per_cell: int = 4
+    subgoal_threshold: float = 0.5
+    """Reach test ``|subgoal − xy|∞ ≤ threshold`` (m) the planner is trained with."""
+    body: str = "ball"
+    """The body it was trained with (planners are body-agnostic in use)."""
+    patch: int = 15
+    channels: int = 8
+    sigma_min: float = 0.5
+    sigma_max: float = 6.0
+    sigma_init: float = 2.0
+    rho_max: float = 0.9
+    mask_shape: MaskShape = "ellipse"
+    ellipse_radius: float = 2.0
+    ellipse_temperature: float = 0.25
+    truncate: float = 3.0
+    absolute_bound: float = 50.0
+    """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
+    largest grid the planner is meant for (the grid itself is free-sized)."""
+
+    def __post_init__(self) -> None:
+        if self.window not in ("learned", "none") and self.window not in FIXED_SIZES:
+            raise ValueError(f"window must be learned, fixed3, fixed5, fixed9 or none, got {self.window!r}")
+        if self.subgoal_frame not in ("relative", "absolute"):
+            raise ValueError(f"subgoal_frame must be relative or absolute, got {self.subgoal_frame!r}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.cell_size <= 0 or self.pixels_per_cell < 1:
+            raise ValueError(f"bad grid spec: cell_size={self.cell_size}, pixels_per_cell={self.pixels_per_cell}")
+        if self.subgoal_threshold <= 0:
+            raise ValueError(f"subgoal_threshold must be > 0, got {self.subgoal_threshold}")
+
+    @property
+    def metres_per_pixel(self) -> float:
+        return self.cell_size / self.pixels_per_cell
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PlannerConfig:
+        """Rebuild from :meth:`to_dict`; unknown keys raise ``ValueError`` naming them."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown PlannerConfig keys: {unknown}")
+        return cls(**data)
+
+
+@dataclass
+class WindowOutput:
+    """The window at a batch of positions: parameters (learned only), covariance (B,2,2) px², mask (B,H,W)."""
+
+    params: WindowParams | None
+    covariance: torch.Tensor
+    mask: torch.Tensor
+
+
+@dataclass
+class PlanResult:
+    """One planning decision (numpy, world metres unless noted)."""
+
+    subgoal: np.ndarray
+    """(2,) in the planner's frame (``relative``: absolute − pose; ``absolute``: world xy)."""
+    frame: str
+    relative: np.ndarray
+    absolute: np.ndarray
+    pixel: tuple[int, int]
+    """(row, col) of the chosen pixel."""
+    covariance: np.ndarray
+    """(2, 2) window covariance in m², world (x, y) axes (for fixed windows: of the uniform square)."""
+    covariance_px: np.ndarray
+    """(2, 2) the same in px², (row, col) axes."""
+    value_map: np.ndarray
+    """(H, W) V ∈ [−1, 0]."""
+    mask: np.ndarray
+    """(H, W) window mask ∈ [0, 1]."""
+    q: float
+    """Q of the chosen pixel, in [−H, 0]."""
+
+
+def _check_batch(grid: torch.Tensor, goal_rc: torch.Tensor | None, pos_rc: torch.Tensor | None) -> None:
+    if grid.dim() != 3:
+        raise ValueError(f"grid must be (B, H, W), got shape {tuple(grid.shape)}")
+    b, h, w = grid.shape
+    if pos_rc is not None:
+        if pos_rc.shape != (b, 2):
+            raise ValueError(f"pos_rc must be ({b}, 2), got {tuple(pos_rc.shape)}")
+        bad = (pos_rc[:, 0] < 0) | (pos_rc[:, 0] >= h) | (pos_rc[:, 1] < 0) | (pos_rc[:, 1] >= w)
+        if bad.any() or not torch.isfinite(pos_rc).all():
+            raise ValueError(f"pos_rc outside the {h}×{w} grid: {pos_rc[bad].tolist()[:4]}")
+
+
+class HiDePlanner(nn.Module):
+    """The planning layer (see module docstring)."""
+
+    LAYER_TYPE = "hide.planner.mvprop"
+
+    def __init__(self, config: PlannerConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or PlannerConfig()
+        c = self.config
+        self.mvprop = MVProp()
+        self.attention = AttentionWindow(
+            c.window, patch=c.patch, channels=c.channels, sigma_min=c.sigma_min, sigma_max=c.sigma_max,
+            sigma_init=c.sigma_init, rho_max=c.rho_max, shape=c.mask_shape, radius=c.ellipse_radius,
+            temperature=c.ellipse_temperature, truncate=c.truncate)
+
+    # ---- batched torch API ------------------------------------------------------------------------
+
+    def value_map(self, grid: torch.Tensor, goal_rc: torch.Tensor) -> torch.Tensor:
+        """V (B, H, W) ∈ [−1, 0] for occupancy (B, H, W) and goal pixels (B, 2) long."""
+        _check_batch(grid, goal_rc, None)
+        return self.mvprop(grid, goal_rc)
+
+    def window(self, grid: torch.Tensor, value: torch.Tensor, pos_rc: torch.Tensor) -> WindowOutput:
+        """The window around continuous pixel positions ``pos_rc`` (B, 2), given the value map."""
+        _check_batch(grid, None, pos_rc)
+        b, h, w = grid.shape
+        # the window net reads a detached V: Σ learns from its own loss terms, the propagation convs
+        # from the value term only (no second, indirect path through the window's input)
+        params = self.attention.params(value.detach(), grid.float(), pos_rc.float())
+        mask = self.attention.mask(params, pos_rc.float(), h, w)
+        cov = params.covariance() if params is not None else self.attention.fixed_covariance(b, h, w, grid.device)
+        return WindowOutput(params, cov, mask)
+
+    def q_from(self, value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """``H · (m ⊙ (1 + V) − 1)``."""
+        return self.config.horizon * (mask * (1.0 + value) - 1.0)
+
+    def q_map(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
+        """Q over all pixels (B, H, W) ∈ [−H, 0]."""
+        value = self.value_map(grid, goal_rc)
+        return self.q_from(value, self.window(grid, value, pos_rc).mask)
+
+    @staticmethod
+    def argmax_pixel(q: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) → (B, 2) long (row, col) of the first maximum."""
+        w = q.shape[-1]
+        flat = q.flatten(1).argmax(1)
+        return torch.stack([flat // w, flat % w], 1)
+
+    @torch.no_grad()
+    def select(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
+        """Greedy subgoal pixels (B, 2) long."""
+        return self.argmax_pixel(self.q_map(grid, goal_rc, pos_rc))
+
+    @torch.no_grad()
+    def explore(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor,
+                rng: np.random.Generator, random_prob: float = 0.2, noise_px: float = 0.5) -> torch.Tensor:
+        """Exploratory subgoal pixels (B, 2) long for training.
+
+        With probability ``random_prob`` a uniformly random **free pixel inside the window's support**
+        (mask > 0; any free pixel for ``none``) — unlike the reference, which drew uniformly in the whole
+        subgoal box, where a subgoal outside the window has Q = −H and trains nothing. Otherwise the
+        greedy pixel's centre plus N(0, noise_px²) per axis (the reference's 0.05·half-range = 0.5 m,
+        i.e. 0.5 px at 1 px/m), floored to a pixel and clipped to the grid.
+        """
+        _check_batch(grid, goal_rc, pos_rc)
+        b, h, w = grid.shape
+        value = self.value_map(grid, goal_rc)
+        win = self.window(grid, value, pos_rc)
+        greedy = self.argmax_pixel(self.q_from(value, win.mask)).cpu().numpy()
+        out = greedy.copy()
+        free = ((win.mask > 0) & (grid > 0.5)).cpu().numpy()
+        for i in range(b):
+            if rng.random() < random_prob:
+                cand = np.flatnonzero(free[i])
+                if cand.size:
+                    k = int(cand[rng.integers(cand.size)])
+                    out[i] = (k // w, k % w)
+                    continue
+            centre = greedy[i] + 0.5 + rng.normal(0.0, noise_px, size=2)
+            out[i] = np.clip(np.floor(centre), 0, [h - 1, w - 1]).astype(np.int64)
+        return torch.from_numpy(out).to(grid.device)
+
+    # ---- numpy convenience ------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray) -> PlanResult:
+        """One greedy decision for world positions (m); see :class:`PlanResult`."""
+        occ = np.asarray(occupancy, dtype=np.float32)
+        if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
+            raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
+        if not math.isclose(frame.metres_per_pixel, self.config.metres_per_pixel, rel_tol=1e-9):
+            raise ValueError(f"frame has {frame.metres_per_pixel} m/px but the planner was built for "
+                             f"{self.config.metres_per_pixel} m/px (use an explicit adapter)")
+        pos_xy, goal_xy = np.asarray(pos_xy, np.float64), np.asarray(goal_xy, np.float64)
+        for name, xy in (("pos_xy", pos_xy), ("goal_xy", goal_xy)):
+            if xy.shape != (2,) or not np.isfinite(xy).all():
+                raise ValueError(f"{name} must be 2 finite numbers, got {xy!r}")
+            if not frame.contains(xy):
+                raise ValueError(f"{name} {xy.tolist()} is outside the grid (half extent {frame.half_extent})")
+        device = next(self.parameters()).device
+        grid = torch.from_numpy(occ).to(device)[None]
+        pos_rc = torch.from_numpy(frame.world_to_pixel(pos_xy)).float().to(device)[None]
+        goal_rc = torch.from_numpy(frame.pixel_index(goal_xy)).to(device)[None]
+        value = self.value_map(grid, goal_rc)
+        win = self.window(grid, value, pos_rc)
+        q = self.q_from(value, win.mask)
+        pix = self.argmax_pixel(q)[0].cpu().numpy()
+        absolute = frame.pixel_center(pix)
+        relative = absolute - pos_xy
+        cov_px = win.covariance[0].double().cpu().numpy()
+        mpp = frame.metres_per_pixel
+        jac = np.array([[0.0, mpp], [-mpp, 0.0]])  # (drow, dcol) px → (dx, dy) m
+        return PlanResult(
+            subgoal=relative if self.config.subgoal_frame == "relative" else absolute,
+            frame=self.config.subgoal_frame, relative=relative, absolute=absolute,
+            pixel=(int(pix[0]), int(pix[1])), covariance=jac @ cov_px @ jac.T, covariance_px=cov_px,
+            value_map=value[0].cpu().numpy(), mask=win.mask[0].cpu().numpy(),
+            q=float(q[0, pix[0], pix[1]]))
+
+    # ---- interface --------------------------------------------------------------------------------
+
+    def interface(self) -> InterfaceSpec:
+        """What this planner consumes and produces (single source for manifest, REST, composer).
+
+        Bounds: relative subgoals are bounded by the window's reach (fixed N×N: (N//2 + 1) px;
+        learned: ``truncate · sigma_max`` px, the mask being zero beyond that), converted to metres;
+        without a window, or for absolute subgoals, by the declared ``absolute_bound`` (m).
+        """
+        c = self.config
+        reach = self.attention.reach_px
+        if c.subgoal_frame == "absolute":
+            bound = c.absolute_bound
+        elif math.isfinite(reach):
+            bound = reach * c.metres_per_pixel
+        else:
+            bound = 2 * c.absolute_bound
+        return InterfaceSpec(
+            kind="planner", body=c.body,
+            subgoal=SubgoalSpec(dims=("x", "y"), frame=c.subgoal_frame, units="m",
+                                bounds=((-bound, bound), (-bound, bound)), threshold=c.subgoal_threshold),
+            inputs=(TensorSpec("grid", (-1, -1), "float32", "occupancy, 1 free / 0 wall, row 0 = north"),
+                    TensorSpec("pose", (2,), "float32", "agent world xy (m)"),
+                    TensorSpec("goal", (2,), "float32", "goal world xy (m)")),
+            outputs=(TensorSpec("subgoal", (2,), "float32", f"{c.subgoal_frame} subgoal xy (m)"),),
+            grid=GridSpec(cell_size=c.cell_size, pixels_per_cell=c.pixels_per_cell),
+            horizon=c.horizon,
+            extra={"window": c.window, "mask_shape": c.mask_shape,
+                   "reach_px": reach if math.isfinite(reach) else None,
+                   "subgoal_point": "pixel centre"},
+        )

@@ -1,0 +1,5 @@
+"""Test-wide settings: headless MuJoCo rendering before anything imports mujoco."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
