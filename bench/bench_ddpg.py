@@ -99,11 +99,14 @@ def bench_case(body: str, batch: int, threads: int, rounds: int, n: int) -> dict
     rng = np.random.default_rng(0)
     batches = [{k: v.contiguous() for k, v in buf.sample(batch, rng).items()} for _ in range(8)]
     naive = NaiveDDPG(obs_dim, action_dim)
-    lean = DDPGLearner(Controller(ControllerConfig(obs_dim=obs_dim, action_dim=action_dim), seed=0),
-                       DDPGConfig(batch_size=batch, warmup=0))
+    def learner(backend: str) -> DDPGLearner:
+        return DDPGLearner(Controller(ControllerConfig(obs_dim=obs_dim, action_dim=action_dim), seed=0),
+                           DDPGConfig(batch_size=batch, warmup=0, backend=backend))
+    lean, lean_autograd = learner("manual"), learner("autograd")
     it = iter(range(10**9))
     runs = {
         "naive update": lambda: naive.update(batches[next(it) % 8]),
+        "hide autograd": lambda: lean_autograd.update(batches[next(it) % 8]),
         "hide update": lambda: lean.update(batches[next(it) % 8]),
         "hide updates()+sampling": lambda: lean.updates(buf, 1, rng),
     }
@@ -117,7 +120,8 @@ def bench_case(body: str, batch: int, threads: int, rounds: int, n: int) -> dict
     return {"body": body, "obs_dim": obs_dim, "action_dim": action_dim, "batch": batch, "threads": threads,
             "ms": {k: v * 1e3 for k, v in med.items()},
             "updates_per_s": {k: 1.0 / v for k, v in med.items()},
-            "speedup_update": med["naive update"] / med["hide update"]}
+            "speedup_update": med["naive update"] / med["hide update"],
+            "speedup_autograd": med["naive update"] / med["hide autograd"]}
 
 
 def bench_act(threads: int, rounds: int, n: int = 2000) -> dict:
@@ -152,13 +156,15 @@ def main() -> None:
     acts = [bench_act(t, args.rounds) for t in threads]
 
     print(f"DDPG update, 3×64 MLPs, H={H}; median of {args.rounds} rounds × {args.updates} updates")
-    print(f"{'body':5} {'obs':>3} {'batch':>5} {'thr':>3} | {'naive ms':>8} {'hide ms':>8} {'ratio':>6} | "
-          f"{'naive up/s':>10} {'hide up/s':>9} {'+sampling up/s':>14}")
+    print("columns: naive = straightforward DDPG; autograd = hide, backend='autograd'; hide = hide default "
+          "(backend='manual'); ratio = naive/hide; +sampl = hide updates() incl. ReplayBuffer sampling")
+    print(f"{'body':5} {'obs':>3} {'batch':>5} {'thr':>3} | {'naive ms':>8} {'autograd':>8} {'hide ms':>8} "
+          f"{'ratio':>6} | {'naive up/s':>10} {'hide up/s':>9} {'+sampl up/s':>11}")
     for c in cases:
         ms, ups = c["ms"], c["updates_per_s"]
         print(f"{c['body']:5} {c['obs_dim']:>3} {c['batch']:>5} {c['threads']:>3} | {ms['naive update']:8.3f} "
-              f"{ms['hide update']:8.3f} {c['speedup_update']:5.2f}× | {ups['naive update']:10.0f} "
-              f"{ups['hide update']:9.0f} {ups['hide updates()+sampling']:14.0f}")
+              f"{ms['hide autograd']:8.3f} {ms['hide update']:8.3f} {c['speedup_update']:5.2f}× | "
+              f"{ups['naive update']:10.0f} {ups['hide update']:9.0f} {ups['hide updates()+sampling']:11.0f}")
     print("\ngreedy act at batch 1 (ant, obs 27):")
     for a in acts:
         print(f"  threads {a['threads']}: torch forward {a['us']['torch forward']:.1f} µs, "

@@ -221,7 +221,7 @@ def main() -> None:
           f"{'srv CPU ms/req':>15}")
     rows = [("in-process HiDePlanner.plan", direct["calls"], 0, None, direct["p50_ms"], direct["p99_ms"], None,
              None)]
-    for name, r in ((f"HTTP 1 client, closed loop", seq), (f"HTTP {args.clients} clients, closed loop", run),
+    for name, r in (("HTTP 1 client, closed loop", seq), (f"HTTP {args.clients} clients, closed loop", run),
                     (f"HTTP {args.clients} clients, paced {args.rate:g}/s", paced),
                     *(((f"soak {args.soak:g} s, {args.clients} cl., {args.rate:g}/s", soak),) if soak else ())):
         rows.append((name, r["requests"], r["errors"], r["rps"], r["p50_ms"], r["p99_ms"], r["max_ms"],

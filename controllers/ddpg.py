@@ -171,6 +171,9 @@ class DDPGConfig:
     target_init: Literal["independent", "copy"] = "independent"
     """``independent``: targets start from their own random init (the reference code); ``copy``: θ' = θ."""
     fused_adam: bool = True
+    backend: Literal["manual", "autograd"] = "manual"
+    """``manual``: hand-written backward passes for the two small MLPs (no autograd graph, fewer ops; checked
+    against autograd in the tests); ``autograd``: the plain torch formulation, kept as the reference."""
     seed: int = 0
     """Seeds the critic and target initialisation (the controller is initialised by its creator)."""
 
@@ -187,6 +190,8 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig.noise must be ≥ 0, got {self.noise!r}")
         if self.target_init not in ("independent", "copy"):
             raise ValueError(f"DDPGConfig.target_init must be independent or copy, got {self.target_init!r}")
+        if self.backend not in ("manual", "autograd"):
+            raise ValueError(f"DDPGConfig.backend must be manual or autograd, got {self.backend!r}")
         if self.critic_hidden is not None:
             object.__setattr__(self, "critic_hidden", tuple(int(h) for h in self.critic_hidden))
 
@@ -226,6 +231,39 @@ class MLP(nn.Module):
             # in place: linear's backward needs its input, not its output, so relu_ is safe under autograd
             x = torch.relu_(F.linear(x, layer.weight, layer.bias))
         return F.linear(x, last.weight, last.bias)
+
+
+# threshold_backward(grad, relu_output, 0) = grad · [output > 0]: the kernel autograd itself uses for ReLU,
+# several times faster here than a boolean-mask multiply
+_relu_backward = torch.ops.aten.threshold_backward
+
+
+def _mlp_forward_saving(mlp: MLP, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Forward without autograd, keeping each layer's input (what the weight gradients need)."""
+    inputs = [x]
+    *hidden, last = mlp.layers
+    for layer in hidden:
+        x = torch.addmm(layer.bias, x, layer.weight.t()).relu_()
+        inputs.append(x)
+    return inputs, torch.addmm(last.bias, x, last.weight.t())
+
+
+def _mlp_backward(mlp: MLP, inputs: list[torch.Tensor], grad_out: torch.Tensor,
+                  weights: bool = True) -> torch.Tensor:
+    """Backward of :func:`_mlp_forward_saving`. Returns the gradient w.r.t. the first layer's output
+    (its pre-activation); with ``weights`` it also writes ∂/∂W, ∂/∂b into every parameter's ``.grad``
+    (overwriting). The input gradient itself is left to the caller, who may need only some columns."""
+    d = grad_out
+    layers = mlp.layers
+    for i in range(len(layers) - 1, -1, -1):
+        layer = layers[i]
+        if weights:
+            torch.mm(d.t(), inputs[i], out=layer.weight.grad)
+            torch.sum(d, 0, out=layer.bias.grad)
+        if i == 0:
+            return d
+        d = _relu_backward(d @ layer.weight, inputs[i], 0)
+    return d
 
 
 class Controller(nn.Module):
@@ -440,6 +478,12 @@ class DDPGLearner:
     # ---------------------------------------------------------------- update
     def _update(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """One gradient step on critic and actor + Polyak; returns metrics as one detached tensor."""
+        if self.config.backend == "manual":
+            return self._update_manual(batch)
+        return self._update_autograd(batch)
+
+    def _update_autograd(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """The update written with autograd (the reference formulation)."""
         ctrl, cfg, h = self.controller, self.config, float(self.horizon)
         obs, goal, action = batch["obs"], batch["goal"], batch["action"]
         reward = batch["reward"].reshape(-1).float()
@@ -471,6 +515,62 @@ class DDPGLearner:
         self.polyak()
         self.num_updates += 1
         return torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean(), y.mean()])
+
+    @torch.no_grad()
+    def _update_manual(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """:meth:`_update_autograd` with the two backward passes written out (same maths, fewer ops).
+
+        With ``Q = −H·s``, ``s = sigmoid(z + off)``: ``∂Q/∂z = −H·s(1 − s)``. Critic loss
+        ``mean((Q − y)²)`` → ``∂/∂z = (2/B)(Q − y)·(−H)s(1 − s)``; actor loss ``−mean Q`` →
+        ``∂/∂z = (H/B)s(1 − s)``, carried through the critic to its action inputs, then through
+        ``a = tanh(u)·scale + offset`` (``∂a/∂u = scale·(1 − tanh²u)``) into the actor."""
+        ctrl, cfg, h = self.controller, self.config, float(self.horizon)
+        obs, goal, action = batch["obs"], batch["goal"], batch["action"]
+        reward = batch["reward"].reshape(-1).float()
+        not_done = 1.0 - batch["done"].reshape(-1).float()
+        if ctrl.config.normalize:
+            ctrl.update_normalizer(obs, goal)
+            self._sync_target_normalizer()
+        for p in self._online:
+            if p.grad is None:                 # after an autograd update (set_to_none) or a fresh start
+                p.grad = torch.zeros_like(p)
+        critic, off = self.critic, self.critic.offset
+        x_next = self.target_actor.normalize_input(batch["next_obs"], batch["next_goal"])
+        q_next = self.target_critic(x_next, self.target_actor.act_input(x_next))
+        y = torch.addcmul(reward, not_done, q_next, value=cfg.gamma)
+        if cfg.clip_target:
+            y.clamp_(-h, 0.0)
+        x = ctrl.normalize_input(obs, goal)
+        n = float(x.shape[0])
+
+        inputs, z = _mlp_forward_saving(critic.net, torch.cat([x, action], dim=-1))
+        s = torch.sigmoid(z.squeeze(-1) + off)
+        q = s * -h
+        diff = q - y
+        critic_loss = diff.square().mean()
+        dz = (diff * s * (1.0 - s)).mul_(-2.0 * h / n).unsqueeze(-1)
+        _mlp_backward(critic.net, inputs, dz)
+        self.critic_opt.step()
+
+        a_inputs, u = _mlp_forward_saving(ctrl.net, x)
+        t = torch.tanh(u)
+        a = t * ctrl.action_scale + ctrl.action_offset if ctrl.action_scale != 1.0 or ctrl.action_offset else t
+        c_inputs, z = _mlp_forward_saving(critic.net, torch.cat([x, a], dim=-1))
+        s = torch.sigmoid(z.squeeze(-1) + off)
+        actor_loss = s.mean() * h
+        dz = (s * (1.0 - s)).mul_(h / n).unsqueeze(-1)
+        d_pre1 = _mlp_backward(critic.net, c_inputs, dz, weights=False)
+        # only the action columns of the critic's first layer lead back into the actor
+        da = d_pre1 @ critic.net.layers[0].weight[:, x.shape[1]:]
+        du = da.mul_(1.0 - t * t)
+        if ctrl.action_scale != 1.0:
+            du.mul_(ctrl.action_scale)
+        _mlp_backward(ctrl.net, a_inputs, du)
+        self.actor_opt.step()
+
+        self.polyak()
+        self.num_updates += 1
+        return torch.stack([critic_loss, actor_loss, q.mean(), y.mean()])
 
     _METRICS = ("critic_loss", "actor_loss", "q_mean", "target_mean")
 

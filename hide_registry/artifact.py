@@ -28,11 +28,10 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
-from safetensors.torch import load as st_load
-from safetensors.torch import save as st_save
+if TYPE_CHECKING:  # torch is imported lazily: `hide list/show/compose --check` never need it
+    import torch
 
 SCHEMA = "hide.artifact/1"
 KNOWN_SCHEMAS = frozenset({SCHEMA})
@@ -41,10 +40,16 @@ WEIGHTS = "model.safetensors"
 MANIFEST = "manifest.json"
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".pt", ".pth", ".ckpt", ".bin", ".zip", ".npy", ".npz")
 
-# safetensors dtype names <-> torch dtypes for the manifest's tensor table.
-_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16", torch.bfloat16: "BF16",
-           torch.int64: "I64", torch.int32: "I32", torch.int16: "I16", torch.int8: "I8",
-           torch.uint8: "U8", torch.bool: "BOOL"}
+
+@lru_cache(maxsize=1)
+def _dtypes() -> dict[Any, str]:
+    """torch dtype → safetensors dtype name, for the manifest's tensor table."""
+    import torch
+
+    return {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16", torch.bfloat16: "BF16",
+            torch.int64: "I64", torch.int32: "I32", torch.int16: "I16", torch.int8: "I8",
+            torch.uint8: "U8", torch.bool: "BOOL"}
+
 _DTYPE_BYTES = {"F64": 8, "F32": 4, "F16": 2, "BF16": 2, "I64": 8, "I32": 4, "I16": 2, "I8": 1,
                 "U8": 1, "BOOL": 1}
 _MAX_HEADER = 100 * 1024 * 1024  # the safetensors library's own limit
@@ -106,14 +111,17 @@ def code_version() -> dict[str, Any]:
 
 def tensor_table(tensors: dict[str, torch.Tensor]) -> dict[str, dict[str, Any]]:
     """The manifest's ``tensors`` entry: key → ``{"shape": [...], "dtype": "F32"}``, sorted by key."""
+    import torch
+
+    dtypes = _dtypes()
     table = {}
     for key in sorted(tensors):
         t = tensors[key]
         if not isinstance(t, torch.Tensor):
             raise ArtifactError(f"tensor {key!r} is a {type(t).__name__}, not a torch.Tensor")
-        if t.dtype not in _DTYPES:
+        if t.dtype not in dtypes:
             raise ArtifactError(f"tensor {key!r} has dtype {t.dtype}, which safetensors cannot store")
-        table[key] = {"shape": list(t.shape), "dtype": _DTYPES[t.dtype]}
+        table[key] = {"shape": list(t.shape), "dtype": dtypes[t.dtype]}
     return table
 
 
@@ -154,6 +162,8 @@ def _fsync_write(path: Path, data: bytes) -> None:
 
 def encode_weights(tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> bytes:
     """Serialise tensors as safetensors bytes; ``metadata`` values must be strings."""
+    from safetensors.torch import save as st_save
+
     metadata = dict(metadata or {})
     bad = {k: type(v).__name__ for k, v in metadata.items()
            if not isinstance(k, str) or not isinstance(v, str)}
@@ -378,6 +388,8 @@ def load_artifact(directory: str | os.PathLike[str], *, expected_sha256: str | N
         if list(spec.get("shape", [])) != got["shape"] or spec.get("dtype") != got["dtype"]:
             raise ArtifactError(f"{path}: tensor {key!r} is {got['dtype']}{got['shape']} in the weights but "
                                 f"{spec.get('dtype')}{spec.get('shape')} in the manifest")
+    from safetensors.torch import load as st_load
+
     try:
         tensors = st_load(data)
     except Exception as exc:  # the safetensors parser's own errors carry no path

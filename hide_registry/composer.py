@@ -9,12 +9,15 @@ the agent's manifest and never applied silently.
 
 A composed agent (``agent/<name>/<version>``) is a normal artifact whose manifest references its two
 layers by kind/name/version **and** sha256 (field ``layers``) and records ``config.adapter`` and
-``config.horizon``. Its ``model.safetensors`` holds no tensors (only ``__metadata__``): the weights live
-once, in the layer versions, and loading an agent checks that those still hash to what was composed.
+``config.horizon``. Its ``model.safetensors`` holds no tensors: the weights live once, in the layer
+versions, and loading an agent checks that those still hash to what was composed. Its ``__metadata__``
+seals the composition (:data:`COMPOSITION_KEY`: layer refs + sha256s, adapter, horizon as JSON), so the
+agent's own sha256 identifies it and an edited manifest is detected.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,6 +30,8 @@ from hide_registry.refs import Ref, validate_name
 from hide_registry.store import Registry, Resolved
 
 AGENT_LAYER_TYPE = "hide.agent.hierarchical"
+COMPOSITION_KEY = "hide.composition"
+"""``__metadata__`` key of an agent's weights file sealing its composition (so its sha256 identifies it)."""
 SCALE_TOLERANCE = 4.0
 """Subgoal ranges whose widths differ by more than this factor are taken to be at different scales."""
 _REL = 1e-6
@@ -283,8 +288,25 @@ def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Re
         layers={"planner": result.planner.record(), "controller": result.controller.record()},
         training={}, results={},
     )
-    result.agent = registry.publish("agent", agent_name, {}, manifest)
+    result.agent = registry.publish("agent", agent_name, {}, manifest,
+                                    metadata=composition_metadata(manifest["layers"], manifest["config"]))
     return result
+
+
+def composition_metadata(layers: dict[str, dict[str, Any]], config: dict[str, Any]) -> dict[str, str]:
+    """The agent weights file's ``__metadata__``: its layer references and config as one JSON string.
+
+    An agent holds no tensors, so without this every agent would hash alike; sealed here, the sha256
+    identifies the composition and :func:`verify_agent` detects a manifest edited after composing.
+    Anyone writing an agent artifact (``compose``, ``hide publish --to``) must encode it with this.
+    """
+    return {COMPOSITION_KEY: json.dumps(_composition(layers, config), sort_keys=True, separators=(",", ":"))}
+
+
+def _composition(layers: dict[str, dict[str, Any]], config: dict[str, Any]) -> dict[str, Any]:
+    keep = ("kind", "name", "version", "sha256")
+    return {"layers": {role: {k: rec.get(k) for k in keep} for role, rec in layers.items()},
+            "adapter": config.get("adapter"), "horizon": config.get("horizon")}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -304,6 +326,16 @@ def verify_agent(registry: Registry, artifact: Artifact, *, build: bool = True) 
     if not isinstance(layers, dict) or set(layers) != {"planner", "controller"}:
         raise ArtifactError(f"agent {manifest.get('name')}: 'layers' must reference a planner and a "
                             "controller")
+    sealed = artifact.metadata.get(COMPOSITION_KEY)
+    if sealed is not None:
+        # Agents written before the seal existed have none; when present it must match the manifest.
+        try:
+            same = json.loads(sealed) == _composition(layers, manifest.get("config") or {})
+        except json.JSONDecodeError:
+            same = False
+        if not same:
+            raise ArtifactError(f"agent {manifest.get('name')}: manifest layers/adapter/horizon differ from "
+                                "the composition sealed in its model.safetensors; the manifest was edited")
     out = []
     for role in ("planner", "controller"):
         rec = layers[role]

@@ -35,9 +35,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 import hide_registry
 from hide_registry.artifact import (
@@ -54,6 +52,9 @@ from hide_registry.artifact import (
     write_manifest,
 )
 from hide_registry.refs import LATEST, NAME_RE, Ref, parse_ref, validate_alias, validate_name
+
+if TYPE_CHECKING:
+    import torch
 
 ENV_VAR = "HIDE_REGISTRY"
 STAGING = ".staging"

@@ -140,7 +140,7 @@ class PlannerLearner:
         self.optimizer.step()
         self._polyak()
         self.updates += 1
-        metrics.update(loss=float(loss), bellman=float(loss_bellman), q_mean=float(q.mean()),
+        metrics.update(loss=float(loss.detach()), bellman=float(loss_bellman.detach()), q_mean=float(q.detach().mean()),
                        target_mean=float(y.mean()))
         if win_s is not None:
             metrics.update(sigma_row=float(win_s.sigma_row.mean()), sigma_col=float(win_s.sigma_col.mean()),

@@ -194,3 +194,22 @@ def test_real_planner_fits_real_controller(reg):
     publish_layer(reg, "abs", Controller(ControllerConfig(obs_dim=4, action_dim=2, goal_frame="absolute")))
     bad = compose(reg, "ball", "abs")
     assert _fields(bad.mismatches) == ["subgoal.frame"]
+
+
+def test_agent_sha_identifies_the_composition_and_seals_the_manifest(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    publish_layer(reg, "arm", tiny_controller(**TABLE))
+    a = compose(reg, "ball", "ant").agent
+    b = compose(reg, "ball", "arm", adapter="auto").agent
+    c = compose(reg, "ball", "ant", horizon=20, name="short").agent
+    assert len({a.sha256, b.sha256, c.sha256}) == 3, "agents with different layers/adapter/H hash apart"
+    # Editing the manifest's adapter after composing (weights file untouched, so its sha256 still matches)
+    path = b.path / "manifest.json"
+    m = json.loads(path.read_text())
+    m["config"]["adapter"]["scale"] = 40.0
+    path.write_text(json.dumps(m))
+    with pytest.raises(ArtifactError, match="differ from the composition sealed"):
+        reg.verify("agent/ball-arm")
+    with pytest.raises(ArtifactError, match="differ from the composition sealed"):
+        load_agent(reg, "agent/ball-arm")

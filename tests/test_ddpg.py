@@ -173,6 +173,29 @@ def test_explore_statistics_bounds_and_determinism() -> None:
 
 
 # ------------------------------------------------------------------------------ training mechanics
+@pytest.mark.parametrize("kwargs", [
+    dict(obs_dim=27, action_dim=8),
+    dict(obs_dim=4, action_dim=2, action_low=-0.4, action_high=0.4, normalize=True),
+    dict(obs_dim=0, action_dim=2, action_low=0.0, action_high=2.0, hidden=(32, 16)),
+])
+def test_manual_backend_matches_autograd(kwargs: dict) -> None:
+    cfg = ControllerConfig(**kwargs)
+    learners = {backend: DDPGLearner(Controller(cfg, seed=0),
+                                     DDPGConfig(batch_size=256, warmup=0, backend=backend, seed=1,
+                                                critic_hidden=(48, 40, 24) if cfg.obs_dim == 0 else None))
+                for backend in ("manual", "autograd")}
+    buf = _random_buffer(cfg.obs_dim, cfg.action_dim, 1000)
+    metrics = {b: lrn.updates(buf, 4, np.random.default_rng(7)) for b, lrn in learners.items()}
+    for k, v in metrics["manual"].items():
+        assert v == pytest.approx(metrics["autograd"][k], rel=1e-5, abs=1e-6), k
+    sm, sa = learners["manual"].checkpoint_tensors(), learners["autograd"].checkpoint_tensors()
+    assert sm.keys() == sa.keys()
+    for k in sm:
+        torch.testing.assert_close(sm[k], sa[k], rtol=1e-4, atol=1e-6, msg=k)
+    # and the weights really moved (the comparison is not between two untouched networks)
+    assert not torch.equal(sm["actor/net.layers.0.weight"], Controller(cfg, seed=0).net.layers[0].weight)
+
+
 def test_warmup_only_polyak() -> None:
     ctrl = Controller(ControllerConfig(obs_dim=4, action_dim=2), seed=0)
     learner = DDPGLearner(ctrl, DDPGConfig(warmup=250, tau=0.5))
@@ -264,9 +287,17 @@ def _toy_success(policy, n: int = 100, seed: int = 123) -> float:
     return float(np.mean([_toy_episode(policy, rng.uniform(-1, 1, 2))[0] for _ in range(n)]))
 
 
+@pytest.fixture
+def one_thread():
+    """Bit-stable results whatever the core count (thread count changes float reduction order)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.mark.parametrize("normalize", [False, True])
-def test_learns_toy_reaching_with_hindsight(normalize: bool) -> None:
-    torch.set_num_threads(1)   # bit-stable across machines with 1 or 2 free cores
+def test_learns_toy_reaching_with_hindsight(normalize: bool, one_thread) -> None:
     rng = np.random.default_rng(0)
     ctrl = Controller(ControllerConfig(obs_dim=2, action_dim=2, horizon=H_TOY, goal_threshold=THR,
                                        normalize=normalize), seed=0)
@@ -292,6 +323,7 @@ def test_learns_toy_reaching_with_hindsight(normalize: bool) -> None:
     random_rng = np.random.default_rng(0)
     random_rate = _toy_success(lambda o, g: random_rng.uniform(-1, 1, 2))
     learned_rate = _toy_success(ctrl.act)
+    print(f"toy reach success: learned {learned_rate:.2f}, random {random_rate:.2f}")
     assert random_rate < 0.15
     assert learned_rate >= 0.9, (learned_rate, random_rate)
     # the learned critic ranks a nearby goal as closer (less negative) than a far one

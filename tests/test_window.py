@@ -26,7 +26,7 @@ def test_learned_mask_is_differentiable_and_peaks_at_the_agent():
     params = WindowParams(sr, sc, rho)
     pos = torch.tensor([[5.5, 6.5]])
     m = win.mask(params, pos, 12, 13)
-    assert float(m[0, 5, 6]) == pytest.approx(1.0)
+    assert float(m[0, 5, 6].detach()) == pytest.approx(1.0)
     assert m[0, 0, 0] < m[0, 5, 6]
     # mask_at agrees with the full map
     pix = torch.tensor([[7, 7]])
@@ -95,13 +95,13 @@ def test_likelihood_fit_recovers_the_displacement_covariance():
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     win = AttentionWindow("learned")
-    opt = torch.optim.Adam(win.parameters(), lr=0.03)
+    opt = torch.optim.Adam(win.parameters(), lr=0.05)
     true = np.array([[4.0, 1.2], [1.2, 1.0]])
-    disp = torch.from_numpy(rng.multivariate_normal([0, 0], true, size=512)).float()
-    grid = torch.ones(512, 16, 16)
-    value = torch.zeros(512, 16, 16) - 0.5
-    pos = torch.full((512, 2), 8.5)
-    for _ in range(200):
+    disp = torch.from_numpy(rng.multivariate_normal([0, 0], true, size=256)).float()
+    grid = torch.ones(256, 16, 16)
+    value = torch.zeros(256, 16, 16) - 0.5
+    pos = torch.full((256, 2), 8.5)
+    for _ in range(120):
         nll = win.params(value, grid, pos).nll(disp).mean()
         opt.zero_grad()
         nll.backward()

@@ -209,6 +209,10 @@ def register(app: typer.Typer) -> None:
         max_grid: Annotated[int, typer.Option(help="largest grid side accepted, cells")] = 128,
         max_sessions: Annotated[int, typer.Option(help="open /v1/act sessions at most")] = 64,
         session_ttl: Annotated[float, typer.Option(help="seconds a session lives without use")] = 600.0,
+        session_min_idle: Annotated[float, typer.Option(help="a full session table evicts the least recently "
+                                                        "used session only if idle this long (else 429)")] = 5.0,
+        max_body_kb: Annotated[int, typer.Option(help="request body limit (KiB), uploads excepted")] = 1024,
+        max_upload_mb: Annotated[float, typer.Option(help="publish request body limit (MiB)")] = 64.0,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
@@ -225,7 +229,9 @@ def register(app: typer.Typer) -> None:
             _fail(f"--registry {registry}: no such directory", 2)
         app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
                                        max_grid_side=max_grid, max_sessions=max_sessions,
-                                       session_ttl_s=session_ttl))
+                                       session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
+                                       max_body_bytes=max_body_kb * 1024,
+                                       max_upload_bytes=int(max_upload_mb * (1 << 20))))
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)
