@@ -176,6 +176,7 @@ def main() -> None:
         registry = Path(tmp.name) / "registry"
         make_tiny_registry(registry)
     bodies = requests_for(512, seed=0)
+    load_before = __import__("os").getloadavg()
     direct = in_process(registry, bodies, 500)
 
     with ServerProcess(registry, log=Path(tmp.name) / "server.log") as srv:
@@ -200,7 +201,9 @@ def main() -> None:
     result = {
         "bench": "server", "endpoint": "POST /v1/subgoal", "grid": "6x6 cells, 4 px/cell = 24x24 px",
         "clients": args.clients, "seconds": args.seconds, "server": "hide serve: 1 uvicorn worker, uvloop, httptools",
-        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version()},
+        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version(),
+                    # other processes share the 2 cores: the load average says how busy they were
+                    "loadavg_before": load_before, "loadavg_after": __import__("os").getloadavg()},
         "registry": "tmp (seeded untrained ball planner)" if args.registry is None else str(args.registry),
         "in_process_plan": direct, "sequential_1_client": seq, "concurrent_closed_loop": run,
         "concurrent_paced": paced, "soak": soak,
@@ -234,6 +237,8 @@ def main() -> None:
         r = soak["rss_kib"]
         print(f"server RSS (MiB): start {r['start'] / 1024:.1f}, end {r['end'] / 1024:.1f}, max {r['max'] / 1024:.1f}")
     print(f"targets p50 <= 3 ms / p99 <= 10 ms / >= 300 req/s: {result['meets_targets']}")
+    print(f"load average before/after (other processes on the machine): {load_before[0]:.2f} / "
+          f"{result['machine']['loadavg_after'][0]:.2f}")
     print(f"wrote {args.out}")
     tmp.cleanup()
 

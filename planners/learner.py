@@ -40,6 +40,8 @@ class PlannerLearnerConfig:
     likelihood_weight: float = 1.0
     min_buffer: int = 250
     """Transitions the buffer should hold before updates start (the reference's 250)."""
+    dedup: bool = True
+    """Compute one value map per distinct (grid id, goal) pair of a batch (exact; V ignores the pose)."""
 
     def __post_init__(self) -> None:
         if self.window_loss not in ("bellman", "likelihood", "both"):
@@ -79,16 +81,19 @@ class PlannerLearner:
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(unique grids (U,H,W), unique goals (U,2), inverse (B,)) and per-sample grids (B,H,W)."""
         goal = batch["goal_rc"].long()
-        if "grids" in batch and "grid_id" in batch:
+        if "grids" in batch and "grid_id" in batch and self.config.dedup:
             table, gid = batch["grids"].float(), batch["grid_id"].long()
             _, h, w = table.shape
             key = gid * (h * w) + goal[:, 0] * w + goal[:, 1]
             uniq, inv = torch.unique(key, return_inverse=True)
             flat = uniq % (h * w)
             return table[uniq // (h * w)], torch.stack([flat // w, flat % w], 1), inv, table[gid]
-        if "grid" not in batch:
+        if "grids" in batch and "grid_id" in batch:
+            grid = batch["grids"].float()[batch["grid_id"].long()]
+        elif "grid" in batch:
+            grid = batch["grid"].float()
+        else:
             raise KeyError("batch needs 'grid' (B,H,W) or 'grids' (G,H,W) + 'grid_id' (B,)")
-        grid = batch["grid"].float()
         return grid, goal, torch.arange(grid.shape[0], device=grid.device), grid
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -106,16 +111,17 @@ class PlannerLearner:
         reward, done = batch["reward"].float(), batch["done"].float()
         bi = torch.arange(b, device=grid.device)
 
-        value = self.planner.value_map(ugrid, ugoal)[inv]                       # (B,H,W), grad
-        win_s = self.planner.attention.params(value.detach(), grid, pos)
+        value_u = self.planner.value_map(ugrid, ugoal)                          # (U,H,W), grad
+        v_det = value_u.detach()[inv]                                           # (B,H,W)
+        win_s = self.planner.attention.params(v_det, grid, pos)
         bell_params = win_s.detach() if (win_s is not None and cfg.window_loss == "likelihood") else win_s
         m_a = self.planner.attention.mask_at(bell_params, pos, act)
-        q = hz * (m_a * (1.0 + value[bi, act[:, 0], act[:, 1]]) - 1.0)
+        # index the unique maps directly: the backward scatters into (U,H,W), not a (B,H,W) copy
+        q = hz * (m_a * (1.0 + value_u[inv, act[:, 0], act[:, 1]]) - 1.0)
 
         with torch.no_grad():
-            v_det = value.detach()
             on_next = self.planner.window(grid, v_det, npos)
-            a_next = self.planner.argmax_pixel(self.planner.q_from(v_det, on_next.mask))
+            a_next = self.planner.argmax_pixel(self.planner.q_from(v_det, on_next.mask), grid)
             v_tgt = self.target.value_map(ugrid, ugoal)[inv]
             tgt_params = self.target.attention.params(v_tgt, grid, npos)
             m_next = self.target.attention.mask_at(tgt_params, npos, a_next)
@@ -143,8 +149,8 @@ class PlannerLearner:
         metrics.update(loss=float(loss.detach()), bellman=float(loss_bellman.detach()), q_mean=float(q.detach().mean()),
                        target_mean=float(y.mean()))
         if win_s is not None:
-            metrics.update(sigma_row=float(win_s.sigma_row.mean()), sigma_col=float(win_s.sigma_col.mean()),
-                           rho=float(win_s.rho.mean()))
+            metrics.update(sigma_row=float(win_s.sigma_row.detach().mean()), sigma_col=float(win_s.sigma_col.detach().mean()),
+                           rho=float(win_s.rho.detach().mean()))
         return metrics
 
     @torch.no_grad()

@@ -42,7 +42,7 @@ class PlannerConfig:
     body: str = "ball"
     """The body it was trained with (planners are body-agnostic in use)."""
     patch: int = 15
-    channels: int = 8
+    hidden: int = 64
     sigma_min: float = 0.5
     sigma_max: float = 6.0
     sigma_init: float = 2.0
@@ -51,6 +51,9 @@ class PlannerConfig:
     ellipse_radius: float = 2.0
     ellipse_temperature: float = 0.25
     truncate: float = 3.0
+    free_only: bool = True
+    """Choose subgoals among free pixels only (the reference also allowed wall pixels, which are never
+    reachable; their values are never corrected by hindsight actions and mislead the double-DQN target)."""
     absolute_bound: float = 50.0
     """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
     largest grid the planner is meant for (the grid itself is free-sized)."""
@@ -139,7 +142,7 @@ class HiDePlanner(nn.Module):
         c = self.config
         self.mvprop = MVProp()
         self.attention = AttentionWindow(
-            c.window, patch=c.patch, channels=c.channels, sigma_min=c.sigma_min, sigma_max=c.sigma_max,
+            c.window, patch=c.patch, hidden=c.hidden, sigma_min=c.sigma_min, sigma_max=c.sigma_max,
             sigma_init=c.sigma_init, rho_max=c.rho_max, shape=c.mask_shape, radius=c.ellipse_radius,
             temperature=c.ellipse_temperature, truncate=c.truncate)
 
@@ -170,17 +173,18 @@ class HiDePlanner(nn.Module):
         value = self.value_map(grid, goal_rc)
         return self.q_from(value, self.window(grid, value, pos_rc).mask)
 
-    @staticmethod
-    def argmax_pixel(q: torch.Tensor) -> torch.Tensor:
-        """(B, H, W) → (B, 2) long (row, col) of the first maximum."""
+    def argmax_pixel(self, q: torch.Tensor, grid: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, H, W) → (B, 2) long (row, col) of the first maximum (over free pixels if ``free_only``)."""
         w = q.shape[-1]
+        if grid is not None and self.config.free_only:
+            q = q.masked_fill(grid < 0.5, -math.inf)
         flat = q.flatten(1).argmax(1)
         return torch.stack([flat // w, flat % w], 1)
 
     @torch.no_grad()
     def select(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
         """Greedy subgoal pixels (B, 2) long."""
-        return self.argmax_pixel(self.q_map(grid, goal_rc, pos_rc))
+        return self.argmax_pixel(self.q_map(grid, goal_rc, pos_rc), grid)
 
     @torch.no_grad()
     def explore(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor,
@@ -197,7 +201,7 @@ class HiDePlanner(nn.Module):
         b, h, w = grid.shape
         value = self.value_map(grid, goal_rc)
         win = self.window(grid, value, pos_rc)
-        greedy = self.argmax_pixel(self.q_from(value, win.mask)).cpu().numpy()
+        greedy = self.argmax_pixel(self.q_from(value, win.mask), grid).cpu().numpy()
         out = greedy.copy()
         free = ((win.mask > 0) & (grid > 0.5)).cpu().numpy()
         for i in range(b):
@@ -235,7 +239,7 @@ class HiDePlanner(nn.Module):
         value = self.value_map(grid, goal_rc)
         win = self.window(grid, value, pos_rc)
         q = self.q_from(value, win.mask)
-        pix = self.argmax_pixel(q)[0].cpu().numpy()
+        pix = self.argmax_pixel(q, grid)[0].cpu().numpy()
         absolute = frame.pixel_center(pix)
         relative = absolute - pos_xy
         cov_px = win.covariance[0].double().cpu().numpy()

@@ -1,12 +1,12 @@
 """The attention window: where on the value map the planner may put its next subgoal.
 
-Learned window (paper eq. 5-6, made to actually learn): a small CNN looks at a fixed-size patch
-(``patch`` × ``patch`` pixels, default 15) of ``[1 + V, occupancy, Δrow, Δcol]`` centred on the
-agent's pixel (outside the grid: walls with value 0; Δ = offset of each patch pixel centre from the
-agent's continuous position, so the net knows where inside its pixel the agent is), then global mean +
-max pooling and one linear layer → ``(z₁, z₂, z₃)``. Because the only fully connected layer sits after
-the global pooling, the same weights run on any grid size or shape. Σ (pixel units, axes
-``(row, col)``) is
+Learned window (paper eq. 5-6, made to actually learn): a small network looks at a fixed-size patch
+(``patch`` × ``patch`` pixels, default 15) of ``[1 + V, occupancy]`` centred on the agent's pixel
+(outside the grid: walls with value 0) plus the agent's sub-pixel offset inside its pixel, and
+predicts ``(z₁, z₂, z₃)``. It is an MLP on the flattened patch: the patch has a fixed size whatever the
+grid, so the same weights run on any grid size or shape, and unlike a CNN + global pooling it sees
+*where* the walls are around the agent (which the orientation ρ needs); it is also ~20× cheaper than
+a small CNN on 1024 patches on CPU. Σ (pixel units, axes ``(row, col)``) is
 
     σ_row, σ_col = σ_min + (σ_max − σ_min)·sigmoid(z₁,₂)      (bounded and smooth: no dead gradient)
     ρ = ρ_max · tanh(z₃)
@@ -77,14 +77,15 @@ def crop_patches(maps: torch.Tensor, pos_rc: torch.Tensor, size: int, fill: floa
     b, c, h, w = maps.shape
     half = size // 2
     padded = F.pad(maps, (half, half, half, half), value=fill)
+    wp = w + 2 * half
     idx = torch.floor(pos_rc).long().clamp_min(0)
     idx = torch.minimum(idx, torch.tensor([h - 1, w - 1], device=maps.device))
+    # flat index of each patch pixel in the padded map (pixel r sits at r + half there), one gather
     ar = torch.arange(size, device=maps.device)
-    rows = (idx[:, 0:1] + ar).view(b, 1, size, 1)   # padded coords: pixel r is at r + half
-    cols = (idx[:, 1:2] + ar).view(b, 1, 1, size)
-    bi = torch.arange(b, device=maps.device).view(b, 1, 1, 1)
-    ci = torch.arange(c, device=maps.device).view(1, c, 1, 1)
-    return padded[bi, ci, rows, cols]
+    offs = (ar.view(size, 1) * wp + ar.view(1, size)).view(1, -1)
+    flat = (idx[:, 0:1] * wp + idx[:, 1:2]) + offs                                # (B, size²)
+    out = torch.gather(padded.flatten(2), 2, flat.unsqueeze(1).expand(b, c, size * size))
+    return out.view(b, c, size, size)
 
 
 def pixel_offsets(pos_rc: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,7 +98,7 @@ def pixel_offsets(pos_rc: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, t
 class AttentionWindow(nn.Module):
     """Window of one kind; ``learned`` owns the size-agnostic covariance network."""
 
-    def __init__(self, kind: WindowKind = "learned", *, patch: int = 15, channels: int = 8,
+    def __init__(self, kind: WindowKind = "learned", *, patch: int = 15, hidden: int = 64,
                  sigma_min: float = 0.5, sigma_max: float = 6.0, sigma_init: float = 2.0,
                  rho_max: float = 0.9, shape: MaskShape = "ellipse", radius: float = 2.0,
                  temperature: float = 0.25, truncate: float = 3.0) -> None:
@@ -114,13 +115,11 @@ class AttentionWindow(nn.Module):
         self.sigma_min, self.sigma_max, self.rho_max = sigma_min, sigma_max, rho_max
         self.radius, self.temperature, self.truncate = radius, temperature, truncate
         if kind == "learned":
-            ch = channels
             self.net = nn.Sequential(
-                nn.Conv2d(4, ch, 3, padding=1), nn.ReLU(),
-                nn.Conv2d(ch, ch, 3, stride=2, padding=1), nn.ReLU(),
-                nn.Conv2d(ch, ch, 3, padding=1), nn.ReLU(),
+                nn.Linear(2 * patch * patch + 2, hidden), nn.ReLU(),
+                nn.Linear(hidden, hidden), nn.ReLU(),
             )
-            self.head = nn.Linear(2 * ch, 3)
+            self.head = nn.Linear(hidden, 3)
             with torch.no_grad():  # start as an isotropic window of sigma_init px
                 self.head.weight.mul_(0.1)
                 frac = (sigma_init - sigma_min) / (sigma_max - sigma_min)
@@ -140,15 +139,9 @@ class AttentionWindow(nn.Module):
         if self.kind != "learned":
             return None
         b = grid.shape[0]
-        half = self.patch // 2
         patch = crop_patches(torch.stack([1.0 + value, grid], 1), pos_rc, self.patch)
-        # sub-pixel offsets of the patch pixel centres from the agent, in units of the patch half size
-        frac = pos_rc - torch.floor(pos_rc)
-        ar = torch.arange(self.patch, device=grid.device, dtype=grid.dtype) - half + 0.5
-        dr = ((ar.view(1, -1) - frac[:, 0:1]) / half).view(b, 1, self.patch, 1).expand(b, 1, self.patch, self.patch)
-        dc = ((ar.view(1, -1) - frac[:, 1:2]) / half).view(b, 1, 1, self.patch).expand(b, 1, self.patch, self.patch)
-        h = self.net(torch.cat([patch, dr, dc], 1))
-        z = self.head(torch.cat([h.mean((2, 3)), h.amax((2, 3))], 1))
+        frac = pos_rc - torch.floor(pos_rc) - 0.5  # where inside its pixel the agent is, in [-½, ½)
+        z = self.head(self.net(torch.cat([patch.reshape(b, -1), frac], 1)))
         span = self.sigma_max - self.sigma_min
         sr = self.sigma_min + span * torch.sigmoid(z[:, 0])
         sc = self.sigma_min + span * torch.sigmoid(z[:, 1])

@@ -252,7 +252,8 @@ def test_replay_rejects_mixed_shapes_and_dedups_grids():
 
 
 def test_tiny_dqn_learns_the_path_direction():
-    """Grid world: subgoal = a pixel in the 3×3 window, a perfect controller moves there (walls block).
+    """Grid world: subgoal = a pixel in the 3×3 window, a perfect controller moves there (walls block;
+    the stored action is the hindsight action, i.e. the pixel actually reached).
 
     After a few hundred updates the greedy subgoal from every free pixel moves one step closer to
     the goal, and Q is closer to the true Q* than at initialisation.
@@ -264,7 +265,7 @@ def test_tiny_dqn_learns_the_path_direction():
     goal = np.array([5, 5])
     d = _bfs8(occ, goal)
     free = np.argwhere(occ > 0.5)
-    gamma, hz = 0.98, 10
+    gamma, hz = 0.98, 20
     planner = HiDePlanner(PlannerConfig(window="fixed3", horizon=hz, pixels_per_cell=1, cell_size=1.0))
     learner = PlannerLearner(planner, PlannerLearnerConfig(lr=0.05, gamma=gamma, tau=0.2))
     buf = PlannerReplay(5000)
@@ -274,7 +275,7 @@ def test_tiny_dqn_learns_the_path_direction():
         a = np.clip(s + rng.integers(-1, 2, size=2), 0, 6)
         nxt = a if occ[tuple(a)] > 0.5 else s
         reached = (nxt == goal).all()
-        buf.add(gid, goal, s + 0.5, a, 0.0 if reached else -1.0, nxt + 0.5, reached)
+        buf.add(gid, goal, s + 0.5, nxt, 0.0 if reached else -1.0, nxt + 0.5, reached)
 
     def q_error() -> float:
         grid = torch.from_numpy(occ)[None].expand(len(free), -1, -1)
@@ -293,7 +294,7 @@ def test_tiny_dqn_learns_the_path_direction():
         return float(np.mean(errs))
 
     err0 = q_error()
-    for _ in range(150):
+    for _ in range(300):
         learner.update(buf.sample(256, rng))
     err1 = q_error()
     assert err1 < 0.25 * err0

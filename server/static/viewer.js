@@ -33,7 +33,11 @@ async function getJSON(url, options) {
 }
 
 // ---------------------------------------------------------------- maze model
-function cellSize() { return parseFloat($("cell").value) || 4; }
+function cellSize() {
+  // Sent as typed (the server names a bad value); only an empty field falls back to 4 m.
+  const v = parseFloat($("cell").value);
+  return Number.isFinite(v) ? v : 4;
+}
 function nRows() { return state.rows.length; }
 function nCols() { return state.rows.length ? state.rows[0].length : 0; }
 
@@ -82,9 +86,10 @@ function worldToCanvas(x, y) {
   return [(x + nCols() * cs / 2) / cs * s, (nRows() * cs / 2 - y) / cs * s];
 }
 
-function valueColour(v) {
-  // v in [-1, 0]: dark blue far from the goal .. yellow at the goal
-  const t = Math.max(0, Math.min(1, 1 + v));
+function valueColour(v, lo, hi) {
+  // v in [lo, hi] (within [-1, 0]): dark blue far from the goal .. yellow at the goal. Stretched to
+  // the map's own range so that small differences (an untrained planner's) stay visible.
+  const t = hi > lo ? Math.max(0, Math.min(1, (v - lo) / (hi - lo))) : 1;
   const r = Math.round(40 + 215 * t), g = Math.round(40 + 190 * t), b = Math.round(140 - 110 * t);
   return `rgb(${r},${g},${b})`;
 }
@@ -112,10 +117,12 @@ function draw() {
   const res = state.result;
   if (res && res.value_map && $("showvalue").checked) {
     const vm = res.value_map, ppc = res.pixels_per_cell, ps = s / ppc;
+    let lo = Infinity, hi = -Infinity;
+    for (const row of vm) for (const v of row) if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
     for (let r = 0; r < vm.length; r++) {
       for (let c = 0; c < vm[r].length; c++) {
         const v = vm[r][c];
-        ctx.fillStyle = v === null ? "#333" : valueColour(v);
+        ctx.fillStyle = v === null ? "#333" : valueColour(v, lo, hi);
         ctx.fillRect(c * ps, r * ps, ps + 0.5, ps + 0.5);
       }
     }
