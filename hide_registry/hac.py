@@ -72,9 +72,7 @@ class TrainConfig:
     controller_buffer: int = 1_000_000
     planner_buffer: int = 66_500
     planner_random_prob: float = 0.2
-    """Probability of a uniformly random subgoal (free pixel within ``planner_random_radius``)."""
-    planner_random_radius: float = 8.0
-    """Metres: how far from the body a random exploratory subgoal may lie."""
+    """Probability of a uniformly random subgoal (a free pixel inside the window's support)."""
     planner_noise: float = 0.5
     """Std (metres) of the Gaussian noise added to the greedy subgoal in training."""
     penalty_margin: float = 2.0
@@ -151,12 +149,13 @@ class Trainer:
         self.cell_size = self.env.unwrapped.cell_size
 
         self.planner = HiDePlanner(PlannerConfig(body=c.body, horizon=c.horizon, window=c.window,
-                                                 window_loss=c.window_loss,
                                                  cell_size=self.cell_size,
                                                  subgoal_threshold=c.subgoal_threshold))
-        self.planner_learner = PlannerLearner(self.planner, PlannerLearnerConfig(batch_size=c.planner_batch))
+        self.planner_learner = PlannerLearner(self.planner, PlannerLearnerConfig(
+            batch_size=c.planner_batch, window_loss=c.window_loss, min_buffer=c.warmup_transitions))
         self.ppc = self.planner.config.pixels_per_cell
         self.grid = occupancy(self.layout, self.ppc)
+        self.grid_t = torch.from_numpy(self.grid)[None]
         self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.ppc)
         self.planner_replay = PlannerReplay(c.planner_buffer)
         self.grid_id = self.planner_replay.add_grid(self.grid)
@@ -183,15 +182,11 @@ class Trainer:
     def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Explored planner decision: an absolute subgoal (world metres) at a pixel centre."""
         c = self.config
-        if self.rng.random() < c.planner_random_prob:
-            free = np.argwhere(self.grid > 0.5)
-            centres = self.frame.pixel_center(free)
-            near = free[np.max(np.abs(centres - xy), axis=1) <= c.planner_random_radius]
-            rc = near[self.rng.integers(len(near))] if len(near) else free[self.rng.integers(len(free))]
-            return self.frame.pixel_center(rc)
-        plan = self.planner.plan(self.grid, self.frame, xy, goal)
-        noisy = np.asarray(plan.absolute) + self.rng.normal(0.0, c.planner_noise, size=2)
-        return self.frame.pixel_center(self._pixel(noisy))
+        pixel = self.planner.explore(
+            self.grid_t, torch.from_numpy(self._pixel(goal))[None],
+            torch.from_numpy(self.frame.world_to_pixel(xy)).float()[None], self.rng,
+            random_prob=c.planner_random_prob, noise_px=c.planner_noise / self.frame.metres_per_pixel)
+        return self.frame.pixel_center(pixel[0].numpy())
 
     # --- one training episode ----------------------------------------------------------------
     def run_episode(self) -> dict[str, float]:
@@ -258,9 +253,9 @@ class Trainer:
     def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
                        reward: float, done: bool) -> None:
         to_rc = self.frame.world_to_pixel
-        self.planner_replay.add(grid_id=self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
+        self.planner_replay.add(self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
                                 action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
-                                done=float(done), displacement=to_rc(xy1) - to_rc(xy0))
+                                done=done, achieved_disp=to_rc(xy1) - to_rc(xy0))
 
     def _store_planner_attempts(self, attempts: list, goal: np.ndarray) -> None:
         """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
@@ -357,7 +352,7 @@ class Trainer:
         tensors: dict[str, torch.Tensor] = {}
         for prefix, part in (("planner_learner", self.planner_learner.checkpoint_tensors()),
                              ("controller_learner", self.controller_learner.checkpoint_tensors()),
-                             ("planner_replay", self.planner_replay.state_tensors()),
+                             ("planner_replay", self.planner_replay.state_dict()),
                              ("controller_replay", self.controller_replay.state_tensors())):
             tensors.update({f"{prefix}/{key}": t.contiguous() for key, t in part.items()})
         tensors["rng/torch"] = torch.get_rng_state()
@@ -398,7 +393,7 @@ class Trainer:
 
         self.planner_learner.load_checkpoint_tensors(part("planner_learner"))
         self.controller_learner.load_checkpoint_tensors(part("controller_learner"))
-        self.planner_replay.load_state_tensors(part("planner_replay"))
+        self.planner_replay.load_state_dict(part("planner_replay"))
         self.controller_replay.load_state_tensors(part("controller_replay"))
         torch.set_rng_state(tensors["rng/torch"])
         self.rng.bit_generator.state = state["numpy_rng"]

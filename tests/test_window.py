@@ -95,13 +95,13 @@ def test_likelihood_fit_recovers_the_displacement_covariance():
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     win = AttentionWindow("learned")
-    opt = torch.optim.Adam(win.parameters(), lr=0.05)
+    opt = torch.optim.Adam(win.parameters(), lr=0.01)
     true = np.array([[4.0, 1.2], [1.2, 1.0]])
     disp = torch.from_numpy(rng.multivariate_normal([0, 0], true, size=256)).float()
     grid = torch.ones(256, 16, 16)
     value = torch.zeros(256, 16, 16) - 0.5
     pos = torch.full((256, 2), 8.5)
-    for _ in range(120):
+    for _ in range(150):
         nll = win.params(value, grid, pos).nll(disp).mean()
         opt.zero_grad()
         nll.backward()
