@@ -149,8 +149,8 @@ class PlannerLearner:
         metrics.update(loss=float(loss.detach()), bellman=float(loss_bellman.detach()), q_mean=float(q.detach().mean()),
                        target_mean=float(y.mean()))
         if win_s is not None:
-            metrics.update(sigma_row=float(win_s.sigma_row.detach().mean()), sigma_col=float(win_s.sigma_col.detach().mean()),
-                           rho=float(win_s.rho.detach().mean()))
+            metrics.update(sigma_row=float(win_s.sigma_row.detach().mean()),
+                           sigma_col=float(win_s.sigma_col.detach().mean()), rho=float(win_s.rho.detach().mean()))
         return metrics
 
     @torch.no_grad()

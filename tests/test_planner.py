@@ -303,3 +303,16 @@ def test_tiny_dqn_learns_the_path_direction():
                          torch.from_numpy(free + 0.5).float()).numpy()
     progress = [d[tuple(a)] < d[tuple(s)] or (s == goal).all() for s, a in zip(free, sel, strict=True)]
     assert all(progress)
+
+
+def test_plot_plan_writes_a_picture(tmp_path):
+    from planners.plots import plot_plan
+
+    planner = _hand_set(HiDePlanner(PlannerConfig()))
+    occ = occupancy_from_rows(MAZE, 4)
+    fr = GridFrame(occ.shape[0], occ.shape[1], 1.0)
+    pos, goal = np.array([-6.0, 6.0]), np.array([6.0, -6.0])
+    res = planner.plan(occ, fr, pos, goal)
+    chain = [np.array(res.pixel) + 0.5]
+    out = plot_plan(occ, res, tmp_path / "plan.png", fr.world_to_pixel(pos), fr.world_to_pixel(goal), chain)
+    assert out.exists() and out.stat().st_size > 5000
