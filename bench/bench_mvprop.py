@@ -137,20 +137,23 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=200, help="batch-1 calls per round")
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    ap.add_argument("--only", choices=["forward", "updates"], default=None, help="run one part only")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "mvprop.json")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    fwd = bench_forward(args.rounds, args.reps)
-    print("\nbatch-1 forward, 24×24 grid (median ms)")
-    base = fwd["naive k=35 (max_pool2d loop)"]
-    print(f"{'engine':42s} {'ms':>8s} {'× naive':>8s}")
-    for k, v in fwd.items():
-        print(f"{k:42s} {v:8.3f} {base / v:8.1f}")
+    fwd: dict[str, float] = {}
+    if args.only != "updates":
+        fwd = bench_forward(args.rounds, args.reps)
+        print(f"\nbatch-1 forward, 24×24 grid (median ms, torch threads {torch.get_num_threads()})")
+        base = fwd["naive k=35 (max_pool2d loop)"]
+        print(f"{'engine':42s} {'ms':>8s} {'× naive':>8s}")
+        for k, v in fwd.items():
+            print(f"{k:42s} {v:8.3f} {base / v:8.1f}")
 
     upd = {}
-    for kind in ("one-maze", "distinct"):
+    for kind in (("one-maze", "distinct") if args.only != "forward" else ()):
         upd[kind] = bench_updates(kind, args.rounds, args.batch)
         print(f"\nplanner update, batch {args.batch}, 24×24, {kind} (median over {args.rounds} rounds)")
         print(f"{'variant':24s} {'ms/update':>10s} {'updates/s':>10s} {'× naive':>8s}")

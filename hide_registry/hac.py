@@ -86,6 +86,8 @@ class TrainConfig:
     eval_episodes: int = 10
     checkpoint_every_s: float = 120.0
     """Seconds of wall-clock between checkpoints (also written at every evaluation and at the end)."""
+    torch_threads: int = 1
+    """Intra-op threads for torch (1 is fastest for these small networks on a 2-core machine)."""
     target_success: float = 0.9
     """Success rate whose first crossing (env steps, wall-clock) is reported."""
 
@@ -121,6 +123,13 @@ class _Segment:
     actions: list[np.ndarray] = field(default_factory=list)
 
 
+def _limit_numba_threads(n: int) -> None:
+    """Keep numba's parallel MVProp kernels from spinning threads that starve torch's updates."""
+    import numba
+
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
 def _body_layouts(maze: str) -> Layout:
     from agents.layouts import get_layout
 
@@ -140,6 +149,9 @@ class Trainer:
         self.config = c = config
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        # One intra-op thread: the batches are small, and on 2 shared cores extra threads only spin.
+        torch.set_num_threads(c.torch_threads)
+        _limit_numba_threads(c.torch_threads)
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
 

@@ -30,7 +30,7 @@ def test_learned_mask_is_differentiable_and_peaks_at_the_agent():
     assert m[0, 0, 0] < m[0, 5, 6]
     # mask_at agrees with the full map
     pix = torch.tensor([[7, 7]])
-    assert float(win.mask_at(params, pos, pix)[0]) == pytest.approx(float(m[0, 7, 7]))
+    assert float(win.mask_at(params, pos, pix)[0].detach()) == pytest.approx(float(m[0, 7, 7].detach()))
     m.sum().backward()
     assert all(t.grad is not None and t.grad.abs().item() > 0 for t in (sr, sc, rho))
 
