@@ -339,6 +339,12 @@ class Trainer:
     def _evaluate_and_log(self, losses: dict[str, float], train_success: float) -> None:
         k = self.counters
         result = self.greedy_eval()
+        # Planner weights at each evaluation: small, and what the window-over-training pictures read.
+        snapshots = self.run_dir / "snapshots"
+        snapshots.mkdir(exist_ok=True)
+        tmp = snapshots / f".planner-{k.episode:06d}.tmp"
+        save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
+        os.replace(tmp, snapshots / f"planner-{k.episode:06d}.safetensors")
         row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
                "train_success": train_success, "eval_success": result.success_rate,
                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}

@@ -116,6 +116,9 @@ class PlannerLearner:
         win_s = self.planner.attention.params(v_det, grid, pos)
         bell_params = win_s.detach() if (win_s is not None and cfg.window_loss == "likelihood") else win_s
         m_a = self.planner.attention.mask_at(bell_params, pos, act)
+        visible = self.planner.visibility(grid, pos)
+        if visible is not None:  # a subgoal out of sight is out of the window (see planners.visibility)
+            m_a = m_a * visible[bi, act[:, 0], act[:, 1]]
         # index the unique maps directly: the backward scatters into (U,H,W), not a (B,H,W) copy
         q = hz * (m_a * (1.0 + value_u[inv, act[:, 0], act[:, 1]]) - 1.0)
 
@@ -125,6 +128,9 @@ class PlannerLearner:
             v_tgt = self.target.value_map(ugrid, ugoal)[inv]
             tgt_params = self.target.attention.params(v_tgt, grid, npos)
             m_next = self.target.attention.mask_at(tgt_params, npos, a_next)
+            visible_next = self.planner.visibility(grid, npos)
+            if visible_next is not None:
+                m_next = m_next * visible_next[bi, a_next[:, 0], a_next[:, 1]]
             q_next = hz * (m_next * (1.0 + v_tgt[bi, a_next[:, 0], a_next[:, 1]]) - 1.0)
             y = (reward + (1.0 - done) * cfg.gamma * q_next).clamp(-hz, 0.0)
 

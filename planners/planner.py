@@ -20,6 +20,7 @@ from torch import nn
 from agents.grid import GridFrame
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.mvprop import MVProp
+from planners.visibility import VisibilityCache
 from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
 
 SubgoalFrame = Literal["relative", "absolute"]
@@ -54,6 +55,11 @@ class PlannerConfig:
     free_only: bool = True
     """Choose subgoals among free pixels only (the reference also allowed wall pixels, which are never
     reachable; their values are never corrected by hindsight actions and mislead the double-DQN target)."""
+    line_of_sight: bool = True
+    """Multiply the window by a line-of-sight mask (planners.visibility): the controllers are
+    obstacle-blind, so a subgoal behind a wall is unreachable however close it is."""
+    clearance: float = 0.45
+    """Half width (px) of the straight corridor a line of sight needs (about the body's radius)."""
     absolute_bound: float = 50.0
     """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
     largest grid the planner is meant for (the grid itself is free-sized)."""
@@ -145,6 +151,7 @@ class HiDePlanner(nn.Module):
             c.window, patch=c.patch, hidden=c.hidden, sigma_min=c.sigma_min, sigma_max=c.sigma_max,
             sigma_init=c.sigma_init, rho_max=c.rho_max, shape=c.mask_shape, radius=c.ellipse_radius,
             temperature=c.ellipse_temperature, truncate=c.truncate)
+        self._visibility = VisibilityCache(c.clearance) if c.line_of_sight else None
 
     # ---- batched torch API ------------------------------------------------------------------------
 
@@ -161,8 +168,15 @@ class HiDePlanner(nn.Module):
         # from the value term only (no second, indirect path through the window's input)
         params = self.attention.params(value.detach(), grid.float(), pos_rc.float())
         mask = self.attention.mask(params, pos_rc.float(), h, w)
+        visible = self.visibility(grid, pos_rc)
+        if visible is not None:
+            mask = mask * visible
         cov = params.covariance() if params is not None else self.attention.fixed_covariance(b, h, w, grid.device)
         return WindowOutput(params, cov, mask)
+
+    def visibility(self, grid: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor | None:
+        """(B, H, W) 1/0 line-of-sight mask from each position, or None if ``line_of_sight`` is off."""
+        return None if self._visibility is None else self._visibility(grid, pos_rc)
 
     def q_from(self, value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """``H · (m ⊙ (1 + V) − 1)``."""

@@ -11,6 +11,7 @@ from agents.grid import GridFrame, occupancy_from_rows
 from hide_registry.interface import InterfaceSpec
 from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
 from planners.planner import HiDePlanner, PlannerConfig
+from planners.visibility import visible_from
 
 MAZE = ["######", "#S...#", "#.##.#", "#..#.#", "##.#G#", "######"]
 
@@ -108,10 +109,32 @@ def test_plan_learned_covariance_in_metres_and_bad_inputs():
 
 
 def test_no_window_selects_the_goal():
-    planner = HiDePlanner(PlannerConfig(window="none"))
+    planner = HiDePlanner(PlannerConfig(window="none", line_of_sight=False))
     grid = torch.from_numpy(occupancy_from_rows(MAZE, 4))[None]
     sel = planner.select(grid, torch.tensor([[17, 17]]), torch.tensor([[5.5, 5.5]]))
     assert sel.tolist() == [[17, 17]]
+
+
+def test_line_of_sight_keeps_subgoals_out_from_behind_walls():
+    """With no window at all, the goal behind a wall is not chosen: only pixels in sight are."""
+    planner = HiDePlanner(PlannerConfig(window="none"))
+    grid = torch.from_numpy(occupancy_from_rows(MAZE, 4))[None]
+    pos = torch.tensor([[5.5, 5.5]])
+    sel = planner.select(grid, torch.tensor([[17, 17]]), pos)[0].tolist()
+    assert sel != [17, 17]
+    visible = visible_from(grid[0].numpy(), (5, 5))
+    assert visible[sel[0], sel[1]]
+    # the mask the argmax sees is zero wherever the straight segment would cross a wall
+    mask = planner.window(grid, planner.value_map(grid, torch.tensor([[17, 17]])), pos).mask[0].numpy()
+    assert (mask[~visible] == 0).all() and (mask[visible] > 0).all()
+
+
+def test_visibility_on_a_wall_and_open_floor():
+    grid = np.ones((9, 9), np.float32)
+    assert visible_from(grid, (4, 4)).all()          # open floor: everything in sight
+    grid[:, 6] = 0.0                                  # a wall column
+    vis = visible_from(grid, (4, 2))
+    assert vis[:, :6].all() and not vis[:, 6:].any()
 
 
 @pytest.mark.parametrize("shape", [(32, 32), (24, 40), (13, 29)])
@@ -266,7 +289,9 @@ def test_tiny_dqn_learns_the_path_direction():
     d = _bfs8(occ, goal)
     free = np.argwhere(occ > 0.5)
     gamma, hz = 0.98, 20
-    planner = HiDePlanner(PlannerConfig(window="fixed3", horizon=hz, pixels_per_cell=1, cell_size=1.0))
+    # the grid-world controller moves diagonally past corners, which a line of sight would forbid
+    planner = HiDePlanner(PlannerConfig(window="fixed3", horizon=hz, pixels_per_cell=1, cell_size=1.0,
+                                        line_of_sight=False))
     learner = PlannerLearner(planner, PlannerLearnerConfig(lr=0.05, gamma=gamma, tau=0.2))
     buf = PlannerReplay(5000)
     gid = buf.add_grid(occ)

@@ -1,0 +1,73 @@
+"""`hide demo`: the main job on the bundled models — evaluate a composed agent and draw what it did."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``hide demo``."""
+
+    @app.command("demo")
+    def demo(
+        agent: str = typer.Option("agent/ball-ball", help="Composed agent to run (from the registry)."),
+        suite: str = typer.Option("complex", help="Maze suite: simple or complex (its four layouts)."),
+        out: Path = typer.Option(Path("out/demo"), help="Folder for the pictures and the JSON summary."),
+        seed: int = typer.Option(0, help="Seed of the episodes' reset noise."),
+        registry: Path = typer.Option(None, envvar="HIDE_REGISTRY", help="Registry root (default: bundled models/)."),
+    ) -> None:
+        """Run the bundled agent greedily on each layout of a suite; save trajectory and value-map pictures."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from agents.grid import GridFrame, occupancy
+        from agents.layouts import SUITES
+        from agents.render import plot_trajectory
+        from hide_registry.artifact import ArtifactError
+        from hide_registry.composer import open_agent
+        from hide_registry.hierarchy import evaluate
+        from hide_registry.store import Registry
+        from planners.plots import plot_plan
+
+        console = Console()
+        if suite not in SUITES:
+            raise typer.BadParameter(f"unknown suite {suite!r}; expected one of {sorted(SUITES)}")
+        try:
+            hier, resolved, layers = open_agent(Registry(registry), agent)
+        except ArtifactError as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            raise typer.Exit(1) from exc
+        body = hier.controller.interface().body
+        out.mkdir(parents=True, exist_ok=True)
+        table = Table(title=f"{resolved.ref} ({body}) on the {suite} maze suite")
+        for col in ("layout", "success", "steps", "subgoals", "picture"):
+            table.add_column(col)
+        summary = []
+        for variant, layout in SUITES[suite].items():
+            result = evaluate(hier, body, [layout], episodes=1, seed=seed, keep_trajectories=True)
+            record = result.records[0]
+            picture = plot_trajectory(layout, 4.0, record.trajectory, out / f"{suite}-{variant}.png",
+                                      subgoals=record.subgoals,
+                                      title=f"{resolved.ref}: {suite}/{variant} — "
+                                            f"{'success' if record.success else record.cause} in {record.steps} steps")
+            table.add_row(variant, "yes" if record.success else f"no ({record.cause})", str(record.steps),
+                          str(len(record.subgoals)), str(picture))
+            summary.append({"layout": f"{suite}/{variant}", "success": record.success, "steps": record.steps,
+                            "cause": record.cause})
+        # The planner's view at the start of the training layout: value map, window, chosen subgoal.
+        layout = SUITES[suite]["training"]
+        planner = hier.planner
+        ppc = planner.interface().grid.pixels_per_cell
+        grid, frame = occupancy(layout, ppc), GridFrame.for_layout(layout, 4.0, ppc)
+        start, goal = (layout.cell_center(*layout.start, 4.0), layout.cell_center(*layout.goal, 4.0))
+        plan = planner.plan(grid, frame, start, goal)
+        plan_png = plot_plan(grid, plan, out / f"{suite}-plan.png", frame.world_to_pixel(start),
+                             frame.world_to_pixel(goal), title=f"{resolved.ref}: value map and window")
+        console.print(table)
+        console.print(f"planner view: {plan_png}")
+        (out / "summary.json").write_text(json.dumps({"agent": resolved.record(), "layers": layers,
+                                                      "episodes": summary}, indent=2))
+        console.print(f"summary: {out / 'summary.json'}")

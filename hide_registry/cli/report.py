@@ -1,0 +1,138 @@
+"""`hide report`: evaluate trained runs on the paper's test suites; write results JSON and pictures."""
+
+from __future__ import annotations
+
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+
+# The paper's test sets with the reference's step caps (simple/random mazes 500, complex 1000).
+TEST_SETS: dict[str, tuple[str, str | None, int]] = {
+    "complex/training": ("complex", "training", 1000),
+    "complex/backward": ("complex", "backward", 1000),
+    "complex/flipped": ("complex", "flipped", 1000),
+    "complex/rotated": ("complex", "rotated", 1000),
+    "complex/random": ("complex-random", None, 500),
+    "simple/training": ("simple", "training", 500),
+    "simple/backward": ("simple", "backward", 500),
+    "simple/flipped": ("simple", "flipped", 500),
+    "simple/rotated": ("simple", "rotated", 500),
+}
+
+
+def _layouts(name: str) -> tuple[list[Any], int]:
+    from agents.layouts import SUITES, complex_random
+
+    suite, variant, cap = TEST_SETS[name]
+    return ([SUITES[suite][variant]] if variant else complex_random()), cap
+
+
+def load_run_agent(run_dir: Path) -> tuple[Any, dict[str, Any]]:
+    """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``)."""
+    from hide_registry.artifact import load_artifact
+    from hide_registry.hierarchy import HierarchicalAgent
+    from hide_registry.layers import build_layer
+
+    layers, manifests = {}, {}
+    for kind in ("planner", "controller"):
+        artifact = load_artifact(run_dir / "export" / kind)
+        layers[kind], manifests[kind] = build_layer(artifact), artifact.manifest
+    return HierarchicalAgent(layers["planner"], layers["controller"]), manifests
+
+
+def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int) -> dict[str, Any]:
+    from hide_registry.hierarchy import evaluate
+
+    agent, manifests = load_run_agent(run_dir)
+    body = agent.controller.interface().body
+    out: dict[str, Any] = {"run_dir": str(run_dir), "training": manifests["planner"].get("training", {}),
+                           "sha256": {k: m["sha256"] for k, m in manifests.items()}, "sets": {}}
+    for name in test_sets:
+        layouts, cap = _layouts(name)
+        n = max(episodes, len(layouts)) if len(layouts) > 1 else episodes
+        result = evaluate(agent, body, layouts, episodes=n, seed=seed, max_steps=cap)
+        out["sets"][name] = result.to_dict()
+    return out
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Mean ± std over runs (seeds) of success rate and of mean steps in successful episodes."""
+    table: dict[str, dict[str, float | None]] = {}
+    for name in runs[0]["sets"]:
+        rates = [r["sets"][name]["success_rate"] for r in runs]
+        steps = [r["sets"][name]["mean_steps_success"] for r in runs if r["sets"][name]["mean_steps_success"]]
+        table[name] = {"success_mean": statistics.fmean(rates),
+                       "success_std": statistics.pstdev(rates) if len(rates) > 1 else 0.0,
+                       "steps_mean": statistics.fmean(steps) if steps else None,
+                       "steps_std": statistics.pstdev(steps) if len(steps) > 1 else 0.0 if steps else None}
+    return table
+
+
+def plot_learning_curves(run_dirs: list[Path], path: Path, target: float = 0.9) -> Path:
+    """Greedy evaluation success over env steps, one line per run."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for run in run_dirs:
+        rows = list(csv.DictReader((run / "progress.csv").open()))
+        ax.plot([int(r["env_steps"]) for r in rows], [float(r["eval_success"]) for r in rows], marker=".",
+                label=run.name)
+    ax.axhline(target, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("greedy success (training maze)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``hide report``."""
+
+    @app.command("report")
+    def report(
+        runs: list[Path] = typer.Argument(..., help="Training run folders (each with export/ from hide train)."),
+        out: Path = typer.Option(..., help="Output stem, e.g. results/ball-complex → .json and -curve.png."),
+        sets: str = typer.Option(",".join(TEST_SETS), help="Comma-separated test sets."),
+        episodes: int = typer.Option(20, help="Episodes per single-layout set (the random set: one per layout)."),
+        seed: int = typer.Option(0, help="Evaluation seed (reset noise)."),
+    ) -> None:
+        """Evaluate each run greedily on the test sets; write mean ± std over runs and a learning curve."""
+        from rich.console import Console
+        from rich.table import Table
+
+        chosen = [s.strip() for s in sets.split(",") if s.strip()]
+        unknown = [s for s in chosen if s not in TEST_SETS]
+        if unknown:
+            raise typer.BadParameter(f"unknown test sets {unknown}; known: {list(TEST_SETS)}")
+        t0 = time.perf_counter()
+        per_run = [evaluate_run(run, chosen, episodes, seed) for run in runs]
+        table = summarise(per_run)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        curve = plot_learning_curves(runs, out.with_name(out.name + "-curve.png"))
+        command = ("hide report " + " ".join(str(r) for r in runs) + f" --out {out} --episodes {episodes} "
+                   f"--seed {seed}" + (f" --sets {sets}" if chosen != list(TEST_SETS) else ""))
+        record = {"command": command, "machine": platform.processor() or platform.machine(),
+                  "eval_wall_clock_s": round(time.perf_counter() - t0, 1), "summary": table, "runs": per_run}
+        out.with_suffix(".json").write_text(json.dumps(record, indent=2))
+        view = Table(title=f"{len(runs)} run(s): success rate and steps to goal (mean ± std over runs)")
+        for col in ("test set", "success %", "steps (successes)"):
+            view.add_column(col)
+        for name, row in table.items():
+            steps = "–" if row["steps_mean"] is None else f"{row['steps_mean']:.0f} ± {row['steps_std']:.0f}"
+            view.add_row(name, f"{100 * row['success_mean']:.1f} ± {100 * row['success_std']:.1f}", steps)
+        Console().print(view)
+        typer.echo(f"wrote {out.with_suffix('.json')} and {curve}")
