@@ -9,6 +9,20 @@ from hide_registry.artifact import save_artifact
 from hide_registry.layers import export_layer
 
 
+def train_command(config: Any) -> str:
+    """The ``hide train`` command line that reproduces ``config`` (defaults left out)."""
+    from hide_registry.hac import TrainConfig
+
+    default = TrainConfig().to_dict()
+    c = config.to_dict()
+    parts = [f"hide train {c['body']} --maze {c['maze']} --seed {c['seed']}"]
+    if c["episodes"] != default["episodes"]:
+        parts.append(f"--episodes {c['episodes']}")
+    parts += [f"--set {k}={v}" for k, v in c.items()
+              if k not in ("body", "maze", "seed", "episodes") and v != default[k]]
+    return " ".join(parts)
+
+
 def training_record(trainer: Any) -> dict[str, Any]:
     """What made these weights: config, seed, budget used and when the target was first reached."""
     k = trainer.counters
@@ -16,7 +30,7 @@ def training_record(trainer: Any) -> dict[str, Any]:
             "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 1),
             "controller_updates": k.controller_updates, "planner_updates": k.planner_updates,
             "reached_target_at": k.reached_target_at,
-            "command": f"hide train {trainer.config.body} --maze {trainer.config.maze} --seed {trainer.config.seed}"}
+            "command": train_command(trainer.config)}
 
 
 def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str, Path]:

@@ -67,3 +67,58 @@ def plot_plan(occupancy: np.ndarray, plan_result: PlanResult, path: str | Path, 
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_window_cases(occupancies: Sequence[np.ndarray], results: Sequence[PlanResult],
+                      positions: Sequence[Sequence[float]], titles: Sequence[str], path: str | Path,
+                      n_sigma: float = 2.0) -> Path:
+    """One panel per case: walls, the window mask, its n-σ ellipse, the agent and the chosen subgoal.
+
+    Shows how the learned Σ depends on the surroundings (corridor vs open room, near vs far from a
+    wall). ``positions`` are continuous pixel (row, col) coordinates.
+    """
+    n = len(results)
+    fig, axes = plt.subplots(1, n, figsize=(3.3 * n, 3.6), squeeze=False)
+    for ax, occ, res, pos, title in zip(axes[0], occupancies, results, positions, titles, strict=True):
+        occ = np.asarray(occ)
+        extent = (0, occ.shape[1], occ.shape[0], 0)
+        ax.imshow(np.where(occ < 0.5, 0.15, 1.0), cmap="gray", vmin=0, vmax=1, extent=extent)
+        ax.imshow(np.ma.masked_where(occ < 0.5, res.mask), cmap="magma", vmin=0, vmax=1, alpha=0.75,
+                  extent=extent)
+        pos = np.asarray(pos, float)
+        _ellipse(ax, pos, np.asarray(res.covariance_px), n_sigma, color="cyan", lw=2)
+        sub = np.asarray(res.pixel, float) + 0.5
+        ax.plot(pos[1], pos[0], "o", color="white", mec="black", ms=8)
+        ax.plot(sub[1], sub[0], "o", color="lime", mec="black", ms=8)
+        sr, sc = np.sqrt(np.diag(res.covariance_px))
+        ax.set_title(f"{title}\nσ_row {sr:.1f} px, σ_col {sc:.1f} px", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_window_over_training(episodes: Sequence[int], sigmas: dict[str, np.ndarray], path: str | Path) -> Path:
+    """σ_row and σ_col (px) of the window at fixed probe positions, over training episodes.
+
+    ``sigmas[name]`` is an (E, 2) array of (σ_row, σ_col) for each snapshot episode.
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for name, s in sigmas.items():
+        s = np.asarray(s)
+        line, = ax.plot(episodes, s[:, 0], "-", label=f"{name}: σ_row")
+        ax.plot(episodes, s[:, 1], "--", color=line.get_color(), label=f"{name}: σ_col")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("window σ (pixels = metres)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -70,3 +70,32 @@ def test_killed_training_resumes_from_last_checkpoint(tmp_path: Path) -> None:
     assert f"resuming {run_dir} at episode {killed_at}" in out.stdout
     final = json.loads(meta.read_text())["counters"]["episode"]
     assert final > killed_at
+
+
+def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
+    """The exported layers of a (tiny) run load as one agent; report and window figures run on them."""
+    from typer.testing import CliRunner
+
+    from hide_registry.cli import app
+    from hide_registry.training_export import export_run
+
+    trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=5, **TINY), tmp_path / "run")
+    trainer.train(progress=False)
+    export = export_run(trainer)
+    manifest = json.loads((export["planner"] / "manifest.json").read_text())
+    assert manifest["training"]["command"].startswith("hide train ball --maze complex --seed 5 --episodes 4")
+    runner = CliRunner()
+    out = tmp_path / "res" / "tiny"
+    result = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(out), "--episodes", "1",
+                                 "--sets", "complex/training,simple/training"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert set(record["summary"]) == {"complex/training", "simple/training"}
+    assert record["runs"][0]["sets"]["complex/training"]["episodes"] == 1
+    assert out.with_name("tiny-curve.png").stat().st_size > 1000
+    result = runner.invoke(app, ["window-figures", str(tmp_path / "run"), "--out", str(tmp_path / "res" / "w")])
+    assert result.exit_code == 0, result.output
+    figures = json.loads((tmp_path / "res" / "w.json").read_text())
+    assert figures["over_training"]["episodes"] == [2, 4]  # one planner snapshot per evaluation
+    for sigma_row, sigma_col in figures["across_layouts"].values():
+        assert 0 < sigma_row and 0 < sigma_col

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import typer
 
 # The paper's test sets with the reference's step caps (simple/random mazes 500, complex 1000).
@@ -136,3 +137,74 @@ def register(app: typer.Typer) -> None:
             view.add_row(name, f"{100 * row['success_mean']:.1f} ± {100 * row['success_std']:.1f}", steps)
         Console().print(view)
         typer.echo(f"wrote {out.with_suffix('.json')} and {curve}")
+
+    @app.command("window-figures")
+    def window_figures_cmd(
+        run: Path = typer.Argument(..., help="A training run folder (with export/ and snapshots/)."),
+        out: Path = typer.Option(..., help="Output stem, e.g. results/ball-window → -window-*.png and .json."),
+    ) -> None:
+        """Pictures of the learned window: Σ over training, and Σ in a corridor vs an open room."""
+        record = window_figures(run, out)
+        record["command"] = f"hide window-figures {run} --out {out}"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.with_suffix(".json").write_text(json.dumps(record, indent=2))
+        typer.echo(json.dumps(record["across_layouts"], indent=2))
+        typer.echo("wrote " + ", ".join(record["pictures"]))
+
+
+# Probe cases for the window pictures: (title, rows north first, probe cell (row, col), goal cell).
+WINDOW_CASES = [
+    ("corridor (1 cell wide)", ("#########", "#.......#", "#########"), (1, 2), (1, 7)),
+    ("open room", ("#########", "#.......#", "#.......#", "#.......#", "#.......#", "#.......#",
+                   "#.......#", "#.......#", "#########"), (4, 2), (4, 7)),
+    ("room, next to a wall", ("#########", "#.......#", "#.......#", "#.......#", "#.......#", "#.......#",
+                              "#.......#", "#.......#", "#########"), (1, 2), (1, 7)),
+    ("complex maze start", None, None, None),
+]
+
+
+def window_figures(run_dir: Path, out: Path) -> dict[str, Any]:
+    """Σ over training (from the run's planner snapshots) and Σ across surroundings (final planner)."""
+    from safetensors.torch import load_file
+
+    from agents.grid import GridFrame, occupancy
+    from agents.layouts import SUITES
+    from agents.maze import Layout
+    from planners.plots import plot_window_cases, plot_window_over_training
+
+    agent, _ = load_run_agent(run_dir)
+    planner = agent.planner
+    ppc, cell = planner.config.pixels_per_cell, planner.config.cell_size
+    cases = []
+    for title, rows, probe, goal in WINDOW_CASES:
+        if rows is None:
+            layout = SUITES["complex"]["training"]
+            probe, goal = layout.start, layout.goal
+        else:
+            layout = Layout(tuple(rows))
+        cases.append((title, layout, probe, goal))
+
+    def plan_case(layout: Any, probe: tuple[int, int], goal: tuple[int, int]) -> tuple[Any, Any, Any, Any]:
+        grid, frame = occupancy(layout, ppc), GridFrame.for_layout(layout, cell, ppc)
+        pos, g = layout.cell_center(*probe, cell), layout.cell_center(*goal, cell)
+        return grid, planner.plan(grid, frame, pos, g), frame.world_to_pixel(pos), frame
+
+    planned = [plan_case(layout, probe, goal) for _, layout, probe, goal in cases]
+    across = plot_window_cases([p[0] for p in planned], [p[1] for p in planned], [p[2] for p in planned],
+                               [c[0] for c in cases], out.with_name(out.name + "-window-layouts.png"))
+    snaps = sorted((run_dir / "snapshots").glob("planner-*.safetensors"))
+    episodes, sigmas = [], {c[0]: [] for c in cases}
+    final_state = {k: v.clone() for k, v in planner.state_dict().items()}
+    for snap in snaps:
+        planner.load_state_dict(load_file(str(snap)))
+        episodes.append(int(snap.stem.split("-")[1]))
+        for (title, layout, probe, goal) in cases:
+            sigmas[title].append(np.sqrt(np.diag(plan_case(layout, probe, goal)[1].covariance_px)))
+    planner.load_state_dict(final_state)
+    over = plot_window_over_training(episodes, {k: np.asarray(v) for k, v in sigmas.items()},
+                                     out.with_name(out.name + "-window-training.png")) if snaps else None
+    return {"across_layouts": {c[0]: np.sqrt(np.diag(p[1].covariance_px)).round(3).tolist()
+                               for c, p in zip(cases, planned, strict=True)},
+            "over_training": {"episodes": episodes,
+                              "sigma_row_col": {k: np.asarray(v).round(3).tolist() for k, v in sigmas.items()}},
+            "pictures": [str(across)] + ([str(over)] if over else [])}
