@@ -99,3 +99,44 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     assert figures["over_training"]["episodes"] == [2, 4]  # one planner snapshot per evaluation
     for sigma_row, sigma_col in figures["across_layouts"].values():
         assert 0 < sigma_row and 0 < sigma_col
+
+
+def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
+    """Controller and planner hindsight copies get reward 0/done exactly when the relabelled goal is met."""
+    from hide_registry.hac import _Segment
+
+    trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=0, **TINY), tmp_path)
+    obs = [np.zeros(4, np.float32) for _ in range(4)]
+    xy = [np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([2.0, 0.0]), np.array([3.0, 0.0])]
+    seg = _Segment(obs=obs, xy=xy, actions=[np.ones(2, np.float32)] * 3)
+    trainer._store_controller_segment(seg, subgoal=np.array([10.0, 0.0]))   # never reached
+    rows = trainer.controller_replay.arrays()
+    goal, next_goal, reward, done = rows["goal"], rows["next_goal"], rows["reward"], rows["done"]
+    assert len(reward) == 9                                    # 3 steps × (real goal, future, final)
+    # the real goal: relative goals re-based at each step, −1 and not done throughout
+    np.testing.assert_allclose(goal[:3, 0], [10.0, 9.0, 8.0])
+    np.testing.assert_allclose(next_goal[:3, 0], [9.0, 8.0, 7.0])
+    assert (reward[:3] == -1).all() and (done[:3] == 0).all()
+    # the final copy: the goal is where the body ended (x = 3); only the last step reaches it
+    np.testing.assert_allclose(goal[6:, 0], [3.0, 2.0, 1.0])
+    assert reward[6:].tolist() == [-1.0, -1.0, 0.0] and done[6:].tolist() == [0.0, 0.0, 1.0]
+    # every copy: reward 0 ⇔ the next relative goal is within the 0.5 m threshold
+    hit = np.max(np.abs(next_goal), axis=1) <= 0.5
+    assert np.array_equal(reward == 0, hit) and np.array_equal(done == 1, hit)
+
+    # planner: two attempts; the episode's goal is reached after the second
+    goal_xy = np.array([2.0, 6.0])
+    attempts = [(np.array([-6.0, 6.0]), np.array([-6.0, 2.0]), np.array([-6.0, 2.2]), True),
+                (np.array([-6.0, 2.2]), np.array([-2.0, -2.0]), np.array([2.0, 5.5]), False)]
+    trainer._store_planner_attempts(attempts, goal_xy)
+    p = trainer.planner_replay
+    n = len(p)
+    reward, done = p.data["reward"][:n], p.data["done"][:n]
+    action, goal_rc = p.data["action_rc"][:n], p.data["goal_rc"][:n]
+    frame = trainer.frame
+    # hindsight action: the proposed subgoal when reached, else where the body got
+    assert action[0].tolist() == frame.pixel_index(np.array([-6.0, 2.0])).tolist()
+    assert action[3].tolist() == frame.pixel_index(np.array([2.0, 5.5])).tolist()
+    assert reward[0] == -1 and done[0] == 0                     # first attempt, real goal: not there yet
+    assert reward[3] == 0 and done[3] == 1                      # second attempt ends within 1 m of the goal
+    assert goal_rc[0].tolist() == frame.pixel_index(goal_xy).tolist()

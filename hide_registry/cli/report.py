@@ -61,6 +61,17 @@ def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int) 
     return out
 
 
+def record_results(run_dir: Path, results: dict[str, Any]) -> None:
+    """Write evaluation results into a run's exported manifests (atomically; the weights are untouched)."""
+    for kind in ("planner", "controller"):
+        path = run_dir / "export" / kind / "manifest.json"
+        manifest = json.loads(path.read_text())
+        manifest["results"] = results
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(manifest, indent=2))
+        tmp.replace(path)
+
+
 def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
     """Mean ± std over runs (seeds) of success rate and of mean steps in successful episodes."""
     table: dict[str, dict[str, float | None]] = {}
@@ -110,6 +121,7 @@ def register(app: typer.Typer) -> None:
         sets: str = typer.Option(",".join(TEST_SETS), help="Comma-separated test sets."),
         episodes: int = typer.Option(20, help="Episodes per single-layout set (the random set: one per layout)."),
         seed: int = typer.Option(0, help="Evaluation seed (reset noise)."),
+        write_manifests: bool = typer.Option(False, help="Record each run's results in its export/ manifests."),
     ) -> None:
         """Evaluate each run greedily on the test sets; write mean ± std over runs and a learning curve."""
         from rich.console import Console
@@ -129,6 +141,9 @@ def register(app: typer.Typer) -> None:
         record = {"command": command, "machine": platform.processor() or platform.machine(),
                   "eval_wall_clock_s": round(time.perf_counter() - t0, 1), "summary": table, "runs": per_run}
         out.with_suffix(".json").write_text(json.dumps(record, indent=2))
+        if write_manifests:
+            for run, result in zip(runs, per_run, strict=True):
+                record_results(run, {"command": command, "sets": result["sets"]})
         view = Table(title=f"{len(runs)} run(s): success rate and steps to goal (mean ± std over runs)")
         for col in ("test set", "success %", "steps (successes)"):
             view.add_column(col)
