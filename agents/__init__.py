@@ -39,6 +39,10 @@ def _register_envs() -> None:
                     body=body, suite=suite, variant=variant)
         add(f"hide/{title}Arena-v0", "agents.maze_env:make_arena_env", body=body)
 
+    from agents.arm import register_arm_envs  # robosuite itself loads only when an arm env is made
+
+    register_arm_envs()
+
 
 try:
     _register_envs()

@@ -361,6 +361,7 @@ class ArmPushEnv(gym.Env):
         self._obstacle_geom_mask = np.zeros(m.ngeom, dtype=bool)
         self._obstacle_geom_mask[self._obstacle_geoms] = True
         self._goal_site = m.site("goal").id
+        m.site_size[self._goal_site, 0:2] = self.success_threshold  # the marker is the success box
         self._vel6 = np.zeros(6)
         # Neutral action for the gripper channel: +1 keeps it closed (a rigid pusher).
         self._rs_action = np.zeros(task.action_dim)
@@ -416,7 +417,8 @@ class ArmPushEnv(gym.Env):
         self.task.rng = rng
         self.task.reset()
         if self._hard_reset:
-            self._bind()  # a hard reset compiled a fresh model
+            self._close_renderer()  # a hard reset compiled a fresh model: rebind everything
+            self._bind()
         self._place_obstacles(layout)
 
         s = self.cell_size
@@ -483,11 +485,19 @@ class ArmPushEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        from agents.render import make_renderer, render_top_down
+        from agents.render import make_renderer
 
         if self._renderer is None:
             self._renderer = make_renderer(self.model, *self.render_size)
-        return render_top_down(self._renderer, self.data)
+            # robosuite keeps collision meshes in geom group 0 and visual meshes in group 1: show
+            # only the visual ones (the goal marker is a group-1 site).
+            self._scene_option = mujoco.MjvOption()
+            self._scene_option.geomgroup[0] = 0
+        r = self._renderer
+        r.update_scene(self.data, camera="top", scene_option=self._scene_option)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        return r.render()
 
     def close(self) -> None:
         self._close_renderer()

@@ -15,13 +15,12 @@ random. :func:`random_table_layout` is this no-fence variant of :func:`agents.ge
 (which always fences its interior with walls); the BFS acceptance test runs on the final 9 × 9 grid,
 so paths through the free ring count.
 
-Regenerate the bundled evaluation sets with ``python -m agents.arm.table`` (the exact command is in
+Regenerate the bundled evaluation sets with ``python -m agents.arm.make_sets`` (the exact command is in
 each file's header; a test checks that regenerating reproduces the files byte for byte).
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,7 +139,7 @@ def _header(spec: RandomSet) -> str:
             f"9x9 cells of {CELL_SIZE} m, free outer ring (no fence), 7x7 interior free with p={spec.p_free},\n"
             f"S/G on distinct free interior cells, BFS distance (moves+1) >= {spec.min_distance}, "
             f"seed {spec.seed}.\n"
-            f"made by: python -m agents.arm.table --set {spec.name} --out agents/data/{spec.file}")
+            f"made by: python -m agents.arm.make_sets --set {spec.name} --out agents/data/{spec.file}")
 
 
 def write_random_set(name: str, out: str | Path | None = None) -> Path:
@@ -160,17 +159,3 @@ def load_random_set(name: str) -> list[Layout]:
     if name not in RANDOM_SETS:
         raise ValueError(f"unknown table set {name!r} (expected one of {', '.join(RANDOM_SETS)})")
     return load_maze_file(RANDOM_SETS[name].path)
-
-
-def main(argv: list[str] | None = None) -> None:
-    """Command line: regenerate a bundled random table set."""
-    parser = argparse.ArgumentParser(prog="python -m agents.arm.table", description=__doc__.splitlines()[0])
-    parser.add_argument("--set", choices=sorted(RANDOM_SETS), required=True, dest="name")
-    parser.add_argument("--out", default=None, help="output .maze file (default: the bundled data file)")
-    args = parser.parse_args(argv)
-    path = write_random_set(args.name, args.out)
-    print(f"wrote {RANDOM_SETS[args.name].count} layouts to {path}")
-
-
-if __name__ == "__main__":
-    main()
