@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,17 @@ def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str,
     for kind, layer in (("planner", trainer.planner), ("controller", trainer.controller)):
         tensors, manifest = export_layer(layer, training=record, results=results or {})
         directory = Path(trainer.run_dir) / "export" / kind
-        save_artifact(directory, tensors, manifest)
+        # A run's export is its latest state: build the new one beside the old, then swap them in.
+        fresh = directory.with_name(f".{kind}.new")
+        shutil.rmtree(fresh, ignore_errors=True)
+        save_artifact(fresh, tensors, manifest)
+        if directory.exists():
+            stale = directory.with_name(f".{kind}.old")
+            shutil.rmtree(stale, ignore_errors=True)
+            directory.rename(stale)
+            fresh.rename(directory)
+            shutil.rmtree(stale)
+        else:
+            fresh.rename(directory)
         out[kind] = directory
     return out

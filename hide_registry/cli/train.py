@@ -54,7 +54,11 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(f"unknown body {body!r}; expected ball or ant")
         config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
         run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
-        trainer = Trainer(config, run_dir)
+        try:
+            trainer = Trainer(config, run_dir)
+        except ValueError as exc:  # e.g. the run folder holds a run with another config
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from exc
         if trainer.counters.episode:
             typer.echo(f"resuming {run_dir} at episode {trainer.counters.episode} "
                        f"({trainer.counters.env_steps:,} env steps)")

@@ -1,0 +1,52 @@
+"""The bundled registry (models/): every artifact verifies, and the published agents still work."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.layouts import SUITES, complex_random
+from hide_registry.composer import open_agent
+from hide_registry.hierarchy import evaluate
+from hide_registry.store import Registry, default_root
+
+REGISTRY = Registry(default_root())
+ENTRIES = [(kind, name) for kind in ("planner", "controller", "agent")
+           for name in sorted(p.name for p in (REGISTRY.root / kind).glob("*") if p.is_dir())]
+
+
+def test_the_bundled_registry_holds_the_ball_layers() -> None:
+    assert ("planner", "ball") in ENTRIES and ("controller", "ball") in ENTRIES and ("agent", "ball-ball") in ENTRIES
+
+
+@pytest.mark.parametrize(("kind", "name"), ENTRIES)
+def test_bundled_artifact_verifies(kind: str, name: str) -> None:
+    REGISTRY.verify(f"{kind}/{name}@latest", build=True)
+
+
+@pytest.mark.parametrize("name", [n for k, n in ENTRIES if k == "agent"])
+def test_published_agent_reaches_goals(name: str) -> None:
+    """A short greedy evaluation: the training maze, its test variants and a few random layouts."""
+    agent, resolved, _ = open_agent(REGISTRY, f"agent/{name}")
+    body = agent.controller.interface().body
+    layouts = [*SUITES["complex"].values(), *complex_random()[:6]]
+    result = evaluate(agent, body, layouts, seed=0, max_steps=500)
+    assert result.success_rate >= 0.8, (resolved.ref, result.causes)
+
+
+def test_demo_runs_on_the_bundled_models(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "demo", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "COLUMNS": "200"})
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["episodes"]) == 4
+    assert sum(e["success"] for e in summary["episodes"]) >= 3
+    for variant in ("training", "backward", "flipped", "rotated"):
+        assert (out / f"complex-{variant}.png").stat().st_size > 5000
+    assert (out / "complex-plan.png").stat().st_size > 5000
