@@ -49,7 +49,7 @@ class TrainConfig:
     """Suite whose ``training`` layout is trained on (``simple`` / ``complex``)."""
     seed: int = 0
     """Seeds numpy, torch, the environment resets and exploration."""
-    episodes: int = 1500
+    episodes: int = 300
     """Training episodes in total (the run stops at this many, or at ``max_env_steps``)."""
     max_env_steps: int = 2_000_000
     """Hard budget on primitive environment steps."""
@@ -79,8 +79,10 @@ class TrainConfig:
     """Penalise a failed subgoal when the controller's Q at issue time was ≥ −H + this."""
     window: str = "learned"
     """Attention window: ``learned`` or a fixed variant (``fixed3``, ``fixed5``, ``fixed9``, ``none``)."""
-    window_loss: str = "bellman"
-    """How the learned window is trained (see planners.window)."""
+    window_loss: str = "both"
+    """How the learned window is trained: ``bellman`` (the Bellman error through the soft mask),
+    ``likelihood`` (Σ fitted to the displacements the controller achieved) or ``both`` — which the
+    ablation in the README found robust across seeds."""
     eval_every: int = 100
     """Episodes between greedy evaluations on the training layout."""
     eval_episodes: int = 10
@@ -313,6 +315,8 @@ class Trainer:
         wall0 = k.wall_clock_s
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
                    TextColumn("{task.fields[status]}"), TimeElapsedColumn()]
+        if k.episode == 0:
+            self._snapshot_planner()  # the untrained window, for the pictures
         with Progress(*columns, disable=not progress, transient=False) as bar:
             task = bar.add_task(f"train {c.body}/{c.maze} seed {c.seed}", total=c.episodes,
                                 completed=k.episode, status="")
@@ -336,15 +340,19 @@ class Trainer:
         self.save_checkpoint()
         return k
 
+    def _snapshot_planner(self) -> None:
+        """Planner weights at each evaluation (small): what the window-over-training pictures read."""
+        snapshots = self.run_dir / "snapshots"
+        snapshots.mkdir(exist_ok=True)
+        name = f"planner-{self.counters.episode:06d}"
+        tmp = snapshots / f".{name}.tmp"
+        save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
+        os.replace(tmp, snapshots / f"{name}.safetensors")
+
     def _evaluate_and_log(self, losses: dict[str, float], train_success: float) -> None:
         k = self.counters
         result = self.greedy_eval()
-        # Planner weights at each evaluation: small, and what the window-over-training pictures read.
-        snapshots = self.run_dir / "snapshots"
-        snapshots.mkdir(exist_ok=True)
-        tmp = snapshots / f".planner-{k.episode:06d}.tmp"
-        save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
-        os.replace(tmp, snapshots / f"planner-{k.episode:06d}.safetensors")
+        self._snapshot_planner()
         row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
                "train_success": train_success, "eval_success": result.success_rate,
                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}

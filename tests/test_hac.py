@@ -96,7 +96,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     result = runner.invoke(app, ["window-figures", str(tmp_path / "run"), "--out", str(tmp_path / "res" / "w")])
     assert result.exit_code == 0, result.output
     figures = json.loads((tmp_path / "res" / "w.json").read_text())
-    assert figures["over_training"]["episodes"] == [2, 4]  # one planner snapshot per evaluation
+    assert figures["over_training"]["episodes"] == [0, 2, 4]  # untrained, then one per evaluation
     for sigma_row, sigma_col in figures["across_layouts"].values():
         assert 0 < sigma_row and 0 < sigma_col
 
