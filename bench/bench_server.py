@@ -161,6 +161,10 @@ def in_process(registry: Path, bodies: list[dict[str, Any]], n: int) -> dict[str
 
 
 def main() -> None:
+    # The 8 clients are threads of this process: with CPython's default 5 ms GIL switch interval a
+    # client that has its response waits up to several intervals to read it, which would be counted as
+    # server latency. A short interval keeps the measurement about the server.
+    sys.setswitchinterval(0.0002)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--registry", type=Path, default=None, help="registry with planner/ball (default: a tmp one)")
     ap.add_argument("--clients", type=int, default=8)

@@ -11,6 +11,7 @@ not duplicated: the existing version is reused and reported.
 from __future__ import annotations
 
 import base64
+import gc
 import hashlib
 import json
 import os
@@ -235,6 +236,10 @@ def register(app: typer.Typer) -> None:
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)
+        # The long-lived objects (torch, models, caches) never need collecting: freezing them keeps the
+        # collector's pauses (tail latency) short.
+        gc.collect()
+        gc.freeze()
         # One worker: on a small machine the clients share the cores; uvloop + httptools keep each request lean.
         uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
                     access_log=access_log, log_level="info" if access_log else "warning")
