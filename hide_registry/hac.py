@@ -132,7 +132,8 @@ def _limit_numba_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
-def _body_layouts(maze: str) -> Layout:
+def _training_layout(maze: str) -> Layout:
+    """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol)."""
     from agents.layouts import get_layout
 
     return get_layout(maze, "training")
@@ -157,7 +158,7 @@ class Trainer:
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
 
-        self.layout = _body_layouts(c.maze)
+        self.layout = _training_layout(c.maze)
         self.env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap)
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
