@@ -30,8 +30,11 @@ def _check_args(size: int, p_free: float, min_distance: int) -> None:
 
 
 def random_layout(rng: np.random.Generator, size: int = 6, p_free: float = 0.8,
-                  min_distance: int = 3, name: str = "random") -> Layout:
+                  min_distance: int = 3, name: str = "random", fence: str = WALL) -> Layout:
     """One random ``size × size`` layout (fence included) drawn from ``rng``.
+
+    ``fence`` is the symbol of the outer ring: walls for mazes; ``FREE`` for a table top, where the
+    arm must be able to get behind the cube from every side (``agents.arm.table``).
 
     Raises ``ValueError`` for impossible arguments, or ``RuntimeError`` if no acceptable layout
     turns up within :data:`MAX_TRIES` draws (e.g. a tiny ``p_free`` with a large ``min_distance``).
@@ -44,8 +47,8 @@ def random_layout(rng: np.random.Generator, size: int = 6, p_free: float = 0.8,
         if len(cells) < 2:
             continue
         s_idx, g_idx = rng.choice(len(cells), size=2, replace=False)
-        grid = [[WALL] * size] + [[WALL] + [FREE if f else WALL for f in row] + [WALL] for row in free] \
-            + [[WALL] * size]
+        grid = [[fence] * size] + [[fence] + [FREE if f else WALL for f in row] + [fence] for row in free] \
+            + [[fence] * size]
         (si, sj), (gi, gj) = cells[s_idx] + 1, cells[g_idx] + 1  # +1: the fence
         grid[si][sj], grid[gi][gj] = START, GOAL
         layout = Layout(tuple("".join(r) for r in grid), name)

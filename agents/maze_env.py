@@ -177,9 +177,9 @@ class MazeEnv(gym.Env):
             start = layout.cell_center(*layout.start, s)
             goal = layout.cell_center(*layout.goal, s)
         if "start" in options:
-            start = _as_xy(options["start"], "options['start']")
+            start = as_xy(options["start"], "options['start']")
         if "goal" in options:
-            goal = _as_xy(options["goal"], "options['goal']")
+            goal = as_xy(options["goal"], "options['goal']")
 
         self.body.reset(self.model, self.data, rng, (float(start[0]), float(start[1])))
         self.data.time = 0.0
@@ -252,7 +252,7 @@ class MazeEnv(gym.Env):
 
     def set_goal(self, xy: Sequence[float] | np.ndarray) -> None:
         """Move the end goal to world ``xy`` (also moves the rendered goal marker)."""
-        self._goal = np.array(_as_xy(xy, "goal"), dtype=np.float64)
+        self._goal = np.array(as_xy(xy, "goal"), dtype=np.float64)
         self.model.site_pos[self._compiled.goal_site, 0:2] = self._goal
 
     def teleport(self, xy: Sequence[float] | np.ndarray, *, zero_velocity: bool = True) -> dict[str, np.ndarray]:
@@ -260,7 +260,7 @@ class MazeEnv(gym.Env):
 
         No collision check: teleporting into a wall lets MuJoCo push the body out on the next step.
         """
-        x, y = _as_xy(xy, "teleport xy")
+        x, y = as_xy(xy, "teleport xy")
         self._qpos[0] = x
         self._qpos[1] = y
         if zero_velocity:
@@ -277,7 +277,8 @@ class MazeEnv(gym.Env):
         return GridFrame.for_layout(self.layout, self.cell_size, pixels_per_cell)
 
 
-def _as_xy(value: Any, what: str) -> tuple[float, float]:
+def as_xy(value: Any, what: str) -> tuple[float, float]:
+    """Two finite numbers (x, y) in metres, or ValueError naming ``what`` and the value."""
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} must be two finite numbers (x, y) in metres, got {value!r}")

@@ -57,6 +57,7 @@ from agents.arm.table import (  # noqa: E402
 from agents.bodies.base import BodySpec  # noqa: E402
 from agents.grid import GridFrame, occupancy  # noqa: E402
 from agents.maze import Layout  # noqa: E402
+from agents.maze_env import as_xy  # noqa: E402
 
 TABLE_HEIGHT = 0.8
 """World z of the table top (robosuite's usual table offset); the table frame's z = 0 is here."""
@@ -428,9 +429,9 @@ class ArmPushEnv(gym.Env):
             start = layout.cell_center(*layout.start, s)
             goal = layout.cell_center(*layout.goal, s)
         if "start" in options:
-            start = _as_xy(options["start"], "options['start']")
+            start = as_xy(options["start"], "options['start']")
         if "goal" in options:
-            goal = _as_xy(options["goal"], "options['goal']")
+            goal = as_xy(options["goal"], "options['goal']")
 
         q = self.data.qpos
         a = self._cube_qadr
@@ -571,7 +572,7 @@ class ArmPushEnv(gym.Env):
 
     def set_goal(self, xy: Sequence[float] | np.ndarray) -> None:
         """Move the end goal to table-frame ``xy`` (also moves the rendered goal marker)."""
-        self._goal = np.array(_as_xy(xy, "goal"), dtype=np.float64)
+        self._goal = np.array(as_xy(xy, "goal"), dtype=np.float64)
         self.model.site_pos[self._goal_site, 0:2] = self._goal
 
     def obstacle_xy(self) -> np.ndarray:
@@ -586,13 +587,6 @@ class ArmPushEnv(gym.Env):
     def grid_frame(self, pixels_per_cell: int = 1) -> GridFrame:
         """Table-frame ↔ pixel conversion for :meth:`occupancy` at ``pixels_per_cell``."""
         return GridFrame.for_layout(self.layout, self.cell_size, pixels_per_cell)
-
-
-def _as_xy(value: Any, what: str) -> tuple[float, float]:
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be two finite numbers (x, y) in metres, got {value!r}")
-    return float(arr[0]), float(arr[1])
 
 
 # --- registered factories (see agents.arm.register_arm_envs) ------------------------------------

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.generator import random_layout
 from agents.maze import FREE, GOAL, START, WALL, Layout, load_maze_file, validate, write_maze_file
 
 CELL_SIZE = 0.05
@@ -37,7 +38,6 @@ GRID_CELLS = 9
 OBSTACLE_HALF_SIZE = (0.025, 0.025, 0.015)
 """Half sizes of an obstacle box: fills its 5 cm cell, 3 cm tall (reference: protrudes 3 cm)."""
 
-MAX_TRIES = 10_000
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 
 
@@ -99,29 +99,7 @@ def random_table_layout(rng: np.random.Generator, size: int = GRID_CELLS, p_free
     whole grid gives distance ``moves + 1 >= min_distance`` (the reference's definition), otherwise
     everything is drawn again.
     """
-    if not isinstance(size, int | np.integer) or size < 4:
-        raise ValueError(f"size must be an integer >= 4 (free ring included), got {size!r}")
-    if not 0.0 < p_free <= 1.0:
-        raise ValueError(f"p_free must be in (0, 1], got {p_free!r}")
-    n = size - 2
-    if not 1 <= min_distance <= n * n:
-        raise ValueError(f"min_distance must be in [1, {n * n}] for size {size}, got {min_distance!r}")
-    for _ in range(MAX_TRIES):
-        free = rng.random((n, n)) < p_free
-        cells = np.argwhere(free)
-        if len(cells) < 2:
-            continue
-        s_idx, g_idx = rng.choice(len(cells), size=2, replace=False)
-        grid = [[FREE] * size] + [[FREE] + [FREE if f else WALL for f in row] + [FREE] for row in free] \
-            + [[FREE] * size]
-        (si, sj), (gi, gj) = cells[s_idx] + 1, cells[g_idx] + 1  # +1: the free ring
-        grid[si][sj], grid[gi][gj] = START, GOAL
-        layout = Layout(tuple("".join(r) for r in grid), name)
-        moves = layout.path_length()
-        if moves is not None and moves + 1 >= min_distance:
-            return validate(layout, source=name)
-    raise RuntimeError(f"no table layout with size={size}, p_free={p_free}, min_distance={min_distance} "
-                       f"found in {MAX_TRIES} draws")
+    return random_layout(rng, size, p_free, min_distance, name=name, fence=FREE)
 
 
 def random_table_layouts(count: int, seed: int, size: int = GRID_CELLS, p_free: float = 0.8,
