@@ -482,22 +482,29 @@ class DDPGLearner:
             return self._update_manual(batch)
         return self._update_autograd(batch)
 
-    def _update_autograd(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """The update written with autograd (the reference formulation)."""
+    def _inputs_and_target(self, batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised inputs ``x`` and the Bellman target ``y = r + γ(1 − done)Q'(s', g', π'(s', g'))``,
+        clipped to [−H, 0] (shared by both backends; call under ``no_grad``)."""
         ctrl, cfg, h = self.controller, self.config, float(self.horizon)
-        obs, goal, action = batch["obs"], batch["goal"], batch["action"]
+        obs, goal = batch["obs"], batch["goal"]
         reward = batch["reward"].reshape(-1).float()
         not_done = 1.0 - batch["done"].reshape(-1).float()
         if ctrl.config.normalize:
             ctrl.update_normalizer(obs, goal)
             self._sync_target_normalizer()
+        x_next = self.target_actor.normalize_input(batch["next_obs"], batch["next_goal"])
+        q_next = self.target_critic(x_next, self.target_actor.act_input(x_next))
+        y = torch.addcmul(reward, not_done, q_next, value=cfg.gamma)
+        if cfg.clip_target:
+            y.clamp_(-h, 0.0)
+        return ctrl.normalize_input(obs, goal), y
+
+    def _update_autograd(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """The update written with autograd (the reference formulation)."""
+        ctrl = self.controller
+        action = batch["action"]
         with torch.no_grad():
-            x_next = self.target_actor.normalize_input(batch["next_obs"], batch["next_goal"])
-            q_next = self.target_critic(x_next, self.target_actor.act_input(x_next))
-            y = torch.addcmul(reward, not_done, q_next, value=cfg.gamma)
-            if cfg.clip_target:
-                y.clamp_(-h, 0.0)
-            x = ctrl.normalize_input(obs, goal)
+            x, y = self._inputs_and_target(batch)
 
         q = self.critic(x, action)
         critic_loss = F.mse_loss(q, y)
@@ -524,23 +531,13 @@ class DDPGLearner:
         ``mean((Q − y)²)`` → ``∂/∂z = (2/B)(Q − y)·(−H)s(1 − s)``; actor loss ``−mean Q`` →
         ``∂/∂z = (H/B)s(1 − s)``, carried through the critic to its action inputs, then through
         ``a = tanh(u)·scale + offset`` (``∂a/∂u = scale·(1 − tanh²u)``) into the actor."""
-        ctrl, cfg, h = self.controller, self.config, float(self.horizon)
-        obs, goal, action = batch["obs"], batch["goal"], batch["action"]
-        reward = batch["reward"].reshape(-1).float()
-        not_done = 1.0 - batch["done"].reshape(-1).float()
-        if ctrl.config.normalize:
-            ctrl.update_normalizer(obs, goal)
-            self._sync_target_normalizer()
+        ctrl, h = self.controller, float(self.horizon)
+        action = batch["action"]
+        x, y = self._inputs_and_target(batch)
         for p in self._online:
             if p.grad is None:                 # after an autograd update (set_to_none) or a fresh start
                 p.grad = torch.zeros_like(p)
         critic, off = self.critic, self.critic.offset
-        x_next = self.target_actor.normalize_input(batch["next_obs"], batch["next_goal"])
-        q_next = self.target_critic(x_next, self.target_actor.act_input(x_next))
-        y = torch.addcmul(reward, not_done, q_next, value=cfg.gamma)
-        if cfg.clip_target:
-            y.clamp_(-h, 0.0)
-        x = ctrl.normalize_input(obs, goal)
         n = float(x.shape[0])
 
         inputs, z = _mlp_forward_saving(critic.net, torch.cat([x, action], dim=-1))
