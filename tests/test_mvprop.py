@@ -7,6 +7,7 @@ import heapq
 import numpy as np
 import pytest
 import torch
+from grid_helpers import bfs8
 
 from agents.grid import occupancy_from_rows
 from planners.mvprop import (
@@ -70,24 +71,6 @@ def _hand_set_mvprop() -> MVProp:
     return m
 
 
-def _bfs8(grid: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
-    h, w = grid.shape
-    d = np.full((h, w), -1)
-    d[goal] = 0
-    q = [goal]
-    while q:
-        nq = []
-        for r, c in q:
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < h and 0 <= cc < w and d[rr, cc] < 0 and grid[rr, cc] > 0.5:
-                        d[rr, cc] = d[r, c] + 1
-                        nq.append((rr, cc))
-        q = nq
-    return d
-
-
 def test_value_map_is_max_product_of_bfs_path_on_a_maze():
     rows = ["#######", "#S..#.#", "#.#.#.#", "#.#...#", "#.###G#", "#######"]
     grid = occupancy_from_rows(rows, 1)
@@ -95,7 +78,7 @@ def test_value_map_is_max_product_of_bfs_path_on_a_maze():
     m = _hand_set_mvprop()
     v = m(torch.from_numpy(grid)[None], torch.tensor([goal]))[0].detach().numpy()
     pf = float(torch.sigmoid(torch.tensor(10.0)))
-    d = _bfs8(grid, goal)
+    d = bfs8(grid, goal)
     free = d >= 0
     np.testing.assert_allclose(v[free], pf ** d[free] - 1.0, atol=1e-5)
     assert v[goal] == 0.0

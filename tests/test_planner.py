@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from grid_helpers import bfs8
 from safetensors.torch import load_file, save_file
 
 from agents.grid import GridFrame, occupancy_from_rows
@@ -26,24 +27,6 @@ def _hand_set(planner: HiDePlanner) -> HiDePlanner:
         planner.mvprop.conv_p.weight[0, 0, 1, 1] = 13.5
         planner.mvprop.conv_p.bias.fill_(-10.0)
     return planner
-
-
-def _bfs8(grid: np.ndarray, goal) -> np.ndarray:
-    h, w = grid.shape
-    d = np.full((h, w), -1)
-    d[tuple(goal)] = 0
-    q = [tuple(goal)]
-    while q:
-        nq = []
-        for r, c in q:
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < h and 0 <= cc < w and d[rr, cc] < 0 and grid[rr, cc] > 0.5:
-                        d[rr, cc] = d[r, c] + 1
-                        nq.append((rr, cc))
-        q = nq
-    return d
 
 
 def test_config_round_trip_and_validation():
@@ -87,7 +70,7 @@ def test_plan_frames(frame):
     assert occ[res.pixel] == 1.0  # never a wall pixel
     assert res.value_map.shape == occ.shape and res.covariance.shape == (2, 2)
     # progress: the subgoal is closer to the goal (8-connected pixel distance) than the agent
-    d = _bfs8(occ, fr.pixel_index(goal))
+    d = bfs8(occ, fr.pixel_index(goal))
     assert d[res.pixel] < d[tuple(fr.pixel_index(pos))]
     np.testing.assert_allclose(np.abs(res.relative).max(), 4.0, atol=0.51)  # the fixed9 edge, 4 px away
 
@@ -286,7 +269,7 @@ def test_tiny_dqn_learns_the_path_direction():
     rows = ["#######", "#S....#", "#####.#", "#.....#", "#.#####", "#....G#", "#######"]
     occ = occupancy_from_rows(rows, 1)
     goal = np.array([5, 5])
-    d = _bfs8(occ, goal)
+    d = bfs8(occ, goal)
     free = np.argwhere(occ > 0.5)
     gamma, hz = 0.98, 20
     # the grid-world controller moves diagonally past corners, which a line of sight would forbid
