@@ -153,12 +153,7 @@ class MazeEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
-        layout = options.get("layout")
-        if layout is None:
-            layout = self.layouts[0] if len(self.layouts) == 1 else \
-                self.layouts[int(rng.integers(len(self.layouts)))]
-        elif not isinstance(layout, Layout):
-            raise TypeError(f"options['layout'] must be an agents.maze.Layout, got {type(layout).__name__}")
+        layout = episode_layout(options, self.layouts, rng)
         if layout is not self.layout:
             self._switch(validate(layout) if layout not in self.layouts else layout)
 
@@ -275,6 +270,16 @@ class MazeEnv(gym.Env):
     def grid_frame(self, pixels_per_cell: int = 4) -> GridFrame:
         """World ↔ pixel conversion for :meth:`occupancy` at ``pixels_per_cell``."""
         return GridFrame.for_layout(self.layout, self.cell_size, pixels_per_cell)
+
+
+def episode_layout(options: dict[str, Any], layouts: Sequence[Layout], rng: np.random.Generator) -> Layout:
+    """The layout ``options["layout"]`` names for this episode, else one of ``layouts`` drawn uniformly."""
+    layout = options.get("layout")
+    if layout is None:
+        return layouts[0] if len(layouts) == 1 else layouts[int(rng.integers(len(layouts)))]
+    if not isinstance(layout, Layout):
+        raise TypeError(f"options['layout'] must be an agents.maze.Layout, got {type(layout).__name__}")
+    return layout
 
 
 def as_xy(value: Any, what: str) -> tuple[float, float]:

@@ -57,7 +57,7 @@ from agents.arm.table import (  # noqa: E402
 from agents.bodies.base import BodySpec  # noqa: E402
 from agents.grid import GridFrame, occupancy  # noqa: E402
 from agents.maze import Layout  # noqa: E402
-from agents.maze_env import as_xy  # noqa: E402
+from agents.maze_env import as_xy, episode_layout  # noqa: E402
 
 TABLE_HEIGHT = 0.8
 """World z of the table top (robosuite's usual table offset); the table frame's z = 0 is here."""
@@ -405,13 +405,8 @@ class ArmPushEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
-        layout = options.get("layout")
-        if layout is None:
-            layout = self.layouts[0] if len(self.layouts) == 1 else \
-                self.layouts[int(rng.integers(len(self.layouts)))]
-        elif not isinstance(layout, Layout):
-            raise TypeError(f"options['layout'] must be an agents.maze.Layout, got {type(layout).__name__}")
-        elif layout not in self.layouts:
+        layout = episode_layout(options, self.layouts, rng)
+        if layout not in self.layouts:
             layout = check_table_layout(layout)
 
         # robosuite's reset draws the arm's joint noise from task.rng: share the episode generator.
