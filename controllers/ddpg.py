@@ -73,6 +73,9 @@ class ControllerConfig:
     goal_dims: tuple[str, ...] = ("x", "y")
     goal_frame: Literal["relative", "absolute"] = "relative"
     goal_units: str = "m"
+    cell_size: float | None = None
+    """Metres per grid cell of the task the controller was trained in (published in the interface's
+    ``extra``, where the composer reads it to propose a scale adapter); ``None``: not grid-bound."""
     normalize: bool = False
     """Keep running mean/std of the ``[obs, goal]`` input and standardise it (saved in the state_dict)."""
     norm_clip: float = 5.0
@@ -123,6 +126,10 @@ class ControllerConfig:
         set_("goal_threshold", float(self.goal_threshold))
         if self.control_period is not None:
             set_("control_period", float(self.control_period))
+        if self.cell_size is not None:
+            if not float(self.cell_size) > 0:
+                raise ValueError(f"ControllerConfig.cell_size must be > 0 metres, got {self.cell_size!r}")
+            set_("cell_size", float(self.cell_size))
 
     @property
     def input_dim(self) -> int:
@@ -176,6 +183,14 @@ class DDPGConfig:
     against autograd in the tests); ``autograd``: the plain torch formulation, kept as the reference."""
     seed: int = 0
     """Seeds the critic and target initialisation (the controller is initialised by its creator)."""
+    bc_weight: float = 0.0
+    """Weight of the Q-filtered behaviour-cloning term on demonstration rows (Nair et al. 2018,
+    "Overcoming exploration in RL with demonstrations"): ``λ·mean‖π(s,g) − a_demo‖²`` over the demo
+    rows, counting only those where the critic rates the demonstrated action above the actor's. Used
+    when ``updates`` is given a demonstration buffer; 0 turns the term off (demonstrations are then
+    plain off-policy data)."""
+    demo_batch_size: int = 128
+    """Demonstration rows appended to every batch when a demonstration buffer is given."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.tau <= 1.0:
@@ -192,6 +207,9 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig.target_init must be independent or copy, got {self.target_init!r}")
         if self.backend not in ("manual", "autograd"):
             raise ValueError(f"DDPGConfig.backend must be manual or autograd, got {self.backend!r}")
+        if self.bc_weight < 0 or int(self.demo_batch_size) < 0:
+            raise ValueError(f"DDPGConfig: need bc_weight >= 0 and demo_batch_size >= 0, got "
+                             f"{self.bc_weight!r}, {self.demo_batch_size!r}")
         if self.critic_hidden is not None:
             object.__setattr__(self, "critic_hidden", tuple(int(h) for h in self.critic_hidden))
 
@@ -402,7 +420,8 @@ class Controller(nn.Module):
             control_period=cfg.control_period,
             horizon=cfg.horizon,
             extra={"hidden": list(cfg.hidden), "normalize": cfg.normalize,
-                   "policy": "tanh(MLP([obs, goal])) * scale + offset"},
+                   "policy": "tanh(MLP([obs, goal])) * scale + offset",
+                   **({} if cfg.cell_size is None else {"cell_size": cfg.cell_size})},
         )
 
 
@@ -476,11 +495,13 @@ class DDPGLearner:
             raise KeyError(f"DDPG batch is missing {missing}; it needs {list(_BATCH_KEYS)}")
 
     # ---------------------------------------------------------------- update
-    def _update(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """One gradient step on critic and actor + Polyak; returns metrics as one detached tensor."""
-        if self.config.backend == "manual":
+    def _update(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0) -> torch.Tensor:
+        """One gradient step on critic and actor + Polyak; returns metrics as one detached tensor.
+
+        ``n_demo``: the batch's last rows are demonstrations (the behaviour-cloning term needs autograd)."""
+        if self.config.backend == "manual" and not (n_demo and self.config.bc_weight > 0):
             return self._update_manual(batch)
-        return self._update_autograd(batch)
+        return self._update_autograd(batch, n_demo)
 
     def _inputs_and_target(self, batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised inputs ``x`` and the Bellman target ``y = r + γ(1 − done)Q'(s', g', π'(s', g'))``,
@@ -499,8 +520,9 @@ class DDPGLearner:
             y.clamp_(-h, 0.0)
         return ctrl.normalize_input(obs, goal), y
 
-    def _update_autograd(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """The update written with autograd (the reference formulation)."""
+    def _update_autograd(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0) -> torch.Tensor:
+        """The update written with autograd (the reference formulation), plus the Q-filtered
+        behaviour-cloning term on the last ``n_demo`` rows when ``bc_weight > 0``."""
         ctrl = self.controller
         action = batch["action"]
         with torch.no_grad():
@@ -514,7 +536,14 @@ class DDPGLearner:
 
         # actor: maximise Q under the just-updated critic; backward only into the actor's parameters, so the
         # critic's weight gradients (3 matmuls per layer pair) are never formed for this loss
-        actor_loss = -self.critic(x, ctrl.act_input(x)).mean()
+        pi = ctrl.act_input(x)
+        actor_loss = -self.critic(x, pi).mean()
+        if n_demo and self.config.bc_weight > 0:
+            xd, ad, pid = x[-n_demo:], action[-n_demo:], pi[-n_demo:]
+            with torch.no_grad():
+                better = (self.critic(xd, ad) > self.critic(xd, pid)).float()
+            bc = ((pid - ad).square().sum(-1) * better).mean()
+            actor_loss = actor_loss + self.config.bc_weight * bc
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward(inputs=self.actor_params)
         self.actor_opt.step()
@@ -578,22 +607,27 @@ class DDPGLearner:
         return dict(zip(self._METRICS, m, strict=True))
 
     def updates(self, buffer: Any, n: int, rng: np.random.Generator,
-                batch_size: int | None = None) -> dict[str, float]:
+                batch_size: int | None = None, demos: Any = None) -> dict[str, float]:
         """``n`` updates on batches sampled uniformly (with replacement) from ``buffer``.
 
-        While ``len(buffer) < warmup`` only the Polyak steps run (as in HAC). Returns mean metrics plus
-        ``updates`` (gradient steps taken this call)."""
+        ``demos``: a buffer of demonstration transitions; ``demo_batch_size`` of its rows join every
+        batch (and the behaviour-cloning term reads them). While ``len(buffer) < warmup`` only the
+        Polyak steps run (as in HAC). Returns mean metrics plus ``updates`` (gradient steps taken)."""
         bs = int(batch_size or self.config.batch_size)
         if len(buffer) < self.config.warmup:
             for _ in range(n):
                 self.polyak()
             return {"updates": 0.0}
+        n_demo = self.config.demo_batch_size if demos is not None and len(demos) else 0
         acc = []
         for _ in range(n):
             batch = buffer.sample(bs, rng)
+            if n_demo:
+                extra = demos.sample(n_demo, rng)
+                batch = {k: torch.cat([batch[k], extra[k]]) for k in _BATCH_KEYS}
             if not acc:
                 self._check_batch(batch)
-            acc.append(self._update(batch))
+            acc.append(self._update(batch, n_demo))
         means = torch.stack(acc).mean(0).tolist() if acc else [float("nan")] * len(self._METRICS)
         out = dict(zip(self._METRICS, means, strict=True))
         out["updates"] = float(n)

@@ -21,7 +21,6 @@ Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpoi
 from __future__ import annotations
 
 import csv
-import json
 import os
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -30,10 +29,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from agents.grid import GridFrame, occupancy
 from agents.maze import Layout
+from hide_registry.checkpoint import load_checkpoint, prefixed, save_checkpoint
 from hide_registry.hierarchy import HierarchicalAgent, evaluate
 
 CHECKPOINT_VERSION = 1
@@ -46,7 +46,9 @@ class TrainConfig:
     body: str = "ball"
     """Body to train: ``ball`` or ``ant``."""
     maze: str = "complex"
-    """Suite whose ``training`` layout is trained on (``simple`` / ``complex``)."""
+    """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
+    10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
+    with ``planner_random_prob=1`` so subgoals are random, and ``planner_updates=0``)."""
     seed: int = 0
     """Seeds numpy, torch, the environment resets and exploration."""
     episodes: int = 300
@@ -88,6 +90,9 @@ class TrainConfig:
     eval_episodes: int = 10
     checkpoint_every_s: float = 120.0
     """Seconds of wall-clock between checkpoints (also written at every evaluation and at the end)."""
+    controller_init: str = ""
+    """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
+    starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
     torch_threads: int = 1
     """Intra-op threads for torch (1 is fastest for these small networks on a 2-core machine)."""
     target_success: float = 0.9
@@ -132,11 +137,16 @@ def _limit_numba_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
-def _training_layout(maze: str) -> Layout:
-    """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol)."""
-    from agents.layouts import get_layout
+ARENA = "arena"
 
-    return get_layout(maze, "training")
+
+def _training_layout(maze: str) -> Layout:
+    """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol) — or the
+    open arena for controller pre-training."""
+    from agents.layouts import get_layout
+    from agents.maze_env import arena_layout
+
+    return arena_layout() if maze == ARENA else get_layout(maze, "training")
 
 
 class Trainer:
@@ -145,7 +155,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
         from agents.maze_env import MazeEnv
         from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
-        from controllers.replay import ReplayBuffer
+        from controllers.hindsight import controller_replay
         from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
         from planners.planner import HiDePlanner, PlannerConfig
 
@@ -159,7 +169,8 @@ class Trainer:
         self.rng = np.random.default_rng(c.seed)
 
         self.layout = _training_layout(c.maze)
-        self.env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap)
+        self.env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap,
+                           random_start_goal=c.maze == ARENA)
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
 
@@ -182,12 +193,11 @@ class Trainer:
             observation=tuple(spec.observation), control_period=spec.control_period,
             goal_threshold=c.subgoal_threshold))
         self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch))
-        self.controller_replay = ReplayBuffer(
-            {"obs": (obs_dim,), "goal": (2,), "action": (spec.action_dim,), "reward": (), "next_obs": (obs_dim,),
-             "next_goal": (2,), "done": ()}, c.controller_buffer)
+        self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
         self._last_checkpoint = time.perf_counter()
-        self.load_checkpoint()
+        if not self.load_checkpoint() and c.controller_init:
+            self._init_controller(Path(c.controller_init))
 
     # --- the planner's view ------------------------------------------------------------------
     def _pixel(self, xy: np.ndarray) -> np.ndarray:
@@ -208,7 +218,7 @@ class Trainer:
         c, env = self.config, self.env
         H = c.horizon
         episode_seed = int(c.seed * 1_000_003 + self.counters.episode)
-        obs, _ = env.reset(seed=episode_seed, options={"layout": self.layout})
+        obs, _ = env.reset(seed=episode_seed)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
         attempts: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []  # (xy0, subgoal, xy1, reached)
@@ -242,28 +252,16 @@ class Trainer:
                 break
         self._store_planner_attempts(attempts, goal)
         self.counters.env_steps += steps
-        return {"success": float(success), "steps": float(steps)}
+        reach = float(np.mean([a[3] for a in attempts]))
+        return {"success": float(success), "steps": float(steps), "subgoal_reach": reach}
 
     # --- transitions -------------------------------------------------------------------------
     def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray) -> None:
         """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals)."""
-        c, n = self.config, len(seg.actions)
-        xy = np.stack(seg.xy)  # n + 1 positions
-        obs = np.stack(seg.obs)
-        actions = np.stack(seg.actions)
-        targets = [np.repeat(subgoal[None], n, axis=0)]
-        future = self.rng.integers(np.arange(n), n) + 1  # achieved position after a step k..n-1
-        targets.append(xy[future])
-        if n > 1:
-            targets.append(np.repeat(xy[n][None], n, axis=0))
-        for target in targets:
-            goal = (target - xy[:-1]).astype(np.float32)
-            next_goal = (target - xy[1:]).astype(np.float32)
-            hit = np.max(np.abs(next_goal), axis=1) <= c.subgoal_threshold
-            self.controller_replay.add_batch(obs=obs[:-1], goal=goal, action=actions,
-                                             reward=np.where(hit, 0.0, -1.0).astype(np.float32),
-                                             next_obs=obs[1:], next_goal=next_goal,
-                                             done=hit.astype(np.float32))
+        from controllers.hindsight import add_hindsight_segment
+
+        add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
+                              subgoal, self.config.subgoal_threshold, self.rng)
 
     def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
                        reward: float, done: bool) -> None:
@@ -300,10 +298,16 @@ class Trainer:
 
     def greedy_eval(self, layouts: list[Layout] | None = None, episodes: int | None = None,
                     seed: int = 10_000) -> Any:
-        agent = HierarchicalAgent(self.planner, self.controller, horizon=self.config.horizon)
-        layouts = layouts or [self.layout]
-        return evaluate(agent, self.config.body, layouts, episodes or self.config.eval_episodes,
-                        seed=seed, max_steps=self.config.episode_step_cap)
+        """Greedy episodes on the training layout (the arena: random starts and goals)."""
+        from agents.maze_env import MazeEnv
+
+        c = self.config
+        agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)
+        env = None
+        if layouts is None and c.maze == ARENA:
+            env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap, random_start_goal=True)
+        return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
+                        seed=seed, max_steps=c.episode_step_cap, env=env)
 
     # --- the loop ----------------------------------------------------------------------------
     def train(self, progress: bool = True, stop_after_s: float | None = None) -> Counters:
@@ -312,6 +316,7 @@ class Trainer:
 
         c, k = self.config, self.counters
         recent: list[float] = []
+        reach: list[float] = []
         started = time.perf_counter()
         wall0 = k.wall_clock_s
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
@@ -328,11 +333,13 @@ class Trainer:
                 k.episode += 1
                 k.wall_clock_s = wall0 + time.perf_counter() - started
                 recent = (recent + [stats["success"]])[-50:]
+                reach = (reach + [stats["subgoal_reach"]])[-50:]
                 sps = stats["steps"] / max(time.perf_counter() - t_ep, 1e-9)
                 bar.update(task, completed=k.episode, status=(
-                    f"{k.env_steps:,} steps | {sps:,.0f} steps/s | train success {np.mean(recent):.0%}"))
+                    f"{k.env_steps:,} steps | {sps:,.0f} steps/s | train success {np.mean(recent):.0%} "
+                    f"| subgoals reached {np.mean(reach):.0%}"))
                 if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
-                    self._evaluate_and_log(losses, float(np.mean(recent)))
+                    self._evaluate_and_log(losses, float(np.mean(recent)), float(np.mean(reach)))
                     self.save_checkpoint()
                 elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
                     self.save_checkpoint()
@@ -350,12 +357,13 @@ class Trainer:
         save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
         os.replace(tmp, snapshots / f"{name}.safetensors")
 
-    def _evaluate_and_log(self, losses: dict[str, float], train_success: float) -> None:
+    def _evaluate_and_log(self, losses: dict[str, float], train_success: float, train_reach: float) -> None:
         k = self.counters
         result = self.greedy_eval()
         self._snapshot_planner()
         row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
-               "train_success": train_success, "eval_success": result.success_rate,
+               "train_success": train_success, "train_subgoal_reach": train_reach,
+               "eval_success": result.success_rate,
                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
         k.history.append(row)
         if k.reached_target_at is None and result.success_rate >= self.config.target_success:
@@ -371,52 +379,49 @@ class Trainer:
         tmp.replace(path)
 
     # --- checkpoints -------------------------------------------------------------------------
-    def _checkpoint_paths(self) -> tuple[Path, Path]:
-        return self.run_dir / "checkpoint.safetensors", self.run_dir / "checkpoint.json"
-
     def save_checkpoint(self) -> None:
-        """Write everything needed to resume, atomically (weights first, then the JSON that names them)."""
+        """Write everything needed to resume, atomically (:mod:`hide_registry.checkpoint`)."""
         tensors: dict[str, torch.Tensor] = {}
         for prefix, part in (("planner_learner", self.planner_learner.checkpoint_tensors()),
                              ("controller_learner", self.controller_learner.checkpoint_tensors()),
                              ("planner_replay", self.planner_replay.state_dict()),
                              ("controller_replay", self.controller_replay.state_tensors())):
-            tensors.update({f"{prefix}/{key}": t.contiguous() for key, t in part.items()})
+            tensors.update({f"{prefix}/{key}": t for key, t in part.items()})
         tensors["rng/torch"] = torch.get_rng_state()
-        weights, meta = self._checkpoint_paths()
-        tag = f"{self.counters.episode:08d}"
-        tmp_w = weights.with_name(f".{weights.name}.{tag}.tmp")
-        save_file(tensors, str(tmp_w))
-        final_w = weights.with_name(f"checkpoint-{tag}.safetensors")
-        os.replace(tmp_w, final_w)
-        state = {"version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "weights": final_w.name,
-                 "counters": asdict(self.counters), "numpy_rng": self.rng.bit_generator.state}
-        tmp_m = meta.with_name(f".{meta.name}.tmp")
-        tmp_m.write_text(json.dumps(state))
-        os.replace(tmp_m, meta)
-        for old in self.run_dir.glob("checkpoint-*.safetensors"):
-            if old.name != final_w.name:
-                old.unlink(missing_ok=True)
+        save_checkpoint(self.run_dir, f"{self.counters.episode:08d}", tensors, {
+            "version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "counters": asdict(self.counters),
+            "numpy_rng": self.rng.bit_generator.state})
         self._last_checkpoint = time.perf_counter()
+
+    def _init_controller(self, run_dir: Path) -> None:
+        """Start from another run's checkpointed controller learner (same body and network)."""
+        found = load_checkpoint(run_dir, CHECKPOINT_VERSION)
+        if found is None:
+            raise ValueError(f"controller_init: {run_dir} holds no checkpoint.json")
+        state, tensors = found
+        other = TrainConfig.from_dict(state["config"])
+        if (other.body, other.horizon, other.subgoal_threshold) != (self.config.body, self.config.horizon,
+                                                                    self.config.subgoal_threshold):
+            raise ValueError(f"controller_init: {run_dir} trained body={other.body} H={other.horizon} "
+                             f"threshold={other.subgoal_threshold}, this run needs body={self.config.body} "
+                             f"H={self.config.horizon} threshold={self.config.subgoal_threshold}")
+        self.controller_learner.load_checkpoint_tensors(prefixed(tensors, "controller_learner"))
 
     def load_checkpoint(self) -> bool:
         """Resume from ``checkpoint.json`` if present; refuse one made with a different config."""
-        _, meta = self._checkpoint_paths()
-        if not meta.exists():
+        found = load_checkpoint(self.run_dir, CHECKPOINT_VERSION)
+        if found is None:
             return False
-        state = json.loads(meta.read_text())
-        if state.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"{meta}: checkpoint version {state.get('version')} is not {CHECKPOINT_VERSION}")
+        state, tensors = found
         saved = TrainConfig.from_dict(state["config"])
         if saved != self.config:
             diff = {k: (v, getattr(self.config, k)) for k, v in saved.to_dict().items()
                     if getattr(self.config, k) != v}
             raise ValueError(f"{self.run_dir} holds a run with another config {diff}; "
                              "use a new --run-dir or the same options")
-        tensors = load_file(str(self.run_dir / state["weights"]))
 
         def part(prefix: str) -> dict[str, torch.Tensor]:
-            return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + "/")}
+            return prefixed(tensors, prefix)
 
         self.planner_learner.load_checkpoint_tensors(part("planner_learner"))
         self.controller_learner.load_checkpoint_tensors(part("controller_learner"))

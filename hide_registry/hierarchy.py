@@ -9,7 +9,7 @@ the body's proprioception and the subgoal relative to its current position.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
@@ -109,7 +109,9 @@ class EpisodeRecord:
     success: bool
     steps: int
     cause: str
-    """``success``, ``timeout``, ``flipped`` (ant on its back at the end) or ``stuck`` (barely moved)."""
+    """``success``, ``timeout``, ``flipped`` (ant on its back at the end), ``stuck`` (barely moved);
+    for the arm also ``cube_off_table`` (knocked off) and ``ee_stuck`` (the end effector was stuck
+    against an obstacle during the episode)."""
     final_distance: float
     trajectory: list[tuple[float, float]] = field(default_factory=list, repr=False)
     subgoals: list[tuple[float, float]] = field(default_factory=list, repr=False)
@@ -126,8 +128,25 @@ class EvalResult:
     causes: dict[str, int]
     records: list[EpisodeRecord] = field(default_factory=list, repr=False)
 
+    def by_layout(self) -> dict[str, dict[str, Any]]:
+        """Per layout name: episodes, successes, success rate, mean steps of successes and outcomes."""
+        groups: dict[str, list[EpisodeRecord]] = {}
+        for r in self.records:
+            groups.setdefault(r.layout, []).append(r)
+        out = {}
+        for name, recs in groups.items():
+            wins = [r.steps for r in recs if r.success]
+            causes: dict[str, int] = {}
+            for r in recs:
+                causes[r.cause] = causes.get(r.cause, 0) + 1
+            out[name] = {"episodes": len(recs), "successes": len(wins), "success_rate": len(wins) / len(recs),
+                         "mean_steps_success": float(np.mean(wins)) if wins else None, "causes": causes}
+        return out
+
     def to_dict(self, with_records: bool = False) -> dict[str, Any]:
         out = {k: v for k, v in asdict(self).items() if k != "records"}
+        if 1 < len({r.layout for r in self.records}) <= 16:
+            out["by_layout"] = self.by_layout()
         if with_records:
             out["records"] = [{k: v for k, v in asdict(r).items() if k not in ("trajectory", "subgoals")}
                               for r in self.records]
@@ -135,19 +154,25 @@ class EvalResult:
 
 
 def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, max_steps: int,
-                keep_trajectory: bool = False) -> EpisodeRecord:
-    """One greedy episode of ``agent`` in ``env`` on ``layout``."""
+                keep_trajectory: bool = False, on_step: Callable[[Any], None] | None = None) -> EpisodeRecord:
+    """One greedy episode of ``agent`` in ``env`` on ``layout``; ``on_step(env)`` runs after the reset and
+    after every step (e.g. to render frames)."""
     obs, info = env.reset(seed=seed, options={"layout": layout})
     base = env.unwrapped
     agent.reset(layout, base.cell_size)
+    if on_step is not None:
+        on_step(env)
     start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
     trajectory = [tuple(map(float, start))]
-    success, steps, flipped = False, 0, False
+    success, steps, flipped, ee_stuck = False, 0, False, False
     for steps in range(1, max_steps + 1):  # noqa: B007 - steps is used after the loop
         obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        if on_step is not None:
+            on_step(env)
         if keep_trajectory:
             trajectory.append(tuple(map(float, obs["achieved_goal"])))
         flipped = bool(info.get("flipped", False))
+        ee_stuck = ee_stuck or bool(info.get("ee_stuck", False) and info.get("arm_hits_obstacle", False))
         if info.get("is_success", False):
             success = True
             break
@@ -157,8 +182,12 @@ def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, m
     distance = float(np.max(np.abs(final - np.asarray(obs["desired_goal"]))))
     if success:
         cause = "success"
+    elif info.get("cube_off_table", False):
+        cause = "cube_off_table"
     elif flipped:
         cause = "flipped"
+    elif ee_stuck:
+        cause = "ee_stuck"
     elif float(np.max(np.abs(final - start))) < 0.5 * base.cell_size:
         cause = "stuck"
     else:
@@ -167,20 +196,31 @@ def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, m
                          [p.subgoal for p in agent.plans] if keep_trajectory else [])
 
 
+def make_env(body: str, layouts: Sequence[Layout], max_steps: int, **kwargs: Any) -> Any:
+    """The environment a ``body``'s agent is evaluated in: a maze, or the arm's table (obstacle pool
+    sized for the largest of ``layouts``); ``kwargs`` go to the env (e.g. ``render_mode``)."""
+    if body == "arm":
+        from agents.arm.push_env import ArmPushEnv
+
+        return ArmPushEnv(layouts=list(layouts), max_steps=max_steps, **kwargs)
+    from agents.maze_env import MazeEnv  # heavy import kept local: the registry CLI loads fast
+
+    return MazeEnv(body=body, layouts=layouts[0], max_steps=max_steps, **kwargs)
+
+
 def evaluate(agent: HierarchicalAgent, body: str, layouts: Sequence[Layout], episodes: int | None = None,
              seed: int = 0, max_steps: int = 1000, keep_trajectories: bool = False,
              env: Any = None, progress: Any = None) -> EvalResult:
     """Greedy episodes, one per layout in turn (``episodes`` defaults to one per layout).
 
-    Success is the paper's test, ``|goal − xy|∞ ≤ 1 m``, reported by the environment.
+    Success is reported by the environment: the paper's ``|goal − xy|∞ ≤ 1 m`` in the mazes, the
+    cube within 2.5 cm of the goal on the table (``body="arm"``).
     """
-    from agents.maze_env import MazeEnv  # heavy import kept local: the registry CLI loads fast
-
     layouts = list(layouts)
     if not layouts:
         raise ValueError("evaluate() needs at least one layout")
     episodes = len(layouts) if episodes is None else int(episodes)
-    env = env or MazeEnv(body=body, layouts=layouts[0], max_steps=max_steps)
+    env = env or make_env(body, layouts, max_steps)
     t0 = time.perf_counter()
     records = []
     for ep in range(episodes):

@@ -11,15 +11,17 @@ from hide_registry.layers import export_layer
 
 
 def train_command(config: Any) -> str:
-    """The ``hide train`` command line that reproduces ``config`` (defaults left out)."""
-    from hide_registry.hac import TrainConfig
-
-    default = TrainConfig().to_dict()
+    """The ``hide train`` command line that reproduces ``config`` (a TrainConfig or PushTrainConfig;
+    defaults left out)."""
+    default = type(config)().to_dict()
     c = config.to_dict()
-    parts = [f"hide train {c['body']} --maze {c['maze']} --seed {c['seed']}"]
+    if "body" in c:
+        parts = [f"hide train {c['body']} --maze {c['maze']} --seed {c['seed']}"]
+    else:
+        parts = [f"hide train arm --seed {c['seed']}"]
     if c["episodes"] != default["episodes"]:
         parts.append(f"--episodes {c['episodes']}")
-    parts += [f"--set {k}={v}" for k, v in c.items()
+    parts += [f"--set {k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in c.items()
               if k not in ("body", "maze", "seed", "episodes") and v != default[k]]
     return " ".join(parts)
 
@@ -29,16 +31,20 @@ def training_record(trainer: Any) -> dict[str, Any]:
     k = trainer.counters
     return {"config": trainer.config.to_dict(), "seed": trainer.config.seed, "episodes": k.episode,
             "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 1),
-            "controller_updates": k.controller_updates, "planner_updates": k.planner_updates,
-            "reached_target_at": k.reached_target_at,
+            "controller_updates": k.controller_updates, "planner_updates": getattr(k, "planner_updates", 0),
+            "reached_target_at": getattr(k, "reached_target_at", None),
             "command": train_command(trainer.config)}
 
 
 def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str, Path]:
-    """Write ``<run_dir>/export/{planner,controller}`` artifacts (weights + manifest, hashed)."""
+    """Write ``<run_dir>/export/{planner,controller}`` artifacts (weights + manifest, hashed); a
+    controller-only run (the arm) exports just ``controller``."""
     out = {}
     record = training_record(trainer)
-    for kind, layer in (("planner", trainer.planner), ("controller", trainer.controller)):
+    layers = [("controller", trainer.controller)]
+    if getattr(trainer, "planner", None) is not None:
+        layers.insert(0, ("planner", trainer.planner))
+    for kind, layer in layers:
         tensors, manifest = export_layer(layer, training=record, results=results or {})
         directory = Path(trainer.run_dir) / "export" / kind
         # A run's export is its latest state: build the new one beside the old, then swap them in.

@@ -330,3 +330,29 @@ def test_learns_toy_reaching_with_hindsight(normalize: bool, one_thread) -> None
     near = learner.q_value(np.zeros(2), np.array([0.15, 0.0]))
     far = learner.q_value(np.zeros(2), np.array([1.0, -1.0]))
     assert near > far
+
+
+def test_behaviour_cloning_term_pulls_the_actor_to_better_demonstrations(one_thread) -> None:
+    """Demonstrated actions that end episodes (reward 0, done) are rated above the actor's by the
+    critic, so the Q-filter lets the cloning term pull the actor to them — far faster than the critic's
+    gradient alone (``bc_weight = 0``: the same demonstrations as plain data)."""
+    demo_action = np.array([0.8, -0.6], dtype=np.float32)
+    rows = _random_buffer(4, 2, 512, seed=1).arrays()
+    demo_rows = {**rows, "action": np.repeat(demo_action[None], 512, axis=0),
+                 "reward": np.zeros(512, np.float32), "done": np.ones(512, np.float32)}
+    main_rows = {**rows, "reward": -np.ones(512, np.float32), "done": np.zeros(512, np.float32)}
+
+    def distance_after_updates(bc_weight: float) -> float:
+        torch.manual_seed(0)
+        ctrl = Controller(ControllerConfig(obs_dim=4, action_dim=2))
+        learner = DDPGLearner(ctrl, DDPGConfig(batch_size=64, demo_batch_size=64, bc_weight=bc_weight, warmup=0))
+        main, demos = ReplayBuffer(_fields(4, 2), 512), ReplayBuffer(_fields(4, 2), 512)
+        main.add_batch(**main_rows)
+        demos.add_batch(**demo_rows)
+        learner.updates(main, 30, np.random.default_rng(0), demos=demos)
+        with torch.no_grad():
+            pi = ctrl(torch.as_tensor(rows["obs"]), torch.as_tensor(rows["goal"]))
+        return float((pi - torch.as_tensor(demo_action)).square().sum(-1).mean())
+
+    cloned, plain = distance_after_updates(5.0), distance_after_updates(0.0)
+    assert cloned < 0.25 * plain, (cloned, plain)

@@ -140,3 +140,32 @@ def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     assert reward[0] == -1 and done[0] == 0                     # first attempt, real goal: not there yet
     assert reward[3] == 0 and done[3] == 1                      # second attempt ends within 1 m of the goal
     assert goal_rc[0].tolist() == frame.pixel_index(goal_xy).tolist()
+
+
+def test_arena_pretraining_then_joint_training_starts_from_its_controller(tmp_path: Path) -> None:
+    """``maze=arena`` draws a random start and goal per episode; ``controller_init`` carries its
+    controller learner (actor, critic, optimiser state) into a maze run, which then trains jointly."""
+    arena = Trainer(TrainConfig(body="ball", maze="arena", seed=2, planner_random_prob=1.0,
+                                **{**TINY, "planner_updates": 0}), tmp_path / "arena")
+    starts = set()
+    for ep in range(3):
+        obs, _ = arena.env.reset(seed=ep)
+        starts.add(tuple(np.round(obs["achieved_goal"], 1)))
+    assert len(starts) > 1                                     # random starts in the open arena
+    arena.train(progress=False)
+    assert arena.counters.planner_updates == 0 and arena.counters.controller_updates > 0
+    assert "train_subgoal_reach" in (tmp_path / "arena" / "progress.csv").read_text().splitlines()[0]
+
+    joint = Trainer(TrainConfig(body="ball", maze="complex", seed=2, controller_init=str(tmp_path / "arena"),
+                                **TINY), tmp_path / "joint")
+    for a, b in zip(arena.controller.state_dict().values(), joint.controller.state_dict().values(), strict=True):
+        assert np.array_equal(a.numpy(), b.numpy())
+    assert joint.controller_learner.num_updates == arena.controller_learner.num_updates
+    joint.train(progress=False)
+    assert joint.counters.planner_updates > 0
+    with pytest.raises(ValueError, match="body=ball"):
+        Trainer(TrainConfig(body="ball", maze="complex", seed=2, controller_init=str(tmp_path / "arena"),
+                            **{**TINY, "horizon": 12}), tmp_path / "other")
+    with pytest.raises(ValueError, match="no checkpoint"):
+        Trainer(TrainConfig(body="ball", maze="complex", controller_init=str(tmp_path / "nothing"), **TINY),
+                tmp_path / "other2")

@@ -73,7 +73,8 @@ def record_results(run_dir: Path, results: dict[str, Any]) -> None:
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
-    """Mean ± std over runs (seeds) of success rate and of mean steps in successful episodes."""
+    """Mean ± std over runs (seeds) of success rate and of mean steps in successful episodes, and the
+    episode outcomes (success / flipped / stuck / timeout …) summed over runs."""
     table: dict[str, dict[str, float | None]] = {}
     for name in runs[0]["sets"]:
         rates = [r["sets"][name]["success_rate"] for r in runs]
@@ -81,8 +82,17 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
         table[name] = {"success_mean": statistics.fmean(rates),
                        "success_std": statistics.pstdev(rates) if len(rates) > 1 else 0.0,
                        "steps_mean": statistics.fmean(steps) if steps else None,
-                       "steps_std": statistics.pstdev(steps) if len(steps) > 1 else 0.0 if steps else None}
+                       "steps_std": statistics.pstdev(steps) if len(steps) > 1 else 0.0 if steps else None,
+                       "causes": _sum_causes(r["sets"][name].get("causes", {}) for r in runs)}
     return table
+
+
+def _sum_causes(per_run: Any) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for causes in per_run:
+        for cause, n in causes.items():
+            total[cause] = total.get(cause, 0) + int(n)
+    return dict(sorted(total.items()))
 
 
 def plot_learning_curves(run_dirs: list[Path], path: Path, target: float = 0.9) -> Path:
@@ -145,11 +155,12 @@ def register(app: typer.Typer) -> None:
             for run, result in zip(runs, per_run, strict=True):
                 record_results(run, {"command": command, "sets": result["sets"]})
         view = Table(title=f"{len(runs)} run(s): success rate and steps to goal (mean ± std over runs)")
-        for col in ("test set", "success %", "steps (successes)"):
+        for col in ("test set", "success %", "steps (successes)", "outcomes (all runs)"):
             view.add_column(col)
         for name, row in table.items():
             steps = "–" if row["steps_mean"] is None else f"{row['steps_mean']:.0f} ± {row['steps_std']:.0f}"
-            view.add_row(name, f"{100 * row['success_mean']:.1f} ± {100 * row['success_std']:.1f}", steps)
+            causes = ", ".join(f"{k} {v}" for k, v in row["causes"].items())
+            view.add_row(name, f"{100 * row['success_mean']:.1f} ± {100 * row['success_std']:.1f}", steps, causes)
         Console().print(view)
         typer.echo(f"wrote {out.with_suffix('.json')} and {curve}")
 

@@ -1,0 +1,46 @@
+"""Hindsight goal relabelling for a goal-conditioned controller (HER's "future" and "final" goals).
+
+One controller attempt toward one relative subgoal is a *segment*: observations ``obs[0..n]``,
+achieved positions ``xy[0..n]`` (world xy of the body, or of the cube for the arm) and the ``n``
+actions between them. :func:`add_hindsight_segment` stores the ``n`` transitions three times — for
+the goal that was asked for, for a goal achieved later in the segment ("future"), and for where
+the segment ended ("final") — with the sparse reward ``0`` (and ``done``) when the next position is
+within ``threshold`` (L∞) of the goal, else ``−1``. Goals are relative: ``target − xy``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.replay import ReplayBuffer
+
+CONTROLLER_FIELDS = ("obs", "goal", "action", "reward", "next_obs", "next_goal", "done")
+
+
+def controller_replay(obs_dim: int, action_dim: int, capacity: int, goal_dim: int = 2) -> ReplayBuffer:
+    """An empty buffer with the fields :func:`add_hindsight_segment` writes and DDPG reads."""
+    return ReplayBuffer({"obs": (obs_dim,), "goal": (goal_dim,), "action": (action_dim,), "reward": (),
+                         "next_obs": (obs_dim,), "next_goal": (goal_dim,), "done": ()}, capacity)
+
+
+def add_hindsight_segment(replay: ReplayBuffer, obs: np.ndarray, xy: np.ndarray, actions: np.ndarray,
+                          subgoal: np.ndarray, threshold: float, rng: np.random.Generator) -> int:
+    """Store one segment with its asked-for, future and final goals; returns the transitions added."""
+    n = len(actions)
+    if n == 0:
+        return 0
+    if len(obs) != n + 1 or len(xy) != n + 1:
+        raise ValueError(f"a segment of {n} actions needs {n + 1} observations and positions, got "
+                         f"{len(obs)} and {len(xy)}")
+    targets = [np.repeat(np.asarray(subgoal, dtype=np.float64)[None], n, axis=0)]
+    future = rng.integers(np.arange(n), n) + 1  # achieved position after a step k..n-1
+    targets.append(xy[future])
+    if n > 1:
+        targets.append(np.repeat(xy[n][None], n, axis=0))
+    for target in targets:
+        goal = (target - xy[:-1]).astype(np.float32)
+        next_goal = (target - xy[1:]).astype(np.float32)
+        hit = np.max(np.abs(next_goal), axis=1) <= threshold
+        replay.add_batch(obs=obs[:-1], goal=goal, action=actions, reward=np.where(hit, 0.0, -1.0).astype(np.float32),
+                         next_obs=obs[1:], next_goal=next_goal, done=hit.astype(np.float32))
+    return n * len(targets)

@@ -1,0 +1,52 @@
+"""Atomic, resumable training checkpoints: one safetensors file of tensors plus a JSON that names it.
+
+A checkpoint is ``<run_dir>/checkpoint-<tag>.safetensors`` (weights, optimiser moments, replay
+buffers, torch RNG) and ``<run_dir>/checkpoint.json`` (version, config, counters, numpy RNG, and the
+name of the weights file). The weights are written first under a temporary name and renamed; then the
+JSON is replaced the same way, so a kill at any moment leaves the previous checkpoint intact and
+readable. Older weight files are removed only after the new JSON points away from them. Nothing is
+pickled.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+META = "checkpoint.json"
+
+
+def save_checkpoint(run_dir: Path, tag: str, tensors: dict[str, torch.Tensor], state: dict[str, Any]) -> None:
+    """Write ``tensors`` and the JSON ``state`` (which gains a ``weights`` entry) atomically."""
+    run_dir = Path(run_dir)
+    tmp_w = run_dir / f".checkpoint.{tag}.tmp"
+    save_file({k: t.contiguous() for k, t in tensors.items()}, str(tmp_w))
+    final_w = run_dir / f"checkpoint-{tag}.safetensors"
+    os.replace(tmp_w, final_w)
+    tmp_m = run_dir / f".{META}.tmp"
+    tmp_m.write_text(json.dumps({**state, "weights": final_w.name}))
+    os.replace(tmp_m, run_dir / META)
+    for old in run_dir.glob("checkpoint-*.safetensors"):
+        if old.name != final_w.name:
+            old.unlink(missing_ok=True)
+
+
+def load_checkpoint(run_dir: Path, version: int) -> tuple[dict[str, Any], dict[str, torch.Tensor]] | None:
+    """``(state, tensors)`` of the run's checkpoint, or ``None`` when it has none yet."""
+    meta = Path(run_dir) / META
+    if not meta.exists():
+        return None
+    state = json.loads(meta.read_text())
+    if state.get("version") != version:
+        raise ValueError(f"{meta}: checkpoint version {state.get('version')} is not {version}")
+    return state, load_file(str(Path(run_dir) / state["weights"]))
+
+
+def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The entries under ``prefix/``, with the prefix removed."""
+    return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + "/")}

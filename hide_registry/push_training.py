@@ -1,0 +1,273 @@
+"""Training the arm's push controller on the empty table (no obstacles, no planner) — HER with demonstrations.
+
+The control layer for :class:`~agents.arm.push_env.ArmPushEnv` learns "move the cube by this relative
+displacement": it sees the arm's proprioception and the cube relative to the end effector
+(:data:`~agents.arm.push_env.ARM_OBSERVATION`) plus the subgoal relative to the cube, and never an
+obstacle — the paper's point that a control layer trained in an empty space transfers under any
+planner. One training episode:
+
+1. reset the empty table with the cube at a random cell;
+2. ``subgoals_per_episode`` times: draw a subgoal ``U(±max_displacement)`` (L∞) from the cube,
+   kept inside the grid, and act for at most ``H`` steps until the cube is within ``threshold``;
+3. store every attempt with hindsight goals (:mod:`controllers.hindsight`), update DDPG.
+
+Pushing needs the arm to get *behind* the cube first — a long detour that random exploration almost
+never finds in the sparse reward. So the first ``demo_episodes`` episodes are driven by the
+hand-written :class:`~agents.arm.scripted.ScriptedPusher` (it reads privileged state; the policy never
+does); their transitions go to a demonstration buffer that joins every batch, with the Q-filtered
+behaviour-cloning term of Nair et al. (2018) (:attr:`controllers.ddpg.DDPGConfig.bc_weight`). The
+learned policy is then trained on its own experience (and the demonstrations) by DDPG + HER.
+
+Resumable: run the same ``hide train arm`` command again (checkpoint every ``checkpoint_every_s``).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hide_registry.checkpoint import load_checkpoint, prefixed, save_checkpoint
+
+CHECKPOINT_VERSION = 1
+
+TABLE_SCALE_THRESHOLD = 0.5 * 0.05 / 4.0
+"""The ball planner's 0.5 m reach threshold on 4 m cells, at the table's 5 cm cells (6.25 mm): the arm
+controller is trained to this precision so that the composer's threshold check passes unweakened."""
+
+
+@dataclass(frozen=True)
+class PushTrainConfig:
+    """Everything that defines a push-controller run (recorded in checkpoints and manifests)."""
+
+    seed: int = 0
+    episodes: int = 1200
+    subgoals_per_episode: int = 4
+    horizon: int = 40
+    """H: steps per subgoal (0.05 s each: 2 s), also the Q scale."""
+    subgoal_threshold: float = TABLE_SCALE_THRESHOLD
+    """Reach test ``|subgoal − cube xy|∞ ≤ this`` (metres)."""
+    max_displacement: float = 0.08
+    """Subgoals are drawn uniformly in ``cube ± this`` (L∞, metres): the ball planner's window reach
+    (±7 px of 1 m) at table scale is ±8.75 cm."""
+    subgoal_limit: float = 0.15
+    """Subgoals stay within ``±subgoal_limit`` of the grid centre (the grid is ±0.225 m)."""
+    demo_episodes: int = 150
+    """Episodes driven by the scripted pusher at the start (their transitions also join every batch)."""
+    demo_noise: float = 0.1
+    """Std of Gaussian noise on the scripted pusher's actions (variety in the demonstrations)."""
+    updates_per_step: float = 0.5
+    batch_size: int = 512
+    demo_batch_size: int = 128
+    bc_weight: float = 1.0
+    warmup: int = 250
+    """No gradient step until the buffer holds this many transitions."""
+    hidden: tuple[int, ...] = (128, 128, 128)
+    buffer: int = 300_000
+    eval_every: int = 100
+    eval_episodes: int = 10
+    """Greedy evaluation: this many episodes × ``subgoals_per_episode`` subgoals, fixed seeds."""
+    checkpoint_every_s: float = 120.0
+    torch_threads: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PushTrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown push-training config keys: {sorted(unknown)}")
+        data = dict(data)
+        if "hidden" in data:
+            data["hidden"] = tuple(int(h) for h in data["hidden"])
+        return cls(**data)
+
+
+@dataclass
+class PushCounters:
+    episode: int = 0
+    env_steps: int = 0
+    wall_clock_s: float = 0.0
+    controller_updates: int = 0
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class PushTrainer:
+    """Owns the table env, the controller and its learner, both buffers and the checkpoint."""
+
+    def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
+        from agents.arm.push_env import ARM_OBSERVATION, ArmPushEnv
+        from agents.arm.table import CELL_SIZE
+        from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
+        from controllers.hindsight import controller_replay
+
+        self.config = c = config
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(c.torch_threads)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.env = ArmPushEnv(random_start_goal=True, max_steps=10**9)
+        obs_dim = sum(size for _, size in ARM_OBSERVATION)
+        bound = 1.25 * c.max_displacement
+        self.controller = Controller(ControllerConfig(
+            obs_dim=obs_dim, goal_dim=2, action_dim=3, horizon=c.horizon, body="arm", observation=ARM_OBSERVATION,
+            control_period=self.env.control_period, goal_threshold=c.subgoal_threshold, hidden=c.hidden,
+            goal_bounds=((-bound, bound), (-bound, bound)), cell_size=CELL_SIZE, normalize=True))
+        self.learner = DDPGLearner(self.controller, DDPGConfig(
+            batch_size=c.batch_size, demo_batch_size=c.demo_batch_size, bc_weight=c.bc_weight, seed=c.seed,
+            warmup=c.warmup))
+        self.replay = controller_replay(obs_dim, 3, c.buffer)
+        self.demos = controller_replay(obs_dim, 3, c.buffer)
+        self.counters = PushCounters()
+        self._last_checkpoint = time.perf_counter()
+        self.load_checkpoint()
+
+    # --- episodes ------------------------------------------------------------------------------
+    def draw_subgoal(self, cube: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        c = self.config
+        return np.clip(cube + rng.uniform(-c.max_displacement, c.max_displacement, size=2),
+                       -c.subgoal_limit, c.subgoal_limit)
+
+    def run_episode(self, seed: int, mode: str, rng: np.random.Generator,
+                    store: bool = True) -> dict[str, float]:
+        """One episode; ``mode`` is ``demo`` (scripted), ``explore`` (policy + noise) or ``greedy``."""
+        from agents.arm.scripted import ScriptedPusher
+        from controllers.hindsight import add_hindsight_segment
+
+        c, env = self.config, self.env
+        obs, _ = env.reset(seed=seed)
+        reached, steps, off_table, final_err = 0, 0, False, []
+        for _ in range(c.subgoals_per_episode):
+            subgoal = self.draw_subgoal(env.cube_xy, rng)
+            pusher = ScriptedPusher(target=subgoal)
+            seg_obs = [np.asarray(obs["observation"], np.float32)]
+            seg_xy = [np.asarray(obs["achieved_goal"], np.float64)]
+            actions = []
+            hit = False
+            for _ in range(c.horizon):
+                if mode == "demo":
+                    a = np.clip(pusher.act(env) + rng.normal(0.0, c.demo_noise, 3), -1.0, 1.0).astype(np.float32)
+                else:
+                    a = self.controller.act(seg_obs[-1], (subgoal - seg_xy[-1]).astype(np.float32))
+                    if mode == "explore":
+                        a = self.learner.explore(a, rng)
+                obs, _, terminated, _, info = env.step(a)
+                steps += 1
+                actions.append(np.asarray(a, np.float32))
+                seg_obs.append(np.asarray(obs["observation"], np.float32))
+                seg_xy.append(np.asarray(obs["achieved_goal"], np.float64))
+                hit = bool(np.max(np.abs(subgoal - seg_xy[-1])) <= c.subgoal_threshold)
+                off_table = bool(info["cube_off_table"])
+                if hit or terminated:
+                    break
+            reached += hit
+            final_err.append(float(np.max(np.abs(subgoal - seg_xy[-1]))))
+            if store:
+                args = (np.stack(seg_obs), np.stack(seg_xy), np.stack(actions), subgoal, c.subgoal_threshold, rng)
+                add_hindsight_segment(self.replay, *args)
+                if mode == "demo":
+                    add_hindsight_segment(self.demos, *args)
+            if off_table:
+                break
+        return {"reach": reached / c.subgoals_per_episode, "steps": float(steps), "off_table": float(off_table),
+                "final_error": float(np.mean(final_err))}
+
+    def greedy_eval(self, episodes: int | None = None, seed: int = 10_000) -> dict[str, float]:
+        """Greedy reach rate on fixed-seed episodes (subgoals drawn from a fixed generator)."""
+        rng = np.random.default_rng(seed)
+        n = episodes or self.config.eval_episodes
+        rows = [self.run_episode(seed + i, "greedy", rng, store=False) for i in range(n)]
+        errors = np.array([r["final_error"] for r in rows])
+        return {"eval_reach": float(np.mean([r["reach"] for r in rows])),
+                "eval_final_error_m": float(np.median(errors)),
+                "eval_off_table": float(np.mean([r["off_table"] for r in rows]))}
+
+    # --- the loop ------------------------------------------------------------------------------
+    def train(self, progress: bool = True, stop_after_s: float | None = None) -> PushCounters:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        c, k = self.config, self.counters
+        started, wall0 = time.perf_counter(), k.wall_clock_s
+        recent: list[float] = []
+        columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
+                   TextColumn("{task.fields[status]}"), TimeElapsedColumn()]
+        with Progress(*columns, disable=not progress) as bar:
+            task = bar.add_task(f"train arm push controller seed {c.seed}", total=c.episodes, completed=k.episode,
+                                status="")
+            while k.episode < c.episodes:
+                mode = "demo" if k.episode < c.demo_episodes else "explore"
+                stats = self.run_episode(int(c.seed * 1_000_003 + k.episode), mode, self.rng)
+                k.env_steps += int(stats["steps"])
+                n_updates = int(round(c.updates_per_step * stats["steps"]))
+                losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos)
+                k.controller_updates += int(losses.get("updates", 0))
+                k.episode += 1
+                k.wall_clock_s = wall0 + time.perf_counter() - started
+                if mode == "explore":
+                    recent = (recent + [stats["reach"]])[-50:]
+                bar.update(task, completed=k.episode, status=(
+                    f"{k.env_steps:,} steps | {mode} | subgoals reached {np.mean(recent) if recent else 0:.0%}"))
+                if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
+                    self._log({**losses, "train_reach": float(np.mean(recent)) if recent else float("nan")})
+                    self.save_checkpoint()
+                elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
+                    self.save_checkpoint()
+                if stop_after_s is not None and time.perf_counter() - started >= stop_after_s:
+                    break
+        self.save_checkpoint()
+        return k
+
+    def _log(self, extra: dict[str, float]) -> None:
+        k = self.counters
+        row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
+               **self.greedy_eval(), **extra}
+        k.history.append(row)
+        path = self.run_dir / "progress.csv"
+        keys = sorted({key for r in k.history for key in r})
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=keys)
+            writer.writeheader()
+            writer.writerows(k.history)
+        tmp.replace(path)
+
+    # --- checkpoints ---------------------------------------------------------------------------
+    def save_checkpoint(self) -> None:
+        tensors: dict[str, torch.Tensor] = {}
+        for prefix, part in (("learner", self.learner.checkpoint_tensors()), ("replay", self.replay.state_tensors()),
+                             ("demos", self.demos.state_tensors())):
+            tensors.update({f"{prefix}/{key}": t for key, t in part.items()})
+        tensors["rng/torch"] = torch.get_rng_state()
+        save_checkpoint(self.run_dir, f"{self.counters.episode:08d}", tensors, {
+            "version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "counters": asdict(self.counters),
+            "numpy_rng": self.rng.bit_generator.state})
+        self._last_checkpoint = time.perf_counter()
+
+    def load_checkpoint(self) -> bool:
+        found = load_checkpoint(self.run_dir, CHECKPOINT_VERSION)
+        if found is None:
+            return False
+        state, tensors = found
+        saved = PushTrainConfig.from_dict(state["config"])
+        if saved != self.config:
+            diff = {k: (v, getattr(self.config, k)) for k, v in saved.to_dict().items()
+                    if getattr(self.config, k) != v}
+            raise ValueError(f"{self.run_dir} holds a run with another config {diff}; "
+                             "use a new --run-dir or the same options")
+        self.learner.load_checkpoint_tensors(prefixed(tensors, "learner"))
+        self.replay.load_state_tensors(prefixed(tensors, "replay"))
+        self.demos.load_state_tensors(prefixed(tensors, "demos"))
+        torch.set_rng_state(tensors["rng/torch"])
+        self.rng.bit_generator.state = state["numpy_rng"]
+        self.counters = PushCounters(**state["counters"])
+        return True

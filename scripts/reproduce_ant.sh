@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Reproduce the ant layers, the ant tables and the ball <-> ant transfer table in the README.
+# Every training run is resumable: if this script is killed, run it again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+HIDE=${HIDE:-.venv/bin/hide}
+SEEDS=${SEEDS:-"0 1 2"}
+
+# 1. Controller pre-training in the open arena (random starts, goals and subgoals; no planner updates).
+for s in $SEEDS; do
+  "$HIDE" train ant --maze arena --seed "$s" --episodes 1500 --run-dir "runs/ant-arena-s$s" --no-progress \
+    --set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150 \
+    --set episode_step_cap=500 --set eval_every=100
+done
+
+# 2. Joint HiDe training (planner and controller together) on each suite's training maze,
+#    starting from that seed's pre-trained controller.
+for s in $SEEDS; do
+  "$HIDE" train ant --maze simple --seed "$s" --episodes 500 --run-dir "runs/ant-simple-s$s" --no-progress \
+    --set controller_init="runs/ant-arena-s$s" --set controller_updates=100 --set episode_step_cap=500 \
+    --set eval_every=50
+  "$HIDE" train ant --maze complex --seed "$s" --episodes 400 --run-dir "runs/ant-complex-s$s" --no-progress \
+    --set controller_init="runs/ant-arena-s$s" --set controller_updates=100 --set eval_every=50
+done
+
+# 3. The paper's tables: greedy evaluation of every seed, mean ± std, failure causes, learning curves.
+"$HIDE" report runs/ant-simple-s0 runs/ant-simple-s1 runs/ant-simple-s2 --out results/ant-simple --episodes 20 \
+  --sets simple/training,simple/backward,simple/flipped,simple/rotated --write-manifests
+"$HIDE" report runs/ant-complex-s0 runs/ant-complex-s1 runs/ant-complex-s2 --out results/ant-complex --episodes 20 \
+  --sets complex/training,complex/random,complex/backward,complex/flipped,complex/rotated --write-manifests
