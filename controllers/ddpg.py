@@ -76,6 +76,10 @@ class ControllerConfig:
     cell_size: float | None = None
     """Metres per grid cell of the task the controller was trained in (published in the interface's
     ``extra``, where the composer reads it to propose a scale adapter); ``None``: not grid-bound."""
+    footprint_radius: float | None = None
+    """Metres the controlled object needs between its centre and an obstacle (the arm's pushed cube:
+    its half size). Published in ``extra``; the composer grows a planner's obstacles by it when the
+    planner was trained for a point-like body at another scale."""
     normalize: bool = False
     """Keep running mean/std of the ``[obs, goal]`` input and standardise it (saved in the state_dict)."""
     norm_clip: float = 5.0
@@ -126,6 +130,11 @@ class ControllerConfig:
         set_("goal_threshold", float(self.goal_threshold))
         if self.control_period is not None:
             set_("control_period", float(self.control_period))
+        if self.footprint_radius is not None:
+            if not float(self.footprint_radius) >= 0:
+                raise ValueError(f"ControllerConfig.footprint_radius must be >= 0 metres, got "
+                                 f"{self.footprint_radius!r}")
+            set_("footprint_radius", float(self.footprint_radius))
         if self.cell_size is not None:
             if not float(self.cell_size) > 0:
                 raise ValueError(f"ControllerConfig.cell_size must be > 0 metres, got {self.cell_size!r}")
@@ -421,7 +430,8 @@ class Controller(nn.Module):
             horizon=cfg.horizon,
             extra={"hidden": list(cfg.hidden), "normalize": cfg.normalize,
                    "policy": "tanh(MLP([obs, goal])) * scale + offset",
-                   **({} if cfg.cell_size is None else {"cell_size": cfg.cell_size})},
+                   **({} if cfg.cell_size is None else {"cell_size": cfg.cell_size}),
+                   **({} if cfg.footprint_radius is None else {"footprint_radius": cfg.footprint_radius})},
         )
 
 
@@ -495,13 +505,13 @@ class DDPGLearner:
             raise KeyError(f"DDPG batch is missing {missing}; it needs {list(_BATCH_KEYS)}")
 
     # ---------------------------------------------------------------- update
-    def _update(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0) -> torch.Tensor:
+    def _update(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0, q_filter: bool = True) -> torch.Tensor:
         """One gradient step on critic and actor + Polyak; returns metrics as one detached tensor.
 
         ``n_demo``: the batch's last rows are demonstrations (the behaviour-cloning term needs autograd)."""
         if self.config.backend == "manual" and not (n_demo and self.config.bc_weight > 0):
             return self._update_manual(batch)
-        return self._update_autograd(batch, n_demo)
+        return self._update_autograd(batch, n_demo, q_filter)
 
     def _inputs_and_target(self, batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised inputs ``x`` and the Bellman target ``y = r + γ(1 − done)Q'(s', g', π'(s', g'))``,
@@ -520,9 +530,10 @@ class DDPGLearner:
             y.clamp_(-h, 0.0)
         return ctrl.normalize_input(obs, goal), y
 
-    def _update_autograd(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0) -> torch.Tensor:
-        """The update written with autograd (the reference formulation), plus the Q-filtered
-        behaviour-cloning term on the last ``n_demo`` rows when ``bc_weight > 0``."""
+    def _update_autograd(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0,
+                         q_filter: bool = True) -> torch.Tensor:
+        """The update written with autograd (the reference formulation), plus the behaviour-cloning term
+        on the last ``n_demo`` rows when ``bc_weight > 0`` (Q-filtered unless ``q_filter`` is off)."""
         ctrl = self.controller
         action = batch["action"]
         with torch.no_grad():
@@ -540,9 +551,12 @@ class DDPGLearner:
         actor_loss = -self.critic(x, pi).mean()
         if n_demo and self.config.bc_weight > 0:
             xd, ad, pid = x[-n_demo:], action[-n_demo:], pi[-n_demo:]
-            with torch.no_grad():
-                better = (self.critic(xd, ad) > self.critic(xd, pid)).float()
-            bc = ((pid - ad).square().sum(-1) * better).mean()
+            sq = (pid - ad).square().sum(-1)
+            if q_filter:
+                with torch.no_grad():
+                    better = (self.critic(xd, ad) > self.critic(xd, pid)).float()
+                sq = sq * better
+            bc = sq.mean()
             actor_loss = actor_loss + self.config.bc_weight * bc
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward(inputs=self.actor_params)
@@ -607,11 +621,13 @@ class DDPGLearner:
         return dict(zip(self._METRICS, m, strict=True))
 
     def updates(self, buffer: Any, n: int, rng: np.random.Generator,
-                batch_size: int | None = None, demos: Any = None) -> dict[str, float]:
+                batch_size: int | None = None, demos: Any = None, q_filter: bool = True) -> dict[str, float]:
         """``n`` updates on batches sampled uniformly (with replacement) from ``buffer``.
 
         ``demos``: a buffer of demonstration transitions; ``demo_batch_size`` of its rows join every
-        batch (and the behaviour-cloning term reads them). While ``len(buffer) < warmup`` only the
+        batch (and the behaviour-cloning term reads them). ``q_filter=False`` clones every demonstrated
+        action — for while the critic has seen only demonstrations: it then rates any other action by
+        its optimistic initial value, and the filter would block all cloning. While ``len(buffer) < warmup`` only the
         Polyak steps run (as in HAC). Returns mean metrics plus ``updates`` (gradient steps taken)."""
         bs = int(batch_size or self.config.batch_size)
         if len(buffer) < self.config.warmup:
@@ -627,7 +643,7 @@ class DDPGLearner:
                 batch = {k: torch.cat([batch[k], extra[k]]) for k in _BATCH_KEYS}
             if not acc:
                 self._check_batch(batch)
-            acc.append(self._update(batch, n_demo))
+            acc.append(self._update(batch, n_demo, q_filter))
         means = torch.stack(acc).mean(0).tolist() if acc else [float("nan")] * len(self._METRICS)
         out = dict(zip(self._METRICS, means, strict=True))
         out["updates"] = float(n)

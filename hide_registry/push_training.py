@@ -46,7 +46,7 @@ class PushTrainConfig:
     """Everything that defines a push-controller run (recorded in checkpoints and manifests)."""
 
     seed: int = 0
-    episodes: int = 1200
+    episodes: int = 900
     subgoals_per_episode: int = 4
     horizon: int = 40
     """H: steps per subgoal (0.05 s each: 2 s), also the Q scale."""
@@ -57,11 +57,11 @@ class PushTrainConfig:
     (±7 px of 1 m) at table scale is ±8.75 cm."""
     subgoal_limit: float = 0.15
     """Subgoals stay within ``±subgoal_limit`` of the grid centre (the grid is ±0.225 m)."""
-    demo_episodes: int = 150
+    demo_episodes: int = 300
     """Episodes driven by the scripted pusher at the start (their transitions also join every batch)."""
     demo_noise: float = 0.1
     """Std of Gaussian noise on the scripted pusher's actions (variety in the demonstrations)."""
-    updates_per_step: float = 0.5
+    updates_per_step: float = 0.25
     batch_size: int = 512
     demo_batch_size: int = 128
     bc_weight: float = 1.0
@@ -105,7 +105,7 @@ class PushTrainer:
     """Owns the table env, the controller and its learner, both buffers and the checkpoint."""
 
     def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
-        from agents.arm.push_env import ARM_OBSERVATION, ArmPushEnv
+        from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, ArmPushEnv
         from agents.arm.table import CELL_SIZE
         from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
         from controllers.hindsight import controller_replay
@@ -122,7 +122,8 @@ class PushTrainer:
         self.controller = Controller(ControllerConfig(
             obs_dim=obs_dim, goal_dim=2, action_dim=3, horizon=c.horizon, body="arm", observation=ARM_OBSERVATION,
             control_period=self.env.control_period, goal_threshold=c.subgoal_threshold, hidden=c.hidden,
-            goal_bounds=((-bound, bound), (-bound, bound)), cell_size=CELL_SIZE, normalize=True))
+            goal_bounds=((-bound, bound), (-bound, bound)), cell_size=CELL_SIZE, footprint_radius=CUBE_HALF_SIZE,
+            normalize=True))
         self.learner = DDPGLearner(self.controller, DDPGConfig(
             batch_size=c.batch_size, demo_batch_size=c.demo_batch_size, bc_weight=c.bc_weight, seed=c.seed,
             warmup=c.warmup))
@@ -209,7 +210,10 @@ class PushTrainer:
                 stats = self.run_episode(int(c.seed * 1_000_003 + k.episode), mode, self.rng)
                 k.env_steps += int(stats["steps"])
                 n_updates = int(round(c.updates_per_step * stats["steps"]))
-                losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos)
+                # While only demonstrations were seen, the critic's optimism about unseen actions would make
+                # the Q-filter block all cloning: clone unfiltered until the policy acts itself.
+                losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos,
+                                              q_filter=mode != "demo")
                 k.controller_updates += int(losses.get("updates", 0))
                 k.episode += 1
                 k.wall_clock_s = wall0 + time.perf_counter() - started

@@ -29,14 +29,32 @@ def test_bundled_artifact_verifies(kind: str, name: str) -> None:
     REGISTRY.verify(f"{kind}/{name}@latest", build=True)
 
 
+# Each published agent's short check: how many steps an episode may take and the least success rate
+# on the check's layouts. The minimums sit well below the agents' measured rates (README), so evaluation
+# noise passes and a broken artifact (wrong weights, wrong adapter, wrong interface) fails.
+CHECKS: dict[str, tuple[int, float]] = {
+    "ball-ball": (500, 0.8),
+}
+
+
+def _check_layouts(body: str) -> list:
+    """The body's complex maze suite + 6 random layouts; for the arm, 8 simple random table layouts."""
+    if body == "arm":
+        from agents.arm.table import load_random_set
+
+        return load_random_set("simple")[:8]
+    return [*SUITES["complex"].values(), *complex_random()[:6]]
+
+
 @pytest.mark.parametrize("name", [n for k, n in ENTRIES if k == "agent"])
 def test_published_agent_reaches_goals(name: str) -> None:
-    """A short greedy evaluation: the training maze, its test variants and a few random layouts."""
+    """A short greedy evaluation of every published agent on its body's check layouts."""
+    assert name in CHECKS, f"agent/{name} is published but has no entry in CHECKS"
+    max_steps, minimum = CHECKS[name]
     agent, resolved, _ = open_agent(REGISTRY, f"agent/{name}")
     body = agent.controller.interface().body
-    layouts = [*SUITES["complex"].values(), *complex_random()[:6]]
-    result = evaluate(agent, body, layouts, seed=0, max_steps=500)
-    assert result.success_rate >= 0.8, (resolved.ref, result.causes)
+    result = evaluate(agent, body, _check_layouts(body), seed=0, max_steps=max_steps)
+    assert result.success_rate >= minimum, (resolved.ref, result.success_rate, result.causes)
 
 
 def test_demo_runs_on_the_bundled_models(tmp_path: Path) -> None:

@@ -356,3 +356,24 @@ def test_behaviour_cloning_term_pulls_the_actor_to_better_demonstrations(one_thr
 
     cloned, plain = distance_after_updates(5.0), distance_after_updates(0.0)
     assert cloned < 0.25 * plain, (cloned, plain)
+
+
+def test_unfiltered_cloning_imitates_demonstrations_the_critic_has_not_rated(one_thread) -> None:
+    """An untrained (optimistic) critic rates unseen actions above demonstrated ones, so the Q-filter
+    blocks cloning; ``q_filter=False`` clones regardless — what the arm uses while it only has demos."""
+    demo_action = np.array([0.8, -0.6], dtype=np.float32)
+    rows = _random_buffer(4, 2, 512, seed=1).arrays()
+    demos = ReplayBuffer(_fields(4, 2), 512)
+    demos.add_batch(**{**rows, "action": np.repeat(demo_action[None], 512, axis=0)})
+
+    def distance(q_filter: bool) -> float:
+        torch.manual_seed(0)
+        ctrl = Controller(ControllerConfig(obs_dim=4, action_dim=2))
+        learner = DDPGLearner(ctrl, DDPGConfig(batch_size=64, demo_batch_size=64, bc_weight=5.0, warmup=0))
+        learner.updates(demos, 60, np.random.default_rng(0), demos=demos, q_filter=q_filter)
+        with torch.no_grad():
+            pi = ctrl(torch.as_tensor(rows["obs"]), torch.as_tensor(rows["goal"]))
+        return float((pi - torch.as_tensor(demo_action)).square().sum(-1).mean())
+
+    unfiltered, filtered = distance(False), distance(True)
+    assert unfiltered < 0.1 and unfiltered < 0.5 * filtered, (unfiltered, filtered)
