@@ -74,6 +74,20 @@ def occupancy(layout: Layout, pixels_per_cell: int = 4) -> np.ndarray:
     return np.kron(cells, np.ones((pixels_per_cell, pixels_per_cell), dtype=np.float32))
 
 
+def grow_obstacles(grid: np.ndarray, radius_px: float) -> np.ndarray:
+    """``grid`` (1 free, 0 wall) with every free pixel whose centre lies within ``radius_px`` of a wall
+    pixel's edge turned into wall: the free space a body of that radius can put its centre in."""
+    if radius_px < 0:
+        raise ValueError(f"radius_px must be >= 0, got {radius_px}")
+    free = np.asarray(grid) > 0.5
+    if radius_px == 0 or free.all():
+        return np.asarray(grid, dtype=np.float32).copy()
+    from scipy.ndimage import distance_transform_edt
+
+    centre_to_wall_centre = distance_transform_edt(free)
+    return (free & (centre_to_wall_centre - 0.5 >= radius_px - 1e-9)).astype(np.float32)
+
+
 def occupancy_from_rows(rows: list[str] | tuple[str, ...], pixels_per_cell: int = 1) -> np.ndarray:
     """Occupancy of a raw list of rows (no start/goal needed), e.g. a grid sent by a REST caller."""
     return occupancy(Layout(tuple(rows)), pixels_per_cell)

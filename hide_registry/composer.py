@@ -58,17 +58,22 @@ class Adapter:
     ``planner_xy = scale * controller_xy + offset``: ``scale`` is planner metres per controller metre
     (4 m maze cells planning for 0.05 m table cells: 80), as
     :class:`hide_registry.hierarchy.HierarchicalAgent` expects. ``offset`` is in planner metres (0 when
-    both worlds are centred on the maze, our convention).
+    both worlds are centred on the maze, our convention). ``clearance`` (controller metres) grows the
+    planner's obstacles before it plans — the configuration space of a body that is not a point at the
+    planner's scale (the arm's 5 cm cube under a planner trained for a ball in 4 m cells: 2.5 cm).
     """
 
     scale: float = 1.0
     offset: tuple[float, ...] = (0.0, 0.0)
+    clearance: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
             raise ArtifactError(f"adapter scale must be a positive finite number, got {self.scale!r}")
         if not all(math.isfinite(o) for o in self.offset):
             raise ArtifactError(f"adapter offset must be finite, got {self.offset!r}")
+        if not (isinstance(self.clearance, (int, float)) and math.isfinite(self.clearance) and self.clearance >= 0):
+            raise ArtifactError(f"adapter clearance must be a finite number >= 0 metres, got {self.clearance!r}")
 
     def to_planner(self, xy: np.ndarray) -> np.ndarray:
         """Controller-world point(s) → planner world."""
@@ -79,17 +84,21 @@ class Adapter:
         return (np.asarray(xy, dtype=np.float64) - np.asarray(self.offset)) / self.scale
 
     def to_dict(self) -> dict[str, Any]:
-        return {"type": "scale_offset", "scale": float(self.scale), "offset": [float(o) for o in self.offset]}
+        out = {"type": "scale_offset", "scale": float(self.scale), "offset": [float(o) for o in self.offset]}
+        if self.clearance:
+            out["clearance"] = float(self.clearance)
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Adapter:
         if data.get("type", "scale_offset") != "scale_offset":
             raise ArtifactError(f"unknown adapter type {data.get('type')!r}; this hide knows 'scale_offset'")
-        return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))))
+        return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))),
+                   float(data.get("clearance", 0.0)))
 
     @property
     def is_identity(self) -> bool:
-        return abs(self.scale - 1.0) <= _REL and not any(self.offset)
+        return abs(self.scale - 1.0) <= _REL and not any(self.offset) and not self.clearance
 
 
 def _controller_cell_size(spec: InterfaceSpec) -> float | None:
@@ -174,7 +183,8 @@ def propose_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> Adapte
 
     From the cell sizes when both layers declare one (planner ``grid.cell_size``, controller
     ``extra["cell_size"]``), else from the ratio of the subgoal ranges. ``None`` when no scale is
-    needed or when something other than scale (dims, frame, units) differs.
+    needed or when something other than scale (dims, frame, units) differs. The controller's declared
+    ``extra["footprint_radius"]`` becomes the adapter's obstacle ``clearance``.
     """
     ps, cs = planner.subgoal, controller.subgoal
     if tuple(ps.dims) != tuple(cs.dims) or ps.frame != cs.frame or ps.units != cs.units:
@@ -193,7 +203,9 @@ def propose_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> Adapte
     scale = float(f"{scale:.4g}")
     if abs(scale - 1.0) <= 1e-3:
         return None
-    return Adapter(scale, tuple(0.0 for _ in ps.dims))
+    footprint = controller.extra.get("footprint_radius")
+    clearance = float(footprint) if isinstance(footprint, (int, float)) else 0.0
+    return Adapter(scale, tuple(0.0 for _ in ps.dims), clearance)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -263,7 +275,8 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
         notes.append(f"planner trained with H={p.horizon}, controller with H={c.horizon}; "
                      f"the agent uses H={h}")
     if chosen is not None:
-        notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}")
+        notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}"
+                     + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else ""))
     return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes)
 
 

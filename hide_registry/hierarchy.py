@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agents.grid import GridFrame, occupancy
+from agents.grid import GridFrame, grow_obstacles, occupancy
 from agents.maze import Layout
 
 
@@ -24,6 +24,8 @@ class SubgoalAdapter(Protocol):
 
     scale: float
     """Planner metres per controller metre (e.g. 4 m maze cells planning for 0.05 m table cells: 80)."""
+    clearance: float
+    """Controller metres by which obstacles are grown before planning (0: the grid as it is)."""
 
 
 @dataclass
@@ -41,6 +43,8 @@ class HierarchicalAgent:
 
     ``adapter.scale`` (if given) maps the controller's world (metres) into the planner's world:
     the planner sees ``xy * scale`` on a grid of its own cell size; subgoals come back divided by it.
+    ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`).
+    Positions outside the grid (a pushed cube can leave it) are planned from the nearest grid point.
     """
 
     def __init__(self, planner: Any, controller: Any, *, adapter: SubgoalAdapter | None = None,
@@ -52,6 +56,7 @@ class HierarchicalAgent:
         self.horizon = int(horizon or ctrl_iface.horizon)
         self.threshold = float(threshold if threshold is not None else ctrl_iface.subgoal.threshold)
         self.scale = float(adapter.scale) if adapter is not None else 1.0
+        self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self._grid: np.ndarray | None = None
         self._frame: GridFrame | None = None
         self.subgoal: np.ndarray | None = None
@@ -66,6 +71,8 @@ class HierarchicalAgent:
         ppc = grid_spec.pixels_per_cell
         self._grid = occupancy(layout, ppc)
         self._frame = GridFrame.for_layout(layout, cell_size * self.scale, ppc)
+        if self.clearance:
+            self._grid = grow_obstacles(self._grid, self.clearance * self.scale / self._frame.metres_per_pixel)
         self.subgoal = None
         self.plans = []
         self._since_plan = 0
@@ -75,8 +82,8 @@ class HierarchicalAgent:
         """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``."""
         if self._grid is None or self._frame is None:
             raise RuntimeError("call reset(layout, cell_size) before acting")
-        result = self.planner.plan(self._grid, self._frame, np.asarray(xy) * self.scale,
-                                   np.asarray(goal) * self.scale)
+        result = self.planner.plan(self._grid, self._frame, self._inside(np.asarray(xy) * self.scale),
+                                   self._inside(np.asarray(goal) * self.scale))
         self.subgoal = np.asarray(result.absolute, dtype=np.float64) / self.scale
         cov = getattr(result, "covariance", None)
         self.plans.append(PlanStep(self._steps, (float(xy[0]), float(xy[1])),
@@ -84,6 +91,11 @@ class HierarchicalAgent:
                                    None if cov is None else np.asarray(cov).tolist()))
         self._since_plan = 0
         return self.subgoal
+
+    def _inside(self, xy: np.ndarray) -> np.ndarray:
+        """``xy`` (planner world) moved onto the grid if it lies outside (a quarter pixel inside the edge)."""
+        half = np.array(self._frame.half_extent) - 0.25 * self._frame.metres_per_pixel
+        return np.clip(xy, -half, half)
 
     def needs_plan(self, xy: np.ndarray) -> bool:
         """True at the start, after ``horizon`` steps on one subgoal, or once the subgoal is reached."""

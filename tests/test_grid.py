@@ -114,3 +114,23 @@ def test_batched_shapes():
     assert frame.pixel_to_world(pts).shape == (3, 5, 2)
     assert frame.pixel_index(pts).dtype == np.int64
     assert frame.contains(pts).shape == (3, 5)
+
+
+def test_grow_obstacles_keeps_centres_a_radius_from_walls() -> None:
+    from agents.grid import grow_obstacles
+
+    grid = np.ones((9, 9), np.float32)
+    grid[4, 4] = 0.0
+    grown = grow_obstacles(grid, 1.0)
+    assert grown[4, 4] == 0 and grown[4, 5] == 0 and grown[4, 3] == 0 and grown[3, 4] == 0  # centres 0.5 px away
+    assert grown[3, 3] == 0 and grow_obstacles(grid, 0.9)[3, 3] == 1   # diagonal: √2 − 0.5 ≈ 0.91 px
+    assert grown[4, 6] == 1 and grown.sum() == 81 - 9
+    np.testing.assert_array_equal(grow_obstacles(grid, 0.0), grid)
+    # a one-cell corridor (4 px wide) closes for a 2 px radius, a two-cell one stays open in the middle
+    corridor = np.zeros((8, 16), np.float32)
+    corridor[:, 4:8] = 1.0
+    corridor[:, 10:16] = 1.0
+    grown = grow_obstacles(corridor, 2.0)
+    assert grown[:, 4:8].sum() == 0 and grown[:, 12:14].all() and not grown[:, 10:12].any()
+    with pytest.raises(ValueError):
+        grow_obstacles(grid, -1.0)

@@ -78,8 +78,16 @@ def test_ball_planner_composes_on_the_arm_controller_and_runs_an_episode(arm_reg
     assert not refused.ok and "grid.cell_size" in {m.field for m in refused.mismatches}
     result = compose(registry, "planner/ball", "controller/arm", adapter="auto")
     assert result.ok and result.adapter.scale == pytest.approx(80.0)
+    assert result.adapter.clearance == pytest.approx(0.025)          # the cube's half size, from the interface
     agent, _, _ = open_agent(registry, parse_ref("agent/ball-arm", "agent"))
     layout = load_random_set("simple")[0]
+    agent.reset(layout, 0.05)
+    from agents.grid import occupancy
+
+    free = occupancy(layout, 4)
+    assert agent._grid.sum() < free.sum() and not (agent._grid > free).any()  # obstacles grown by 2 px
+    off_grid = agent.replan(np.array([0.3, 0.0]), np.array([0.0, 0.0]))      # a cube pushed off the grid
+    assert np.all(np.abs(off_grid) <= 0.225)
     out = evaluate(agent, "arm", [layout], episodes=1, seed=0, max_steps=30, keep_trajectories=True)
     record = out.records[0]
     assert record.steps >= 1 and record.cause in {"success", "timeout", "stuck", "ee_stuck", "cube_off_table"}
