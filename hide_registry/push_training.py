@@ -46,7 +46,7 @@ class PushTrainConfig:
     """Everything that defines a push-controller run (recorded in checkpoints and manifests)."""
 
     seed: int = 0
-    episodes: int = 900
+    episodes: int = 700
     subgoals_per_episode: int = 4
     horizon: int = 40
     """H: steps per subgoal (0.05 s each: 2 s), also the Q scale."""
@@ -57,14 +57,17 @@ class PushTrainConfig:
     (±7 px of 1 m) at table scale is ±8.75 cm."""
     subgoal_limit: float = 0.15
     """Subgoals stay within ``±subgoal_limit`` of the grid centre (the grid is ±0.225 m)."""
-    demo_episodes: int = 300
+    demo_episodes: int = 200
     """Episodes driven by the scripted pusher at the start (their transitions also join every batch)."""
     demo_noise: float = 0.1
     """Std of Gaussian noise on the scripted pusher's actions (variety in the demonstrations)."""
     updates_per_step: float = 0.25
     batch_size: int = 512
     demo_batch_size: int = 128
-    bc_weight: float = 1.0
+    bc_weight: float = 20.0
+    """Behaviour-cloning weight: at 1 the actor's −Q term (Q ∈ (−H, 0)) swamped cloning in a first run
+    (after 100 demonstration episodes the policy's median subgoal error was 4.6 cm, a policy cloned alone
+    gets 2.8 cm, the scripted pusher 2.6 cm)."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)

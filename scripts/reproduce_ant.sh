@@ -28,3 +28,20 @@ done
   --sets simple/training,simple/backward,simple/flipped,simple/rotated --write-manifests
 "$HIDE" report runs/ant-complex-s0 runs/ant-complex-s1 runs/ant-complex-s2 --out results/ant-complex --episodes 20 \
   --sets complex/training,complex/random,complex/backward,complex/flipped,complex/rotated --write-manifests
+
+# 4. Publish seed 0's complex-maze layers as planner/ant and controller/ant, compose the four agents
+#    (ant-ant, and the paper's Table IV transfers ball planner -> ant controller, ant planner -> ball
+#    controller), and evaluate every agent on both suites (20 episodes per layout, 4 layouts each).
+"$HIDE" import runs/ant-complex-s0/export/planner --kind planner --name ant
+"$HIDE" import runs/ant-complex-s0/export/controller --kind controller --name ant
+"$HIDE" compose --planner ant --controller ant --name ant-ant
+"$HIDE" compose --planner ball --controller ant --name ball-ant
+"$HIDE" compose --planner ant --controller ball --name ant-ball
+for agent in ant-ant ball-ant ant-ball ball-ball; do
+  for suite in simple complex; do
+    steps=500; [ "$suite" = complex ] && steps=1000
+    "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
+      --json "results/transfer-$agent-$suite.json"
+  done
+done
+.venv/bin/python scripts/results_table.py evals results/transfer-*-simple.json results/transfer-*-complex.json

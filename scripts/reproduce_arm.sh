@@ -22,7 +22,7 @@ for s in $SEEDS; do
   "$HIDE" compose --planner ball --controller arm --adapter auto --registry "$reg"
   for set in simple complex; do
     "$HIDE" eval agent/ball-arm --registry "$reg" --mazes "agents/data/table-$set-random.maze" \
-      --episodes "$EPISODES" --max-steps 300 --seed 0 --json "results/arm-s$s-table-$set-random.json"
+      --episodes "$EPISODES" --max-steps 500 --seed 0 --json "results/arm-s$s-table-$set-random.json"
   done
 done
 .venv/bin/python scripts/results_table.py evals results/arm-s*-table-simple-random.json

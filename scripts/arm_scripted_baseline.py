@@ -1,0 +1,74 @@
+"""Baseline for the arm table: the bundled ball planner on the hand-written ScriptedPusher instead of a
+learned controller (it reads the cube's and the end effector's positions, which a controller may not).
+
+    .venv/bin/python scripts/arm_scripted_baseline.py --episodes 100 --out results/arm-scripted-baseline.json
+
+Same adapter as agent/ball-arm (scale 80, obstacles grown by the cube's half size 2.5 cm unless
+--clearance says otherwise), same episodes (layout i, seed i), same step cap. What it measures: how much
+of the table task the planner + adapter allow at all, with a pusher that never fails to get behind the cube
+on an empty table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class ScriptedController:
+    """The controller seat filled by :class:`agents.arm.scripted.ScriptedPusher` (privileged state)."""
+
+    def __init__(self, env: Any, horizon: int = 40, threshold: float = 0.00625) -> None:
+        from hide_registry.interface import InterfaceSpec, SubgoalSpec
+
+        self.env = env
+        self._iface = InterfaceSpec(kind="controller", body="arm", horizon=horizon,
+                                    subgoal=SubgoalSpec(dims=("x", "y"), frame="relative", units="m",
+                                                        bounds=((-0.1, 0.1), (-0.1, 0.1)), threshold=threshold))
+
+    def interface(self) -> Any:
+        return self._iface
+
+    def act(self, obs: np.ndarray, relative: np.ndarray) -> np.ndarray:
+        from agents.arm.scripted import ScriptedPusher
+
+        return ScriptedPusher(target=self.env.cube_xy + relative).act(self.env)
+
+
+def main() -> None:
+    from agents.arm.push_env import ArmPushEnv
+    from agents.arm.table import load_random_set
+    from hide_registry.composer import Adapter
+    from hide_registry.hierarchy import HierarchicalAgent, evaluate
+    from hide_registry.store import Registry
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--max-steps", type=int, default=500)
+    parser.add_argument("--clearance", type=float, default=0.025)
+    parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
+    args = parser.parse_args()
+    planner = Registry("models").load_layer("planner/ball")
+    out: dict[str, Any] = {"command": "python scripts/arm_scripted_baseline.py " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()), "sets": {}}
+    for suite in ("simple", "complex"):
+        layouts = load_random_set(suite)[: args.episodes]
+        env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)
+        agent = HierarchicalAgent(planner, ScriptedController(env), adapter=Adapter(80.0, clearance=args.clearance))
+        t0 = time.perf_counter()
+        result = evaluate(agent, "arm", layouts, seed=0, max_steps=args.max_steps, env=env)
+        out["sets"][f"table-{suite}-random"] = {**result.to_dict(), "wall_clock_s": round(time.perf_counter() - t0, 1)}
+        print(suite, f"{result.success_rate:.3f}", result.causes, flush=True)
+        env.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
