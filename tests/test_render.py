@@ -81,3 +81,23 @@ def test_plot_trajectory_png(tmp_path) -> None:
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     img = imageio.imread(path)
     assert img.ndim == 3 and img.shape[0] > 200 and img[..., :3].std() > 30
+
+
+def test_hide_video_records_a_chosen_outcome(tmp_path) -> None:
+    """``hide video`` finds an episode with the asked-for outcome and writes it (plus a JSON note)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from hide_registry.cli import app
+
+    out = tmp_path / "ep.gif"
+    result = CliRunner().invoke(app, ["video", "agent/ball-ball", "--mazes", "agents/data/complex.maze", "--out",
+                                      str(out), "--find", "failure", "--max-steps", "5", "--size", "96"])
+    assert result.exit_code == 0, result.output
+    info = json.loads(out.with_suffix(".json").read_text())
+    assert info["success"] is False and info["steps"] == 5 and info["frames"] == 6   # reset + 5 steps
+    assert out.stat().st_size > 1000
+    result = CliRunner().invoke(app, ["video", "agent/ball-ball", "--mazes", "agents/data/complex.maze", "--out",
+                                      str(out), "--find", "success", "--max-steps", "5", "--tries", "2"])
+    assert result.exit_code == 1 and "no success" in result.output
