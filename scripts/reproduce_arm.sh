@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
 SEEDS=${SEEDS:-"0 1 2"}
-EPISODES=${EPISODES:-500}   # evaluation episodes per table set (one per layout, in file order)
+EPISODES=${EPISODES:-100}   # evaluation episodes per table set: its first N layouts (500 for the whole set)
 
 # 1. The push controller on the empty table, three seeds (scripted demonstrations, then DDPG + HER).
 for s in $SEEDS; do

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/results_table.py results/ball-complex.json          # a `hide report` JSON
     .venv/bin/python scripts/results_table.py evals results/arm-s*-table-*.json   # `hide eval --json` files
 
-``evals`` groups the files by their ``--mazes`` file (one row per maze file, and per layout inside files
+``evals`` groups the files by agent and ``--mazes`` file (one row per group, and per layout inside files
 of up to 16 layouts) and gives mean ± std over the files of each group (e.g. one per seed).
 """
 
@@ -49,15 +49,15 @@ def report_table(path: str) -> None:
 
 
 def evals_table(paths: list[str]) -> None:
-    groups: dict[str, list[dict]] = {}
+    groups: dict[tuple[str, str], list[dict]] = {}
     for p in paths:
         record = json.loads(Path(p).read_text())
-        groups.setdefault(record["mazes"], []).append(record)
+        agent = record["resolved"][0]["ref"].split("@")[0]
+        groups.setdefault((agent, record["mazes"]), []).append(record)
     print("| agent | test set | files (seeds) | episodes each | success % | steps to goal (successes) "
           "| outcomes (all) |")
     print("|---|---|---|---|---|---|---|")
-    for mazes, records in groups.items():
-        agent = records[0]["resolved"][0]["ref"].split("@")[0]
+    for (agent, mazes), records in groups.items():
         rows = [(Path(mazes).stem, list(records))]
         if records[0].get("by_layout"):
             for name in records[0]["by_layout"]:

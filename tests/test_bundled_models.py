@@ -20,8 +20,11 @@ ENTRIES = [(kind, name) for kind in ("planner", "controller", "agent")
            for name in sorted(p.name for p in (REGISTRY.root / kind).glob("*") if p.is_dir())]
 
 
-def test_the_bundled_registry_holds_the_ball_layers() -> None:
-    assert ("planner", "ball") in ENTRIES and ("controller", "ball") in ENTRIES and ("agent", "ball-ball") in ENTRIES
+def test_the_bundled_registry_holds_the_published_layers() -> None:
+    for kind, name in (("planner", "ball"), ("controller", "ball"), ("planner", "ant"), ("controller", "ant"),
+                       ("controller", "arm"), ("agent", "ball-ball"), ("agent", "ant-ant"), ("agent", "ball-ant"),
+                       ("agent", "ant-ball"), ("agent", "ball-arm")):
+        assert (kind, name) in ENTRIES, (kind, name)
 
 
 @pytest.mark.parametrize(("kind", "name"), ENTRIES)
@@ -33,7 +36,10 @@ def test_bundled_artifact_verifies(kind: str, name: str) -> None:
 # on the check's layouts. The minimums sit well below the agents' measured rates (README), so evaluation
 # noise passes and a broken artifact (wrong weights, wrong adapter, wrong interface) fails.
 CHECKS: dict[str, tuple[int, float]] = {
-    "ball-ball": (500, 0.8),
+    "ball-ball": (500, 0.8),    # measured 1.0 on these layouts
+    "ant-ball": (500, 0.8),     # 1.0
+    "ant-ant": (1000, 0.2),     # 0.5 (5 flipped)
+    "ball-ant": (1000, 0.2),    # 0.5
 }
 
 
