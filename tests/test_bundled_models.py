@@ -40,15 +40,16 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ant-ball": (500, 0.8),     # 1.0
     "ant-ant": (1000, 0.2),     # 0.5 (5 flipped)
     "ball-ant": (1000, 0.2),    # 0.5
+    "ball-arm": (500, 0.05),    # 0.125 (2 of 16: the arm is far from its targets, see README)
 }
 
 
 def _check_layouts(body: str) -> list:
-    """The body's complex maze suite + 6 random layouts; for the arm, 8 simple random table layouts."""
+    """The body's complex maze suite + 6 random layouts; for the arm, 16 simple random table layouts."""
     if body == "arm":
         from agents.arm.table import load_random_set
 
-        return load_random_set("simple")[:8]
+        return load_random_set("simple")[:16]
     return [*SUITES["complex"].values(), *complex_random()[:6]]
 
 
