@@ -65,9 +65,10 @@ class PushTrainConfig:
     batch_size: int = 512
     demo_batch_size: int = 128
     bc_weight: float = 20.0
-    """Behaviour-cloning weight: at 1 the actor's −Q term (Q ∈ (−H, 0)) swamped cloning in a first run
-    (after 100 demonstration episodes the policy's median subgoal error was 4.6 cm, a policy cloned alone
-    gets 2.8 cm, the scripted pusher 2.6 cm)."""
+    """Behaviour-cloning weight: at 1 the actor's −Q term (Q ∈ (−H, 0)) swamped cloning in a tuning run
+    (after 100 demonstration episodes the greedy policy's median distance left to its subgoals was
+    3.4–3.7 cm over 3 seeds, against 2.8 cm for a policy fitted to the same demonstrations by cloning
+    alone); at 20 it was 2.5–3.2 cm after the 200 demonstration episodes."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)
