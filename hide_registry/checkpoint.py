@@ -10,6 +10,7 @@ pickled.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 from pathlib import Path
@@ -50,3 +51,22 @@ def load_checkpoint(run_dir: Path, version: int) -> tuple[dict[str, Any], dict[s
 def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     """The entries under ``prefix/``, with the prefix removed."""
     return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + "/")}
+
+
+def check_same_config(saved: Any, current: Any, run_dir: Path) -> None:
+    """Refuse to resume ``run_dir`` (trained with ``saved``) under a different config ``current``."""
+    if saved != current:
+        diff = {k: (v, getattr(current, k)) for k, v in saved.to_dict().items() if getattr(current, k) != v}
+        raise ValueError(f"{run_dir} holds a run with another config {diff}; "
+                         "use a new --run-dir or the same options")
+
+
+def write_progress(run_dir: Path, history: list[dict[str, Any]]) -> None:
+    """``<run_dir>/progress.csv``: one row per evaluation (columns: every key seen), written atomically."""
+    path = Path(run_dir) / "progress.csv"
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=sorted({key for row in history for key in row}))
+        writer.writeheader()
+        writer.writerows(history)
+    tmp.replace(path)

@@ -20,7 +20,6 @@ Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpoi
 
 from __future__ import annotations
 
-import csv
 import os
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -33,7 +32,13 @@ from safetensors.torch import save_file
 
 from agents.grid import GridFrame, occupancy
 from agents.maze import Layout
-from hide_registry.checkpoint import load_checkpoint, prefixed, save_checkpoint
+from hide_registry.checkpoint import (
+    check_same_config,
+    load_checkpoint,
+    prefixed,
+    save_checkpoint,
+    write_progress,
+)
 from hide_registry.hierarchy import HierarchicalAgent, evaluate
 
 CHECKPOINT_VERSION = 1
@@ -369,14 +374,7 @@ class Trainer:
         if k.reached_target_at is None and result.success_rate >= self.config.target_success:
             k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
                                    "wall_clock_s": round(k.wall_clock_s, 2)}
-        path = self.run_dir / "progress.csv"
-        keys = sorted({key for r in k.history for key in r})
-        tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=keys)
-            writer.writeheader()
-            writer.writerows(k.history)
-        tmp.replace(path)
+        write_progress(self.run_dir, k.history)
 
     # --- checkpoints -------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
@@ -413,12 +411,7 @@ class Trainer:
         if found is None:
             return False
         state, tensors = found
-        saved = TrainConfig.from_dict(state["config"])
-        if saved != self.config:
-            diff = {k: (v, getattr(self.config, k)) for k, v in saved.to_dict().items()
-                    if getattr(self.config, k) != v}
-            raise ValueError(f"{self.run_dir} holds a run with another config {diff}; "
-                             "use a new --run-dir or the same options")
+        check_same_config(TrainConfig.from_dict(state["config"]), self.config, self.run_dir)
 
         def part(prefix: str) -> dict[str, torch.Tensor]:
             return prefixed(tensors, prefix)

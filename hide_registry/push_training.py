@@ -23,7 +23,6 @@ Resumable: run the same ``hide train arm`` command again (checkpoint every ``che
 
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -32,7 +31,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from hide_registry.checkpoint import load_checkpoint, prefixed, save_checkpoint
+from hide_registry.checkpoint import (
+    check_same_config,
+    load_checkpoint,
+    prefixed,
+    save_checkpoint,
+    write_progress,
+)
 
 CHECKPOINT_VERSION = 1
 
@@ -240,14 +245,7 @@ class PushTrainer:
         row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
                **self.greedy_eval(), **extra}
         k.history.append(row)
-        path = self.run_dir / "progress.csv"
-        keys = sorted({key for r in k.history for key in r})
-        tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=keys)
-            writer.writeheader()
-            writer.writerows(k.history)
-        tmp.replace(path)
+        write_progress(self.run_dir, k.history)
 
     # --- checkpoints ---------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
@@ -266,12 +264,7 @@ class PushTrainer:
         if found is None:
             return False
         state, tensors = found
-        saved = PushTrainConfig.from_dict(state["config"])
-        if saved != self.config:
-            diff = {k: (v, getattr(self.config, k)) for k, v in saved.to_dict().items()
-                    if getattr(self.config, k) != v}
-            raise ValueError(f"{self.run_dir} holds a run with another config {diff}; "
-                             "use a new --run-dir or the same options")
+        check_same_config(PushTrainConfig.from_dict(state["config"]), self.config, self.run_dir)
         self.learner.load_checkpoint_tensors(prefixed(tensors, "learner"))
         self.replay.load_state_tensors(prefixed(tensors, "replay"))
         self.demos.load_state_tensors(prefixed(tensors, "demos"))
