@@ -24,23 +24,35 @@ def controller_replay(obs_dim: int, action_dim: int, capacity: int, goal_dim: in
 
 
 def add_hindsight_segment(replay: ReplayBuffer, obs: np.ndarray, xy: np.ndarray, actions: np.ndarray,
-                          subgoal: np.ndarray, threshold: float, rng: np.random.Generator) -> int:
-    """Store one segment with its asked-for, future and final goals; returns the transitions added."""
+                          subgoal: np.ndarray, threshold: float, rng: np.random.Generator,
+                          fell: float | None = None) -> int:
+    """Store one segment with its asked-for, future and final goals; returns the transitions added.
+
+    ``fell`` (a penalty, e.g. H): the segment's last step put the body where it cannot go on from (the
+    ant on its back). That step is stored, for every goal, as reward ``−fell`` and ``done`` — never as a
+    goal reached — and the hindsight goals come only from positions before it.
+    """
     n = len(actions)
     if n == 0:
         return 0
     if len(obs) != n + 1 or len(xy) != n + 1:
         raise ValueError(f"a segment of {n} actions needs {n + 1} observations and positions, got "
                          f"{len(obs)} and {len(xy)}")
+    last = n if fell is None else n - 1  # the last position a hindsight goal may come from
     targets = [np.repeat(np.asarray(subgoal, dtype=np.float64)[None], n, axis=0)]
-    future = rng.integers(np.arange(n), n) + 1  # achieved position after a step k..n-1
-    targets.append(xy[future])
-    if n > 1:
-        targets.append(np.repeat(xy[n][None], n, axis=0))
+    if last >= 1:
+        future = np.minimum(rng.integers(np.arange(n), n) + 1, last)  # achieved after a step k..n-1
+        targets.append(xy[future])
+    if last > 1:
+        targets.append(np.repeat(xy[last][None], n, axis=0))
     for target in targets:
         goal = (target - xy[:-1]).astype(np.float32)
         next_goal = (target - xy[1:]).astype(np.float32)
         hit = np.max(np.abs(next_goal), axis=1) <= threshold
-        replay.add_batch(obs=obs[:-1], goal=goal, action=actions, reward=np.where(hit, 0.0, -1.0).astype(np.float32),
-                         next_obs=obs[1:], next_goal=next_goal, done=hit.astype(np.float32))
+        reward = np.where(hit, 0.0, -1.0).astype(np.float32)
+        done = hit.astype(np.float32)
+        if fell is not None:
+            reward[-1], done[-1] = -float(fell), 1.0
+        replay.add_batch(obs=obs[:-1], goal=goal, action=actions, reward=reward, next_obs=obs[1:],
+                         next_goal=next_goal, done=done)
     return n * len(targets)

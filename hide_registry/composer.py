@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -61,11 +61,16 @@ class Adapter:
     both worlds are centred on the maze, our convention). ``clearance`` (controller metres) grows the
     planner's obstacles before it plans — the configuration space of a body that is not a point at the
     planner's scale (the arm's 5 cm cube under a planner trained for a ball in 4 m cells: 2.5 cm).
+    ``reach`` (controller metres, 0 = no limit) is the longest relative subgoal the controller is handed:
+    a farther one is shortened along its direction (the controller chases a point ``reach`` ahead on the
+    way to it) — for a controller trained on nearer subgoals than the planner emits (the ant's, under the
+    ball's planner).
     """
 
     scale: float = 1.0
     offset: tuple[float, ...] = (0.0, 0.0)
     clearance: float = 0.0
+    reach: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
@@ -74,6 +79,8 @@ class Adapter:
             raise ArtifactError(f"adapter offset must be finite, got {self.offset!r}")
         if not (isinstance(self.clearance, (int, float)) and math.isfinite(self.clearance) and self.clearance >= 0):
             raise ArtifactError(f"adapter clearance must be a finite number >= 0 metres, got {self.clearance!r}")
+        if not (isinstance(self.reach, (int, float)) and math.isfinite(self.reach) and self.reach >= 0):
+            raise ArtifactError(f"adapter reach must be a finite number >= 0 metres, got {self.reach!r}")
 
     def to_planner(self, xy: np.ndarray) -> np.ndarray:
         """Controller-world point(s) → planner world."""
@@ -87,6 +94,8 @@ class Adapter:
         out = {"type": "scale_offset", "scale": float(self.scale), "offset": [float(o) for o in self.offset]}
         if self.clearance:
             out["clearance"] = float(self.clearance)
+        if self.reach:
+            out["reach"] = float(self.reach)
         return out
 
     @classmethod
@@ -94,11 +103,11 @@ class Adapter:
         if data.get("type", "scale_offset") != "scale_offset":
             raise ArtifactError(f"unknown adapter type {data.get('type')!r}; this hide knows 'scale_offset'")
         return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))),
-                   float(data.get("clearance", 0.0)))
+                   float(data.get("clearance", 0.0)), float(data.get("reach", 0.0)))
 
     @property
     def is_identity(self) -> bool:
-        return abs(self.scale - 1.0) <= _REL and not any(self.offset) and not self.clearance
+        return abs(self.scale - 1.0) <= _REL and not any(self.offset) and not self.clearance and not self.reach
 
 
 def _controller_cell_size(spec: InterfaceSpec) -> float | None:
@@ -257,14 +266,18 @@ def _adapter_arg(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSp
 
 
 def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
-               adapter: Adapter | str | None = None, horizon: int | None = None) -> Composition:
-    """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing."""
+               adapter: Adapter | str | None = None, horizon: int | None = None,
+               reach: float | None = None) -> Composition:
+    """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing.
+    ``reach`` (controller metres) sets the adapter's subgoal reach, on top of any scale adapter."""
     p_res = registry.resolve(planner_ref, "planner")
     c_res = registry.resolve(controller_ref, "controller")
     for res in (p_res, c_res):
         load_artifact(res.path)  # integrity before semantics: a tampered layer is refused here
     p, c = _interface(p_res), _interface(c_res)
     chosen = _adapter_arg(adapter, p, c)
+    if reach is not None:
+        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), reach=float(reach))
     mismatches = check_compatibility(p, c, chosen)
     proposed = propose_adapter(p, c) if chosen is None and mismatches else None
     h = int(horizon) if horizon is not None else int(c.horizon)
@@ -276,20 +289,21 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
                      f"the agent uses H={h}")
     if chosen is not None:
         notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}"
-                     + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else ""))
+                     + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else "")
+                     + (f"; subgoals cut to {chosen.reach:g} m ahead" if chosen.reach else ""))
     return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes)
 
 
 def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
             adapter: Adapter | str | None = None, check_only: bool = False,
-            horizon: int | None = None) -> Composition:
+            horizon: int | None = None, reach: float | None = None) -> Composition:
     """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
 
     ``name`` defaults to ``<planner name>-<controller name>``; ``adapter`` is ``None``/``"none"``,
     ``"auto"`` (use :func:`propose_adapter`) or an explicit :class:`Adapter`. A pair that does not fit
     is returned with ``mismatches`` filled and nothing saved.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach)
     agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
     if check_only or not result.ok:
         return result
@@ -402,13 +416,13 @@ def load_agent(registry: Registry, ref: str | Ref) -> Any:
 
 
 def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
-             adapter: Adapter | str | None = None,
-             horizon: int | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
+             adapter: Adapter | str | None = None, horizon: int | None = None,
+             reach: float | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
     """An in-memory agent from two layers (``hide eval --planner P --controller C``); nothing is saved.
 
     Raises :class:`ArtifactError` listing the mismatches when the pair does not fit.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach)
     if not result.ok:
         raise CompositionError(result)
     agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),

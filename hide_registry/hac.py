@@ -95,6 +95,11 @@ class TrainConfig:
     eval_episodes: int = 10
     checkpoint_every_s: float = 120.0
     """Seconds of wall-clock between checkpoints (also written at every evaluation and at the end)."""
+    flip_ends_episode: bool = False
+    """Training only (evaluation keeps the paper's rule: flipping never ends an episode): a body that
+    flips (``info["flipped"]``, the ant on its back) ends its training episode, and the step into the
+    flip is stored as a −H failure for every goal, so hindsight never rewards reaching a point upside
+    down and no steps are spent flailing on its back."""
     controller_init: str = ""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
     starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
@@ -234,7 +239,7 @@ class Trainer:
             xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
             believed = self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
             seg = _Segment(obs=[obs0], xy=[xy0])
-            reached = False
+            reached = flipped = False
             for _ in range(H):
                 rel = (subgoal - xy).astype(np.float32)
                 action = self.controller_learner.explore(self.controller.act(seg.obs[-1], rel), self.rng)
@@ -244,16 +249,17 @@ class Trainer:
                 seg.actions.append(np.asarray(action, dtype=np.float32))
                 seg.obs.append(np.asarray(obs["observation"], dtype=np.float32))
                 seg.xy.append(xy)
-                reached = bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
-                success = bool(info.get("is_success", False))
-                if reached or success or truncated or steps >= c.episode_step_cap:
+                flipped = c.flip_ends_episode and bool(info.get("flipped", False))
+                reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
+                success = not flipped and bool(info.get("is_success", False))
+                if reached or success or flipped or truncated or steps >= c.episode_step_cap:
                     break
-            self._store_controller_segment(seg, subgoal)
+            self._store_controller_segment(seg, subgoal, fell=flipped)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             failed_all_steps = not reached and len(seg.actions) >= H
             if failed_all_steps and believed >= -H + c.penalty_margin:
                 self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True)
-            if success or steps >= c.episode_step_cap:
+            if success or flipped or steps >= c.episode_step_cap:
                 break
         self._store_planner_attempts(attempts, goal)
         self.counters.env_steps += steps
@@ -261,12 +267,14 @@ class Trainer:
         return {"success": float(success), "steps": float(steps), "subgoal_reach": reach}
 
     # --- transitions -------------------------------------------------------------------------
-    def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray) -> None:
-        """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals)."""
+    def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray, fell: bool = False) -> None:
+        """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals);
+        ``fell``: the segment ended with the body flipping over (a −H failure)."""
         from controllers.hindsight import add_hindsight_segment
 
         add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
-                              subgoal, self.config.subgoal_threshold, self.rng)
+                              subgoal, self.config.subgoal_threshold, self.rng,
+                              fell=float(self.config.horizon) if fell else None)
 
     def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
                        reward: float, done: bool) -> None:
@@ -315,8 +323,10 @@ class Trainer:
                         seed=seed, max_steps=c.episode_step_cap, env=env)
 
     # --- the loop ----------------------------------------------------------------------------
-    def train(self, progress: bool = True, stop_after_s: float | None = None) -> Counters:
-        """Train until the episode/step budget is spent (or ``stop_after_s`` of wall-clock passed)."""
+    def train(self, progress: bool = True, stop_after_s: float | None = None,
+              until_episode: int | None = None) -> Counters:
+        """Train until the episode/step budget is spent, or pause (checkpointed, resumable) once
+        ``stop_after_s`` of wall-clock passed or the run reached episode ``until_episode``."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         c, k = self.config, self.counters
@@ -331,7 +341,7 @@ class Trainer:
         with Progress(*columns, disable=not progress, transient=False) as bar:
             task = bar.add_task(f"train {c.body}/{c.maze} seed {c.seed}", total=c.episodes,
                                 completed=k.episode, status="")
-            while k.episode < c.episodes and k.env_steps < c.max_env_steps:
+            while k.episode < min(c.episodes, until_episode or c.episodes) and k.env_steps < c.max_env_steps:
                 t_ep = time.perf_counter()
                 stats = self.run_episode()
                 losses = self.update()

@@ -26,6 +26,16 @@ class SubgoalAdapter(Protocol):
     """Planner metres per controller metre (e.g. 4 m maze cells planning for 0.05 m table cells: 80)."""
     clearance: float
     """Controller metres by which obstacles are grown before planning (0: the grid as it is)."""
+    reach: float
+    """The longest relative subgoal (controller metres) the controller is handed (0: no limit)."""
+
+
+def shorten(relative: np.ndarray, reach: float) -> np.ndarray:
+    """``relative`` cut to length ``reach`` along its direction if it is longer (``reach`` 0: unchanged)."""
+    distance = float(np.linalg.norm(relative))
+    if not reach or distance <= reach:
+        return relative
+    return relative * (reach / distance)
 
 
 @dataclass
@@ -43,7 +53,8 @@ class HierarchicalAgent:
 
     ``adapter.scale`` (if given) maps the controller's world (metres) into the planner's world:
     the planner sees ``xy * scale`` on a grid of its own cell size; subgoals come back divided by it.
-    ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`).
+    ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`);
+    ``adapter.reach`` caps how far ahead the controller is told to go (:func:`shorten`).
     Positions outside the grid (a pushed cube can leave it) are planned from the nearest grid point.
     """
 
@@ -57,6 +68,7 @@ class HierarchicalAgent:
         self.threshold = float(threshold if threshold is not None else ctrl_iface.subgoal.threshold)
         self.scale = float(adapter.scale) if adapter is not None else 1.0
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
+        self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
         self._grid: np.ndarray | None = None
         self._frame: GridFrame | None = None
         self.subgoal: np.ndarray | None = None
@@ -108,7 +120,7 @@ class HierarchicalAgent:
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
         if self.needs_plan(xy):
             self.replan(xy, np.asarray(obs["desired_goal"], dtype=np.float64))
-        relative = self.subgoal - xy
+        relative = shorten(self.subgoal - xy, self.reach)
         self._since_plan += 1
         self._steps += 1
         return self.controller.act(np.asarray(obs["observation"], dtype=np.float32),

@@ -203,7 +203,10 @@ class PushTrainer:
                 "eval_off_table": float(np.mean([r["off_table"] for r in rows]))}
 
     # --- the loop ------------------------------------------------------------------------------
-    def train(self, progress: bool = True, stop_after_s: float | None = None) -> PushCounters:
+    def train(self, progress: bool = True, stop_after_s: float | None = None,
+              until_episode: int | None = None) -> PushCounters:
+        """Train until ``config.episodes``, or pause (checkpointed, resumable) once ``stop_after_s`` of
+        wall-clock passed or the run reached episode ``until_episode``."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         c, k = self.config, self.counters
@@ -214,7 +217,7 @@ class PushTrainer:
         with Progress(*columns, disable=not progress) as bar:
             task = bar.add_task(f"train arm push controller seed {c.seed}", total=c.episodes, completed=k.episode,
                                 status="")
-            while k.episode < c.episodes:
+            while k.episode < min(c.episodes, until_episode or c.episodes):
                 mode = "demo" if k.episode < c.demo_episodes else "explore"
                 stats = self.run_episode(int(c.seed * 1_000_003 + k.episode), mode, self.rng)
                 k.env_steps += int(stats["steps"])

@@ -39,7 +39,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ball-ball": (500, 0.8),    # measured 1.0 on these layouts
     "ant-ball": (500, 0.8),     # 1.0
     "ant-ant": (1000, 0.2),     # 0.5 (5 flipped)
-    "ball-ant": (1000, 0.2),    # 0.5
+    "ball-ant": (1000, 0.3),    # 0.7 (@2, reach 4.5 m; @1 without it: 0.5)
     "ball-arm": (500, 0.05),    # 0.125 (2 of 16: the arm is far from its targets, see README)
 }
 

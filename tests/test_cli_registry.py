@@ -173,6 +173,14 @@ def test_compose_adapter_only_when_asked(reg):
         assert shown["config"]["adapter"]["scale"] == 80.0
     _one_line_error(hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "magic"), 2,
                     "--adapter must be 'auto' or 'none'")
+    reached = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
+                   "--reach", "0.1", "--name", "short")
+    assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in reached.output
+    adapter = json.loads(hide(reg, "show", "agent/short", "--json").output)["manifest"]["config"]["adapter"]
+    assert adapter["scale"] == 80.0 and adapter["reach"] == 0.1
+    before = len(reg.list("agent"))
+    negative = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--reach", "-1", "--name", "neg")
+    assert negative.exit_code == 2 and len(reg.list("agent")) == before
 
 
 # ------------------------------------------------------------------------------------ eval

@@ -102,6 +102,18 @@ def test_bad_adapter_values():
     for scale in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ArtifactError, match="positive finite"):
             Adapter(scale)
+    for reach in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ArtifactError, match="reach"):
+            Adapter(reach=reach)
+
+
+def test_reach_shortens_far_subgoals_along_their_direction():
+    from hide_registry.hierarchy import shorten
+
+    far = np.array([6.0, -8.0])                         # 10 m away
+    assert np.allclose(shorten(far, 4.5), [2.7, -3.6])  # 4.5 m, same direction
+    near = np.array([1.0, 2.0])
+    assert shorten(near, 4.5) is near and shorten(far, 0.0) is far
 
 
 # ------------------------------------------------------------------------------------ with a registry
@@ -141,6 +153,23 @@ def test_compose_records_the_adapter_only_when_asked(reg):
                                                           "offset": [0.0, 0.0]}
     agent = load_agent(reg, "agent/ball-on-table")
     assert agent.adapter == Adapter(80.0) and agent.scale == 80.0
+
+
+def test_compose_with_a_reach_records_it_and_the_agent_hands_shortened_subgoals(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    result = compose(reg, "ball", "ant", reach=4.5)       # same scale: a reach-only adapter
+    assert result.ok and any("subgoals cut to 4.5 m" in n for n in result.notes)
+    assert result.agent.manifest["config"]["adapter"] == {"type": "scale_offset", "scale": 1.0,
+                                                          "offset": [0.0, 0.0], "reach": 4.5}
+    agent = load_agent(reg, "agent/ball-ant")
+    assert agent.adapter == Adapter(reach=4.5) and agent.reach == 4.5 and agent.scale == 1.0
+    seen = []
+    agent.controller.act = lambda obs, goal: seen.append(goal) or np.zeros(2, np.float32)
+    agent.subgoal, agent._since_plan = np.array([9.0, 12.0]), 0  # a subgoal 15 m away, no replanning
+    agent.act({"observation": np.zeros(4, np.float32), "achieved_goal": np.zeros(2),
+               "desired_goal": np.array([20.0, 20.0])})
+    assert np.allclose(seen[0], [2.7, 3.6])
 
 
 def test_check_only_saves_nothing(reg):

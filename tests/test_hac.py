@@ -24,7 +24,10 @@ TINY = dict(episodes=4, controller_updates=4, planner_updates=2, controller_batc
 def test_tiny_training_run_checkpoints_and_resumes(tmp_path: Path) -> None:
     config = TrainConfig(body="ball", maze="complex", seed=3, **TINY)
     trainer = Trainer(config, tmp_path)
-    counters = trainer.train(progress=False)
+    paused = trainer.train(progress=False, until_episode=3)           # a pause at a chosen episode ...
+    assert paused.episode == 3
+    assert json.loads((tmp_path / "checkpoint.json").read_text())["counters"]["episode"] == 3
+    counters = trainer.train(progress=False)                          # ... then on to the config's budget
     assert counters.episode == 4
     assert counters.env_steps > 0
     assert counters.controller_updates > 0 and counters.planner_updates > 0
@@ -124,6 +127,18 @@ def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     hit = np.max(np.abs(next_goal), axis=1) <= 0.5
     assert np.array_equal(reward == 0, hit) and np.array_equal(done == 1, hit)
 
+    # a segment whose last step flipped the body over: that step is a −H failure for every goal,
+    # and the hindsight goals come from the positions before the flip (x = 1, 2), never x = 3
+    trainer.controller_replay.clear()
+    trainer._store_controller_segment(seg, subgoal=np.array([10.0, 0.0]), fell=True)
+    rows = trainer.controller_replay.arrays()
+    assert len(rows["reward"]) == 9
+    flip_steps = np.arange(9) % 3 == 2
+    assert (rows["reward"][flip_steps] == -TINY["horizon"]).all() and (rows["done"][flip_steps] == 1).all()
+    targets = rows["goal"][:, 0] + np.tile([0.0, 1.0, 2.0], 3)
+    assert set(np.round(targets[3:], 6)) <= {1.0, 2.0}
+    assert rows["reward"][~flip_steps].max() == 0.0            # reaching x = 2 before the flip still counts
+
     # planner: two attempts; the episode's goal is reached after the second
     goal_xy = np.array([2.0, 6.0])
     attempts = [(np.array([-6.0, 6.0]), np.array([-6.0, 2.0]), np.array([-6.0, 2.2]), True),
@@ -169,3 +184,22 @@ def test_arena_pretraining_then_joint_training_starts_from_its_controller(tmp_pa
     with pytest.raises(ValueError, match="no checkpoint"):
         Trainer(TrainConfig(body="ball", maze="complex", controller_init=str(tmp_path / "nothing"), **TINY),
                 tmp_path / "other2")
+
+
+def test_a_flip_ends_the_training_episode_when_asked(tmp_path: Path) -> None:
+    """``flip_ends_episode``: the step that flips the body is the episode's last, stored as a −H failure."""
+    trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=2, flip_ends_episode=True, **TINY), tmp_path)
+    step, calls = trainer.env.step, []
+
+    def step_that_flips_on_the_fifth_call(action):
+        obs, reward, terminated, truncated, info = step(action)
+        calls.append(1)
+        return obs, reward, terminated, truncated, {**info, "flipped": len(calls) == 5}
+
+    trainer.env.step = step_that_flips_on_the_fifth_call
+    stats = trainer.run_episode()
+    assert stats["steps"] == 5 and stats["success"] == 0.0
+    rows = trainer.controller_replay.arrays()
+    assert (rows["reward"] == -TINY["horizon"]).sum() == 3      # the flip step, in each of its three copies
+    assert TrainConfig.from_dict({k: v for k, v in trainer.config.to_dict().items()
+                                  if k != "flip_ends_episode"}).flip_ends_episode is False  # old runs resume

@@ -21,6 +21,7 @@ TINY = dict(episodes=3, demo_episodes=2, subgoals_per_episode=2, horizon=8, hidd
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> PushTrainer:
     trainer = PushTrainer(PushTrainConfig(seed=1, **TINY), tmp_path_factory.mktemp("arm") / "run")
+    assert trainer.train(progress=False, until_episode=1).episode == 1   # a pause in the demonstrations
     trainer.train(progress=False)
     return trainer
 

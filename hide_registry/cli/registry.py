@@ -254,6 +254,10 @@ AdapterOpt = Annotated[str, typer.Option("--adapter", help="auto: insert the pro
                                                            "the layers differ only by scale; none: never")]
 ScaleOpt = Annotated[float | None, typer.Option("--scale", help="explicit adapter: planner metres per "
                                                                 "controller metre")]
+ReachOpt = Annotated[float | None, typer.Option("--reach", min=0.0, help="adapter reach: the longest "
+                                                                     "subgoal (controller metres) the "
+                                                                     "controller is handed; farther ones "
+                                                                     "are shortened")]
 HorizonOpt = Annotated[int | None, typer.Option("--horizon", min=1, help="steps per subgoal H (default: "
                                                                          "the controller's)")]
 
@@ -301,6 +305,7 @@ def compose_cmd(
     adapter: AdapterOpt = "none",
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
+    reach: ReachOpt = None,
     as_json: JsonFlag = False,
     registry: RegistryOpt = None,
 ) -> None:
@@ -313,7 +318,8 @@ def compose_cmd(
     with _errors():
         reg = Registry(registry)
         result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
-                         adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon)
+                         adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon,
+                         reach=reach)
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
     else:
@@ -354,6 +360,7 @@ def eval_cmd(
     adapter: AdapterOpt = "none",
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
+    reach: ReachOpt = None,
     registry: RegistryOpt = None,
 ) -> None:
     """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
@@ -377,7 +384,7 @@ def eval_cmd(
             try:
                 agent, comp, resolved = assemble(reg, parse_ref(planner, "planner"),
                                                  parse_ref(controller, "controller"),
-                                                 _adapter_option(adapter, scale), horizon)
+                                                 _adapter_option(adapter, scale), horizon, reach)
             except CompositionError as exc:
                 _console().print(_compat_table(exc.composition))
                 raise

@@ -40,6 +40,8 @@ def register(app: typer.Typer) -> None:
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
         set_: list[str] = typer.Option([], "--set", help="Override any TrainConfig field: --set planner_updates=20."),
         stop_after: float = typer.Option(None, help="Stop (after checkpointing) after this many minutes."),
+        until_episode: int = typer.Option(None, min=1, help="Pause (after checkpointing) at this episode; run "
+                                                            "again with a larger value, or without, to go on."),
         progress: bool = typer.Option(True, help="Show a progress bar."),
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
@@ -67,7 +69,8 @@ def register(app: typer.Typer) -> None:
         if trainer.counters.episode:
             typer.echo(f"resuming {run_dir} at episode {trainer.counters.episode} "
                        f"({trainer.counters.env_steps:,} env steps)")
-        counters = trainer.train(progress=progress, stop_after_s=None if stop_after is None else stop_after * 60)
+        counters = trainer.train(progress=progress, stop_after_s=None if stop_after is None else stop_after * 60,
+                                 until_episode=until_episode)
         export = export_run(trainer)
         typer.echo(json.dumps({"run_dir": str(run_dir), "episode": counters.episode,
                                "env_steps": counters.env_steps, "wall_clock_s": round(counters.wall_clock_s, 1),
