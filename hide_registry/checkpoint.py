@@ -53,10 +53,16 @@ def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.T
     return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + "/")}
 
 
+BUDGET_FIELDS = ("episodes", "max_env_steps")
+"""Config fields that only say when a run stops: a run may be resumed with them raised (trained longer)."""
+
+
 def check_same_config(saved: Any, current: Any, run_dir: Path) -> None:
-    """Refuse to resume ``run_dir`` (trained with ``saved``) under a different config ``current``."""
-    if saved != current:
-        diff = {k: (v, getattr(current, k)) for k, v in saved.to_dict().items() if getattr(current, k) != v}
+    """Refuse to resume ``run_dir`` (trained with ``saved``) under a different config ``current``; only the
+    budget (:data:`BUDGET_FIELDS`) may differ, so a finished run can be continued with a larger one."""
+    was, now = saved.to_dict(), current.to_dict()
+    diff = {k: (v, now[k]) for k, v in was.items() if now[k] != v and k not in BUDGET_FIELDS}
+    if diff:
         raise ValueError(f"{run_dir} holds a run with another config {diff}; "
                          "use a new --run-dir or the same options")
 

@@ -52,7 +52,7 @@ def evals_table(paths: list[str]) -> None:
     groups: dict[tuple[str, str], list[dict]] = {}
     for p in paths:
         record = json.loads(Path(p).read_text())
-        agent = record["resolved"][0]["ref"].split("@")[0]
+        agent = record["resolved"][0]["ref"]  # with its version: two versions are two agents
         groups.setdefault((agent, record["mazes"]), []).append(record)
     print("| agent | test set | files (seeds) | episodes each | success % | steps to goal (successes) "
           "| outcomes (all) |")

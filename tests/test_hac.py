@@ -44,9 +44,13 @@ def test_tiny_training_run_checkpoints_and_resumes(tmp_path: Path) -> None:
     for (name, a), b in zip(trainer.controller.state_dict().items(), resumed.controller.state_dict().values(),
                             strict=True):
         assert np.array_equal(a.numpy(), b.numpy()), name
-    # ... and refuses to mix runs made with another configuration.
+    # ... and refuses to mix runs made with another configuration,
     with pytest.raises(ValueError, match="another config"):
         Trainer(TrainConfig(body="ball", maze="complex", seed=4, **TINY), tmp_path)
+    # but a finished run may go on with a larger budget (episodes / env steps).
+    extended = Trainer(TrainConfig.from_dict({**config.to_dict(), "episodes": 5}), tmp_path)
+    assert extended.counters.episode == 4 and extended.train(progress=False).episode == 5
+    assert json.loads((tmp_path / "checkpoint.json").read_text())["config"]["episodes"] == 5
 
 
 def test_killed_training_resumes_from_last_checkpoint(tmp_path: Path) -> None:
