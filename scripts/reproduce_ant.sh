@@ -4,10 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
-SEEDS=${SEEDS:-"0 1"}   # the issue asks for 3; this session had time for 2
-# What the README reports is less than this script asks for (the session's time ran out): seeds 0 and 1
-# only, and the joint runs were stopped after ~50 min — simple at episodes 401 / 394 of 500, complex at
-# 319 / 318 of 400 — then exported with `--stop-after 0.01` (one more episode) and evaluated as below.
+SEEDS=${SEEDS:-"0 1 2"}
 
 # 1. Controller pre-training in the open arena (random starts, goals and subgoals; no planner updates).
 for s in $SEEDS; do
@@ -16,21 +13,41 @@ for s in $SEEDS; do
     --set episode_step_cap=500 --set eval_every=100
 done
 
-# 2. Joint HiDe training (planner and controller together) on each suite's training maze,
-#    starting from that seed's pre-trained controller.
+# 2. Joint HiDe training (planner and controller together) on each suite's training maze, starting from
+#    that seed's pre-trained controller, for `budget` episodes (simple, complex), then the same runs
+#    continued to twice that (a finished run resumes with a larger --episodes). Before going on, each
+#    run's exported layers and curve are kept as runs/<run>-ep<budget>, which `hide report` reads.
+snapshot() {  # run dir, episode
+  [ -e "$1-ep$2/export" ] && return 0
+  mkdir -p "$1-ep$2" && cp -r "$1/export" "$1/progress.csv" "$1-ep$2/"
+}
+joint() {  # seed, suite, episodes
+  local extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
+  "$HIDE" train ant --maze "$2" --seed "$1" --episodes "$3" --run-dir "runs/ant-$2-s$1" --no-progress \
+    --set controller_init="runs/ant-arena-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}"
+}
 for s in $SEEDS; do
-  "$HIDE" train ant --maze simple --seed "$s" --episodes 500 --run-dir "runs/ant-simple-s$s" --no-progress \
-    --set controller_init="runs/ant-arena-s$s" --set controller_updates=100 --set episode_step_cap=500 \
-    --set eval_every=50
-  "$HIDE" train ant --maze complex --seed "$s" --episodes 400 --run-dir "runs/ant-complex-s$s" --no-progress \
-    --set controller_init="runs/ant-arena-s$s" --set controller_updates=100 --set eval_every=50
+  joint "$s" simple 500 && snapshot "runs/ant-simple-s$s" 500
+  joint "$s" complex 400 && snapshot "runs/ant-complex-s$s" 400
+done
+for s in $SEEDS; do
+  joint "$s" simple 1000
+  joint "$s" complex 800
 done
 
-# 3. The paper's tables: greedy evaluation of every seed, mean ± std, failure causes, learning curves.
-"$HIDE" report runs/ant-simple-s0 runs/ant-simple-s1 --out results/ant-simple --episodes 20 \
-  --sets simple/training,simple/backward,simple/flipped,simple/rotated --write-manifests
-"$HIDE" report runs/ant-complex-s0 runs/ant-complex-s1 --out results/ant-complex --episodes 20 \
-  --sets complex/training,complex/random,complex/backward,complex/flipped,complex/rotated --write-manifests
+# 3. The paper's tables: greedy evaluation of every seed, mean ± std, failure causes, learning curves —
+#    at the first budget and at twice it.
+runs() { for s in $SEEDS; do printf 'runs/ant-%s-s%s%s ' "$1" "$s" "$2"; done; }
+SIMPLE_SETS=simple/training,simple/backward,simple/flipped,simple/rotated
+COMPLEX_SETS=complex/training,complex/random,complex/backward,complex/flipped,complex/rotated
+# shellcheck disable=SC2046
+"$HIDE" report $(runs simple -ep500) --out results/ant-simple --episodes 20 --sets "$SIMPLE_SETS"
+# shellcheck disable=SC2046
+"$HIDE" report $(runs complex -ep400) --out results/ant-complex --episodes 20 --sets "$COMPLEX_SETS"
+# shellcheck disable=SC2046
+"$HIDE" report $(runs simple) --out results/ant-simple-long --episodes 20 --sets "$SIMPLE_SETS" --write-manifests
+# shellcheck disable=SC2046
+"$HIDE" report $(runs complex) --out results/ant-complex-long --episodes 20 --sets "$COMPLEX_SETS" --write-manifests
 
 # 4. Publish seed 1's complex-maze layers (the better of the two run here) as planner/ant and controller/ant, compose the four agents
 #    (ant-ant, and the paper's Table IV transfers ball planner -> ant controller, ant planner -> ball
