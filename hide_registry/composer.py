@@ -102,6 +102,9 @@ class Adapter:
     def from_dict(cls, data: dict[str, Any]) -> Adapter:
         if data.get("type", "scale_offset") != "scale_offset":
             raise ArtifactError(f"unknown adapter type {data.get('type')!r}; this hide knows 'scale_offset'")
+        unknown = set(data) - {"type", "scale", "offset", "clearance", "reach"}
+        if unknown:  # a newer hide's adapter: refuse rather than act without part of it
+            raise ArtifactError(f"adapter fields {sorted(unknown)} are unknown to this hide; upgrade it")
         return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))),
                    float(data.get("clearance", 0.0)), float(data.get("reach", 0.0)))
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduce the ant layers, the ant tables and the ball <-> ant transfer table in the README.
+# Reproduce the ant layers, the ant tables, the ball <-> ant transfer table and the flip probe in the README.
 # Every training run is resumable: if this script is killed, run it again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -49,19 +49,39 @@ COMPLEX_SETS=complex/training,complex/random,complex/backward,complex/flipped,co
 # shellcheck disable=SC2046
 "$HIDE" report $(runs complex) --out results/ant-complex-long --episodes 20 --sets "$COMPLEX_SETS" --write-manifests
 
-# 4. Publish seed 1's complex-maze layers (the better of the two run here) as planner/ant and controller/ant, compose the four agents
-#    (ant-ant, and the paper's Table IV transfers ball planner -> ant controller, ant planner -> ball
-#    controller), and evaluate every agent on both suites (20 episodes per layout, 4 layouts each).
-"$HIDE" import runs/ant-complex-s1/export/planner --kind planner --name ant
-"$HIDE" import runs/ant-complex-s1/export/controller --kind controller --name ant
+# 4. Publish. planner/ant@1 and controller/ant@1 are seed 1's complex-maze run at episode 319 (where the
+#    previous session's time stopped it; the better of its two seeds after evaluation). The longer runs
+#    above did not beat it (seed 1 at 800 episodes: the same 53.4 % mean over the five complex sets), so
+#    it stays published. The same schedule, paused at that episode, rebuilds those layers:
+"$HIDE" train ant --maze complex --seed 1 --episodes 400 --until-episode 319 --run-dir runs/ant-complex-s1-ep319 \
+  --no-progress --set controller_init=runs/ant-arena-s1 --set controller_updates=100 --set eval_every=50
+"$HIDE" import runs/ant-complex-s1-ep319/export/planner --kind planner --name ant
+"$HIDE" import runs/ant-complex-s1-ep319/export/controller --kind controller --name ant
+# Compose the agents — ant-ant, and the paper's Table IV transfers: ball planner -> ant controller (with
+# the 4.5 m reach: the ant planner's 90th-percentile subgoal distance, scripts/subgoal_distances.py; and
+# without, for the table), ant planner -> ball controller — and evaluate each on both suites (20
+# episodes per layout, 4 layouts each).
 "$HIDE" compose --planner ant --controller ant --name ant-ant
-"$HIDE" compose --planner ball --controller ant --name ball-ant
+"$HIDE" compose --planner ball --controller ant --name ball-ant                # agent/ball-ant@1
+"$HIDE" compose --planner ball --controller ant --name ball-ant --reach 4.5    # agent/ball-ant@2
 "$HIDE" compose --planner ant --controller ball --name ant-ball
-for agent in ant-ant ball-ant ant-ball ball-ball; do
+.venv/bin/python scripts/subgoal_distances.py agent/ant-ant@1 agent/ball-ant@1 agent/ball-ant@2 \
+  --mazes agents/data/simple.maze --json results/subgoal-distances-simple.json
+for agent in ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1; do
+  name=${agent%@*}; [ "$agent" = ball-ant@2 ] && name=ball-ant-reach
   for suite in simple complex; do
     steps=500; [ "$suite" = complex ] && steps=1000
     "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
-      --json "results/transfer-$agent-$suite.json"
+      --json "results/transfer-$name-$suite.json"
   done
 done
 .venv/bin/python scripts/results_table.py evals results/transfer-*-simple.json results/transfer-*-complex.json
+
+# 5. What the controller does alone (flips per subgoal), and the flip_ends_episode experiment (seed 0).
+arena=(--set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150
+       --set episode_step_cap=500 --set eval_every=100 --set controller_init=runs/ant-arena-s0)
+"$HIDE" train ant --maze arena --seed 0 --episodes 500 --run-dir runs/ant-arenamore-s0 --no-progress "${arena[@]}"
+"$HIDE" train ant --maze arena --seed 0 --episodes 500 --run-dir runs/ant-arenaflip-s0 --no-progress "${arena[@]}" \
+  --set flip_ends_episode=true
+.venv/bin/python scripts/controller_probe.py runs/ant-arena-s0 runs/ant-arenamore-s0 runs/ant-arenaflip-s0 \
+  --episodes 60 --subgoals 10 --json results/ant-controller-probe.json

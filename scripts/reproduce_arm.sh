@@ -6,6 +6,7 @@ cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
 SEEDS=${SEEDS:-"0 1 2"}
 EPISODES=${EPISODES:-100}   # evaluation episodes per table set: its first N layouts (500 for the whole set)
+suffix=""; [ "$EPISODES" = 100 ] || suffix="-$EPISODES"   # results/arm-s1-table-simple-random-500.json
 
 # 1. The push controller on the empty table, three seeds (scripted demonstrations, then DDPG + HER).
 for s in $SEEDS; do
@@ -22,8 +23,8 @@ for s in $SEEDS; do
   "$HIDE" compose --planner ball --controller arm --adapter auto --registry "$reg"
   for set in simple complex; do
     "$HIDE" eval agent/ball-arm --registry "$reg" --mazes "agents/data/table-$set-random.maze" \
-      --episodes "$EPISODES" --max-steps 500 --seed 0 --json "results/arm-s$s-table-$set-random.json"
+      --episodes "$EPISODES" --max-steps 500 --seed 0 --json "results/arm-s$s-table-$set-random$suffix.json"
   done
 done
-.venv/bin/python scripts/results_table.py evals results/arm-s*-table-simple-random.json
-.venv/bin/python scripts/results_table.py evals results/arm-s*-table-complex-random.json
+.venv/bin/python scripts/results_table.py evals results/arm-s*-table-simple-random$suffix.json
+.venv/bin/python scripts/results_table.py evals results/arm-s*-table-complex-random$suffix.json

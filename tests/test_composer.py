@@ -105,6 +105,10 @@ def test_bad_adapter_values():
     for reach in (-0.5, float("nan"), float("inf")):
         with pytest.raises(ArtifactError, match="reach"):
             Adapter(reach=reach)
+    assert Adapter.from_dict(Adapter(80.0, clearance=0.025, reach=0.1).to_dict()) == Adapter(80.0, (0.0, 0.0),
+                                                                                                0.025, 0.1)
+    with pytest.raises(ArtifactError, match=r"\['rotation'\] are unknown"):
+        Adapter.from_dict({"type": "scale_offset", "scale": 2.0, "rotation": 0.5})
 
 
 def test_reach_shortens_far_subgoals_along_their_direction():
