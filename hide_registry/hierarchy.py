@@ -32,8 +32,10 @@ class SubgoalAdapter(Protocol):
 
 def shorten(relative: np.ndarray, reach: float) -> np.ndarray:
     """``relative`` cut to length ``reach`` along its direction if it is longer (``reach`` 0: unchanged)."""
+    if not reach:
+        return relative
     distance = float(np.linalg.norm(relative))
-    if not reach or distance <= reach:
+    if distance <= reach:
         return relative
     return relative * (reach / distance)
 
