@@ -5,10 +5,11 @@ episode end included), interleaved over a few repeats; the table reports the med
 through ``gymnasium.make`` (the wrappers a user gets) and on the unwrapped env, and the ratios to
 ``Ant-v5``. Targets: our ant ≥ 0.8× ``Ant-v5``; the ball ≥ 30,000 steps/s.
 
-``--ant-integrators`` adds a table that justifies the ant's integration scheme: for the reference's
-RK4 (0.02 s × 10) and alternatives with the same 0.2 s control period it reports speed and what the
+``--ant-integrators`` adds a table of the ant's integration schemes: for the reference's RK4
+(0.02 s × 10, ours) and alternatives with the same 0.2 s control period it reports speed and what the
 ant does under uniformly random actions (planar speed, torso height, episodes with a flip, peak
-joint speed, MuJoCo warnings) — a cheaper scheme should behave like RK4, not faster or more wildly.
+joint speed, MuJoCo warnings). Random actions do not tell the schemes apart; a trained gait does —
+``scripts/controller_probe.py --scheme`` counts its flips per scheme.
 
     .venv/bin/python bench/bench_env.py [--steps 2000] [--repeats 7] [--ant-integrators]
 
@@ -89,8 +90,8 @@ def bench_speed(steps: int, repeats: int, seed: int) -> list[dict[str, Any]]:
     return rows
 
 
-SCHEMES = (("RK4 0.02 s × 10 (reference)", 0.02, 10, "RK4"),
-           ("Euler 0.02 s × 10 (ours)", 0.02, 10, "Euler"),
+SCHEMES = (("RK4 0.02 s × 10 (reference, ours)", 0.02, 10, "RK4"),
+           ("Euler 0.02 s × 10 (ours until 2026-12-14)", 0.02, 10, "Euler"),
            ("implicitfast 0.02 s × 10", 0.02, 10, "implicitfast"),
            ("Euler 0.01 s × 20", 0.01, 20, "Euler"),
            ("RK4 0.01 s × 20", 0.01, 20, "RK4"))

@@ -56,12 +56,17 @@ def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.T
 BUDGET_FIELDS = ("episodes", "max_env_steps")
 """Config fields that only say when a run stops: a run may be resumed with them raised (trained longer)."""
 
+CONTINUABLE_FIELDS = (*BUDGET_FIELDS, "physics", "rehearsal_every")
+"""Fields a resumed run may change: its budget and its schedule — the simulator's integration scheme
+(cheap physics first, then the reference's) and the controller's arena rehearsal. The trainer records
+each schedule change."""
+
 
 def check_same_config(saved: Any, current: Any, run_dir: Path) -> None:
     """Refuse to resume ``run_dir`` (trained with ``saved``) under a different config ``current``; only the
-    budget (:data:`BUDGET_FIELDS`) may differ, so a finished run can be continued with a larger one."""
+    budget and the physics (:data:`CONTINUABLE_FIELDS`) may differ, so a finished run can be continued."""
     was, now = saved.to_dict(), current.to_dict()
-    diff = {k: (v, now[k]) for k, v in was.items() if now[k] != v and k not in BUDGET_FIELDS}
+    diff = {k: (v, now.get(k)) for k, v in was.items() if now.get(k) != v and k not in CONTINUABLE_FIELDS}
     if diff:
         raise ValueError(f"{run_dir} holds a run with another config {diff}; "
                          "use a new --run-dir or the same options")

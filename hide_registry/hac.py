@@ -100,6 +100,16 @@ class TrainConfig:
     flips (``info["flipped"]``, the ant on its back) ends its training episode, and the step into the
     flip is stored as a −H failure for every goal, so hindsight never rewards reaching a point upside
     down and no steps are spent flailing on its back."""
+    physics: str = ""
+    """The body's integration scheme, ``INTEGRATOR:TIMESTEP:SUBSTEPS`` (the ant only; ``""`` = the body's
+    own, for the ant the reference's ``RK4:0.02:10``). A continued run may change it (cheap physics
+    first, then the reference's); each change is recorded in the checkpoint's ``config_changes``."""
+    rehearsal_every: int = 0
+    """Controller rehearsal during joint training: after every ``k``-th maze episode, one extra episode
+    in the open arena (random start, goal and subgoals, as in arena pre-training) that trains the
+    controller only — so it keeps walking in every direction instead of only along the training
+    maze's route. The planner learns from maze episodes only. 0 = off (the paper's protocol). A
+    continued run may change it (recorded in ``config_changes``)."""
     controller_init: str = ""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
     starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
@@ -117,7 +127,14 @@ class TrainConfig:
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown training config keys: {sorted(unknown)}")
+        if "physics" not in data and data.get("body") == "ant":
+            # Written before the field existed, when the ant integrated with Euler at 0.02 s.
+            data = {**data, "physics": LEGACY_ANT_PHYSICS}
         return cls(**data)
+
+
+LEGACY_ANT_PHYSICS = "Euler:0.02:10"
+"""The ant's integration scheme before 2026-12-14 (runs checkpointed then carry no ``physics`` field)."""
 
 
 @dataclass
@@ -129,6 +146,20 @@ class Counters:
     planner_updates: int = 0
     reached_target_at: dict[str, float] | None = None
     history: list[dict[str, float]] = field(default_factory=list)
+    rehearsal_episodes: int = 0
+    """Arena rehearsal episodes run (``rehearsal_every``); not counted in ``episode``."""
+    config_changes: list[dict[str, Any]] = field(default_factory=list)
+    """``{"episode", "env_steps", "field", "from", "to"}`` for each resume under another ``physics`` or
+    ``rehearsal_every``."""
+
+
+@dataclass
+class _Arena:
+    """The open arena of rehearsal episodes: its env, occupancy grid and grid frame."""
+
+    env: Any
+    grid_t: torch.Tensor
+    frame: GridFrame
 
 
 @dataclass
@@ -138,6 +169,14 @@ class _Segment:
     obs: list[np.ndarray] = field(default_factory=list)
     xy: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
+
+
+def _scheme(config: TrainConfig) -> tuple[str, float, int]:
+    """The integration scheme a config's body runs under (``physics=""`` resolved to the body's own)."""
+    from agents.bodies import get_body
+
+    spec = get_body(config.body, config.physics).spec
+    return spec.integrator, spec.timestep, spec.frame_skip
 
 
 def _limit_numba_threads(n: int) -> None:
@@ -163,6 +202,7 @@ class Trainer:
     """Owns the environment, both layers, their learners and buffers, and the checkpoint."""
 
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
+        from agents.bodies import get_body
         from agents.maze_env import MazeEnv
         from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
         from controllers.hindsight import controller_replay
@@ -179,7 +219,7 @@ class Trainer:
         self.rng = np.random.default_rng(c.seed)
 
         self.layout = _training_layout(c.maze)
-        self.env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap,
+        self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
                            random_start_goal=c.maze == ARENA)
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
@@ -205,6 +245,7 @@ class Trainer:
         self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch))
         self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
+        self._arena_cache: _Arena | None = None
         self._last_checkpoint = time.perf_counter()
         if not self.load_checkpoint() and c.controller_init:
             self._init_controller(Path(c.controller_init))
@@ -214,20 +255,42 @@ class Trainer:
         rc = self.frame.pixel_index(xy)
         return np.clip(rc, 0, [self.frame.height - 1, self.frame.width - 1])
 
-    def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Explored planner decision: an absolute subgoal (world metres) at a pixel centre."""
+    def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray, rehearsal: bool = False) -> np.ndarray:
+        """Explored planner decision: an absolute subgoal (world metres) at a pixel centre; in a
+        rehearsal episode a uniformly random free pixel of the arena inside the planner's window."""
         c = self.config
+        grid_t, frame = (self._arena.grid_t, self._arena.frame) if rehearsal else (self.grid_t, self.frame)
         pixel = self.planner.explore(
-            self.grid_t, torch.from_numpy(self._pixel(goal))[None],
-            torch.from_numpy(self.frame.world_to_pixel(xy)).float()[None], self.rng,
-            random_prob=c.planner_random_prob, noise_px=c.planner_noise / self.frame.metres_per_pixel)
-        return self.frame.pixel_center(pixel[0].numpy())
+            grid_t, torch.from_numpy(np.clip(frame.pixel_index(goal), 0, [frame.height - 1, frame.width - 1]))[None],
+            torch.from_numpy(frame.world_to_pixel(xy)).float()[None], self.rng,
+            random_prob=1.0 if rehearsal else c.planner_random_prob,
+            noise_px=c.planner_noise / frame.metres_per_pixel)
+        return frame.pixel_center(pixel[0].numpy())
+
+    @property
+    def _arena(self) -> _Arena:
+        """The open arena of rehearsal episodes (built on first use)."""
+        if self._arena_cache is None:
+            from agents.bodies import get_body
+            from agents.maze_env import MazeEnv, arena_layout
+
+            layout = arena_layout()
+            grid = occupancy(layout, self.ppc)
+            self._arena_cache = _Arena(
+                MazeEnv(body=get_body(self.config.body, self.config.physics), layouts=layout,
+                        max_steps=self.config.episode_step_cap, random_start_goal=True),
+                torch.from_numpy(grid)[None], GridFrame.for_layout(layout, self.cell_size, self.ppc))
+        return self._arena_cache
 
     # --- one training episode ----------------------------------------------------------------
-    def run_episode(self) -> dict[str, float]:
-        c, env = self.config, self.env
+    def run_episode(self, rehearsal: bool = False) -> dict[str, float]:
+        """One explored training episode on the training maze; ``rehearsal``: in the open arena with
+        random subgoals, storing controller transitions only (see ``TrainConfig.rehearsal_every``)."""
+        c = self.config
+        env = self._arena.env if rehearsal else self.env
         H = c.horizon
-        episode_seed = int(c.seed * 1_000_003 + self.counters.episode)
+        k = self.counters
+        episode_seed = int(c.seed * 1_000_003 + (2_000_000_000 + k.rehearsal_episodes if rehearsal else k.episode))
         obs, _ = env.reset(seed=episode_seed)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
@@ -235,7 +298,7 @@ class Trainer:
         steps, success = 0, False
 
         for _attempt in range(H):
-            subgoal = self.propose_subgoal(xy, goal)
+            subgoal = self.propose_subgoal(xy, goal, rehearsal)
             xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
             believed = self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
             seg = _Segment(obs=[obs0], xy=[xy0])
@@ -257,11 +320,12 @@ class Trainer:
             self._store_controller_segment(seg, subgoal, fell=flipped)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             failed_all_steps = not reached and len(seg.actions) >= H
-            if failed_all_steps and believed >= -H + c.penalty_margin:
+            if not rehearsal and failed_all_steps and believed >= -H + c.penalty_margin:
                 self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True)
             if success or flipped or steps >= c.episode_step_cap:
                 break
-        self._store_planner_attempts(attempts, goal)
+        if not rehearsal:
+            self._store_planner_attempts(attempts, goal)
         self.counters.env_steps += steps
         reach = float(np.mean([a[3] for a in attempts]))
         return {"success": float(success), "steps": float(steps), "subgoal_reach": reach}
@@ -296,13 +360,13 @@ class Trainer:
                 self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit)
 
     # --- learning ----------------------------------------------------------------------------
-    def update(self) -> dict[str, float]:
+    def update(self, controller_only: bool = False) -> dict[str, float]:
         c, out = self.config, {}
         if len(self.controller_replay) >= c.warmup_transitions:
             stats = self.controller_learner.updates(self.controller_replay, c.controller_updates, self.rng)
             self.counters.controller_updates += c.controller_updates
             out.update({f"controller/{k}": v for k, v in stats.items()})
-        if len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0:
+        if not controller_only and len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0:
             for _ in range(c.planner_updates):
                 stats = self.planner_learner.update(self.planner_replay.sample(c.planner_batch, self.rng))
             self.counters.planner_updates += c.planner_updates
@@ -311,14 +375,15 @@ class Trainer:
 
     def greedy_eval(self, layouts: list[Layout] | None = None, episodes: int | None = None,
                     seed: int = 10_000) -> Any:
-        """Greedy episodes on the training layout (the arena: random starts and goals)."""
+        """Greedy episodes on the training layout (the arena: random starts and goals), under the
+        run's physics."""
+        from agents.bodies import get_body
         from agents.maze_env import MazeEnv
 
         c = self.config
         agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)
-        env = None
-        if layouts is None and c.maze == ARENA:
-            env = MazeEnv(body=c.body, layouts=self.layout, max_steps=c.episode_step_cap, random_start_goal=True)
+        env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
+                      random_start_goal=layouts is None and c.maze == ARENA)
         return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
                         seed=seed, max_steps=c.episode_step_cap, env=env)
 
@@ -346,6 +411,10 @@ class Trainer:
                 stats = self.run_episode()
                 losses = self.update()
                 k.episode += 1
+                if c.rehearsal_every and k.episode % c.rehearsal_every == 0:
+                    self.run_episode(rehearsal=True)
+                    self.update(controller_only=True)
+                    k.rehearsal_episodes += 1
                 k.wall_clock_s = wall0 + time.perf_counter() - started
                 recent = (recent + [stats["success"]])[-50:]
                 reach = (reach + [stats["subgoal_reach"]])[-50:]
@@ -421,7 +490,8 @@ class Trainer:
         if found is None:
             return False
         state, tensors = found
-        check_same_config(TrainConfig.from_dict(state["config"]), self.config, self.run_dir)
+        saved = TrainConfig.from_dict(state["config"])
+        check_same_config(saved, self.config, self.run_dir)
 
         def part(prefix: str) -> dict[str, torch.Tensor]:
             return prefixed(tensors, prefix)
@@ -432,5 +502,13 @@ class Trainer:
         self.controller_replay.load_state_tensors(part("controller_replay"))
         torch.set_rng_state(tensors["rng/torch"])
         self.rng.bit_generator.state = state["numpy_rng"]
-        self.counters = Counters(**state["counters"])
+        k = self.counters = Counters(**state["counters"])
+        changed = [name for name, same in (("physics", _scheme(saved) == _scheme(self.config)),
+                                           ("rehearsal_every", saved.rehearsal_every == self.config.rehearsal_every))
+                   if not same]
+        for name in changed:
+            was, now = getattr(saved, name), getattr(self.config, name)
+            k.config_changes.append({"episode": k.episode, "env_steps": k.env_steps, "field": name,
+                                     "from": was, "to": now})
+            print(f"{self.run_dir}: continuing at episode {k.episode} with {name}={now!r} (was {was!r})")
         return True

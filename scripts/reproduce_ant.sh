@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Reproduce the ant layers, the ant tables, the ball <-> ant transfer table and the flip probe in the README.
 # Every training run is resumable: if this script is killed, run it again.
+# Stages 1-2 ran when the ant integrated with Euler at 0.02 s (the body's scheme until 2026-12-14); they
+# keep that scheme (--set physics=Euler:0.02:10), and stage 2b continues the joint runs under the
+# reference's RK4 (the ant's scheme now, which every evaluation below uses).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
@@ -9,7 +12,7 @@ SEEDS=${SEEDS:-"0 1 2"}
 # 1. Controller pre-training in the open arena (random starts, goals and subgoals; no planner updates).
 for s in $SEEDS; do
   "$HIDE" train ant --maze arena --seed "$s" --episodes 1500 --run-dir "runs/ant-arena-s$s" --no-progress \
-    --set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150 \
+    --set physics=Euler:0.02:10 --set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150 \
     --set episode_step_cap=500 --set eval_every=100
 done
 
@@ -21,40 +24,81 @@ snapshot() {  # run dir, episode
   [ -e "$1-ep$2/export" ] && return 0
   mkdir -p "$1-ep$2" && cp -r "$1/export" "$1/progress.csv" "$1-ep$2/"
 }
-joint() {  # seed, suite, episodes
+joint() {  # seed, suite, episodes, physics
   local extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
   "$HIDE" train ant --maze "$2" --seed "$1" --episodes "$3" --run-dir "runs/ant-$2-s$1" --no-progress \
-    --set controller_init="runs/ant-arena-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}"
+    --set controller_init="runs/ant-arena-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}" \
+    --set physics="${4:-Euler:0.02:10}"
 }
 for s in $SEEDS; do
   joint "$s" simple 500 && snapshot "runs/ant-simple-s$s" 500
   joint "$s" complex 400 && snapshot "runs/ant-complex-s$s" 400
 done
 for s in $SEEDS; do
-  joint "$s" simple 1000
-  joint "$s" complex 800
+  joint "$s" simple 1000 && snapshot "runs/ant-simple-s$s" 1000
+  joint "$s" complex 800 && snapshot "runs/ant-complex-s$s" 800
 done
+# 2b. The same joint runs continued for 500 more episodes under the reference's RK4 (0.02 s x 10): the
+#     Euler-trained gait flipped 5-16x as often as it does under RK4 (step 5), so the hierarchy is fine-tuned
+#     on the physics it is evaluated on. The checkpoint records the switch (counters.config_changes).
+for s in $SEEDS; do
+  joint "$s" simple 1500 RK4:0.02:10
+  joint "$s" complex 1300 RK4:0.02:10
+done
+# 2c. Controller rehearsal: each run forked (runs/<run>-rehearse) and continued with one open-arena
+#     episode (random subgoals, controller updates only) after every second maze episode — 300 more maze
+#     episodes on the simple suite, 100 on the complex one (what the session's time allowed) — and, as the
+#     control, seed 0's simple run continued the same 300 episodes without it (runs/ant-simple-s0-more).
+rehearse() {  # seed, suite, episodes, fork suffix, rehearsal_every
+  local d="runs/ant-$2-s$1-$4" extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
+  [ -e "$d" ] || cp -r "runs/ant-$2-s$1" "$d"  # the fork: a copy of the finished run, continued
+  "$HIDE" train ant --maze "$2" --seed "$1" --episodes "$3" --run-dir "$d" --no-progress \
+    --set controller_init="runs/ant-arena-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}" \
+    --set physics=RK4:0.02:10 --set rehearsal_every="$5"
+}
+for s in $SEEDS; do
+  rehearse "$s" simple 1800 rehearse 2
+  rehearse "$s" complex 1400 rehearse 2
+done
+rehearse 0 simple 1800 more 0
 
-# 3. The paper's tables: greedy evaluation of every seed, mean ± std, failure causes, learning curves —
-#    at the first budget and at twice it.
+# 3. The paper's tables (under RK4): greedy evaluation of every seed, mean ± std, failure causes, learning
+#    curves — for the Euler-trained layers at the first budget, after the RK4 fine-tune,
+#    and after the rehearsal; the seed-0 rehearsal A/B; and the layer swap (seed 0's simple planner with
+#    its own joint-trained controller and with the arena controller it started from).
 runs() { for s in $SEEDS; do printf 'runs/ant-%s-s%s%s ' "$1" "$s" "$2"; done; }
 SIMPLE_SETS=simple/training,simple/backward,simple/flipped,simple/rotated
 COMPLEX_SETS=complex/training,complex/random,complex/backward,complex/flipped,complex/rotated
-# shellcheck disable=SC2046
-"$HIDE" report $(runs simple -ep500) --out results/ant-simple --episodes 20 --sets "$SIMPLE_SETS"
-# shellcheck disable=SC2046
-"$HIDE" report $(runs complex -ep400) --out results/ant-complex --episodes 20 --sets "$COMPLEX_SETS"
-# shellcheck disable=SC2046
-"$HIDE" report $(runs simple) --out results/ant-simple-long --episodes 20 --sets "$SIMPLE_SETS" --write-manifests
-# shellcheck disable=SC2046
-"$HIDE" report $(runs complex) --out results/ant-complex-long --episodes 20 --sets "$COMPLEX_SETS" --write-manifests
+report() {  # suite, run suffix, out
+  local sets=$SIMPLE_SETS; [ "$1" = complex ] && sets=$COMPLEX_SETS
+  # shellcheck disable=SC2046
+  "$HIDE" report $(runs "$1" "$2") --out "results/$3" --episodes 20 --sets "$sets" "${@:4}"
+}
+report simple -ep500 ant-simple
+report complex -ep400 ant-complex
+report simple "" ant-simple-rk4 --write-manifests   # the main runs end at 1,500 / 1,300 episodes
+report complex "" ant-complex-rk4 --write-manifests
+report simple -rehearse ant-simple-rehearse --write-manifests
+report complex -rehearse ant-complex-rehearse --write-manifests
+for v in rehearse more; do
+  "$HIDE" report "runs/ant-simple-s0-$v" --out "results/ant-simple-s0-$v" --episodes 20 --sets "$SIMPLE_SETS"
+done
+swap=(--registry runs/swap-registry)
+"$HIDE" import runs/ant-simple-s0-ep500/export/planner --kind planner --name ant-s0-ep500 "${swap[@]}"
+"$HIDE" import runs/ant-simple-s0-ep500/export/controller --kind controller --name ant-s0-ep500 "${swap[@]}"
+"$HIDE" import runs/ant-arena-s0/export/controller --kind controller --name ant-arena-s0 "${swap[@]}"
+for c in ant-s0-ep500 ant-arena-s0; do
+  "$HIDE" eval "${swap[@]}" --planner planner/ant-s0-ep500 --controller "controller/$c" --mazes agents/data/simple.maze \
+    --episodes 80 --max-steps 500 --seed 0 --json "results/ant-swap-s0-$c.json"
+done
 
 # 4. Publish. planner/ant@1 and controller/ant@1 are seed 1's complex-maze run at episode 319 (where the
 #    previous session's time stopped it; the better of its two seeds after evaluation). The longer runs
 #    above did not beat it (seed 1 at 800 episodes: the same 53.4 % mean over the five complex sets), so
 #    it stays published. The same schedule, paused at that episode, rebuilds those layers:
 "$HIDE" train ant --maze complex --seed 1 --episodes 400 --until-episode 319 --run-dir runs/ant-complex-s1-ep319 \
-  --no-progress --set controller_init=runs/ant-arena-s1 --set controller_updates=100 --set eval_every=50
+  --no-progress --set controller_init=runs/ant-arena-s1 --set controller_updates=100 --set eval_every=50 \
+  --set physics=Euler:0.02:10
 "$HIDE" import runs/ant-complex-s1-ep319/export/planner --kind planner --name ant
 "$HIDE" import runs/ant-complex-s1-ep319/export/controller --kind controller --name ant
 # Compose the agents — ant-ant, and the paper's Table IV transfers: ball planner -> ant controller (with
@@ -77,11 +121,13 @@ for agent in ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1; do
 done
 .venv/bin/python scripts/results_table.py evals results/transfer-*-simple.json results/transfer-*-complex.json
 
-# 5. What the controller does alone (flips per subgoal), and the flip_ends_episode experiment (seed 0).
-arena=(--set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150
+# 5. What the controller does alone (flips per subgoal) under three integration schemes, and the
+#    flip_ends_episode experiment (seed 0; trained under Euler like stage 1).
+arena=(--set physics=Euler:0.02:10 --set planner_random_prob=1.0 --set planner_updates=0 --set controller_updates=150
        --set episode_step_cap=500 --set eval_every=100 --set controller_init=runs/ant-arena-s0)
 "$HIDE" train ant --maze arena --seed 0 --episodes 500 --run-dir runs/ant-arenamore-s0 --no-progress "${arena[@]}"
 "$HIDE" train ant --maze arena --seed 0 --episodes 500 --run-dir runs/ant-arenaflip-s0 --no-progress "${arena[@]}" \
   --set flip_ends_episode=true
-.venv/bin/python scripts/controller_probe.py runs/ant-arena-s0 runs/ant-arenamore-s0 runs/ant-arenaflip-s0 \
-  --episodes 60 --subgoals 10 --json results/ant-controller-probe.json
+.venv/bin/python scripts/controller_probe.py models/controller/ant/1 runs/ant-arena-s0 runs/ant-arenamore-s0 \
+  runs/ant-arenaflip-s0 --episodes 60 --subgoals 10 --scheme RK4:0.02:10 --scheme Euler:0.02:10 \
+  --scheme Euler:0.00666667:30 --json results/ant-controller-probe.json

@@ -207,3 +207,50 @@ def test_a_flip_ends_the_training_episode_when_asked(tmp_path: Path) -> None:
     assert (rows["reward"] == -TINY["horizon"]).sum() == 3      # the flip step, in each of its three copies
     assert TrainConfig.from_dict({k: v for k, v in trainer.config.to_dict().items()
                                   if k != "flip_ends_episode"}).flip_ends_episode is False  # old runs resume
+
+
+def test_a_run_continues_under_another_integration_scheme_and_records_it(tmp_path: Path) -> None:
+    """``physics``: the ant's integration scheme. A run may switch it when resumed (e.g. cheap Euler
+    first, then the reference's RK4); the trainer's env uses it and the switch is recorded."""
+    tiny = {**TINY, "episodes": 1, "episode_step_cap": 30, "eval_every": 1}
+    euler = TrainConfig(body="ant", maze="arena", seed=1, physics="Euler:0.02:10", **tiny)
+    trainer = Trainer(euler, tmp_path)
+    assert trainer.env.unwrapped.model.opt.integrator == 0               # mjINT_EULER
+    trainer.train(progress=False)
+    rk4 = Trainer(TrainConfig.from_dict({**euler.to_dict(), "physics": "RK4:0.02:10", "episodes": 2}), tmp_path)
+    assert rk4.env.unwrapped.model.opt.integrator == 1                    # mjINT_RK4
+    assert rk4.env.unwrapped.model.opt.timestep == pytest.approx(0.02)
+    assert rk4.train(progress=False).episode == 2
+    state = json.loads((tmp_path / "checkpoint.json").read_text())
+    assert state["counters"]["config_changes"] == [
+        {"episode": 1, "env_steps": 30, "field": "physics", "from": "Euler:0.02:10", "to": "RK4:0.02:10"}]
+    # "" is the body's own scheme (the ant's: RK4 0.02 s x 10), so it is no change from RK4:0.02:10.
+    same = Trainer(TrainConfig.from_dict({**rk4.config.to_dict(), "physics": ""}), tmp_path)
+    assert len(same.counters.config_changes) == 1
+    # An ant run checkpointed before the field existed was trained with Euler at 0.02 s.
+    legacy = {k: v for k, v in euler.to_dict().items() if k != "physics"}
+    assert TrainConfig.from_dict(legacy).physics == "Euler:0.02:10"
+    assert TrainConfig.from_dict({**legacy, "body": "ball"}).physics == ""
+    with pytest.raises(ValueError, match="one integration scheme"):
+        Trainer(TrainConfig(body="ball", maze="arena", physics="RK4:0.02:10", **tiny), tmp_path / "ball")
+    with pytest.raises(ValueError, match="INTEGRATOR:TIMESTEP:SUBSTEPS"):
+        Trainer(TrainConfig(body="ant", maze="arena", physics="RK4", **tiny), tmp_path / "bad")
+
+
+def test_arena_rehearsal_trains_the_controller_only(tmp_path: Path) -> None:
+    """``rehearsal_every``: after every k-th maze episode an extra open-arena episode with random
+    subgoals; its transitions reach the controller's replay only, and a run may switch it on when resumed."""
+    config = TrainConfig(body="ball", maze="complex", seed=5, **{**TINY, "episodes": 2})
+    trainer = Trainer(config, tmp_path)
+    trainer.train(progress=False)
+    on = Trainer(TrainConfig.from_dict({**config.to_dict(), "episodes": 4, "rehearsal_every": 2}), tmp_path)
+    assert on.counters.config_changes[-1]["field"] == "rehearsal_every"
+    planner_rows, controller_rows = len(on.planner_replay), len(on.controller_replay)
+    steps = on.counters.env_steps
+    stats = on.run_episode(rehearsal=True)
+    assert len(on.planner_replay) == planner_rows                       # the planner learns nothing ...
+    assert len(on.controller_replay) > controller_rows                  # ... the controller does
+    assert on.counters.env_steps == steps + stats["steps"]
+    assert on._arena.env.unwrapped.layout.name != trainer.layout.name   # in the open arena
+    done = on.train(progress=False)
+    assert done.episode == 4 and done.rehearsal_episodes == 1           # after maze episode 4

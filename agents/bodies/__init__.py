@@ -12,17 +12,33 @@ from agents.bodies.base import Binding, Body, BodySpec, wall_rectangles
 
 BODY_NAMES = ("ball", "ant")
 
-__all__ = ["BODY_NAMES", "Binding", "Body", "BodySpec", "get_body", "wall_rectangles"]
+__all__ = ["BODY_NAMES", "Binding", "Body", "BodySpec", "get_body", "parse_physics", "wall_rectangles"]
 
 
-def get_body(name: str) -> Body:
-    """A fresh body by name (``"ball"`` or ``"ant"``)."""
+def parse_physics(text: str) -> tuple[str, float, int]:
+    """An integration scheme written ``INTEGRATOR:TIMESTEP:SUBSTEPS`` (``"RK4:0.02:10"``) as a tuple."""
+    try:
+        integrator, timestep, substeps = text.split(":")
+        return integrator, float(timestep), int(substeps)
+    except ValueError:
+        raise ValueError(f"physics must read INTEGRATOR:TIMESTEP:SUBSTEPS such as RK4:0.02:10, "
+                         f"got {text!r}") from None
+
+
+def get_body(name: str, physics: str = "") -> Body:
+    """A fresh body by name (``"ball"`` or ``"ant"``); ``physics`` (``INTEGRATOR:TIMESTEP:SUBSTEPS``,
+    the ant only) overrides its integration scheme, ``""`` keeps the body's own."""
     if name == "ball":
         from agents.bodies.ball import Ball
 
+        if physics:
+            raise ValueError(f"the ball has one integration scheme; got physics={physics!r}")
         return Ball()
     if name == "ant":
         from agents.bodies.ant import Ant
 
-        return Ant()
+        if not physics:
+            return Ant()
+        integrator, timestep, substeps = parse_physics(physics)
+        return Ant(timestep=timestep, frame_skip=substeps, integrator=integrator)
     raise ValueError(f"unknown body {name!r} (expected one of {', '.join(BODY_NAMES)})")

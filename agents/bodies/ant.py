@@ -7,17 +7,13 @@ always meaning "foot down"). Capsules r = 0.08, density 5, friction (1, 0.5, 0.5
 damping 1. Eight motors, ``ctrlrange [−1, 1]``, gear 16, in gym's actuator order
 (hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3).
 
-Integration: the reference runs RK4 at 0.02 s with 10 substeps (0.2 s per action). RK4 evaluates
-the full dynamics — collision detection included — four times per substep: 40 evaluations per
-action, twice gym's ``Ant-v5`` (5 RK4 substeps of 0.01 s). We keep the 0.2 s control period (the
-paper's time scale: H = 40 actions = 8 s per subgoal) and the 0.02 s timestep, but integrate with
-MuJoCo's semi-implicit Euler, ~4× cheaper per substep. It is stable here because MuJoCo's Euler
-integrates joint damping implicitly (the joints are heavily damped, armature 1) and contacts are
-resolved by the constraint solver every substep, as with RK4 (soft contacts clamp their time constant
-to ≥ 2·timestep either way). For this model ``implicitfast`` gives the very same trajectory (motors
-have no velocity terms), so Euler loses nothing. ``bench/bench_env.py --ant-integrators`` compares
-its behaviour under random actions (net speed, torso height, flips, peak joint speed, warnings)
-with the reference's RK4.
+Integration: as the reference, RK4 at 0.02 s with 10 substeps (0.2 s per action; H = 40 actions = 8 s
+per subgoal). Cheaper schemes at the same step size walk the same under random actions but not under a
+trained gait: with semi-implicit Euler at 0.02 s (this body's scheme until 2026-12-14) the same trained
+controllers flip over 5-16x as often in the open arena (published controller: 3.6 vs 0.3 flips per 100
+subgoals), and flips were the ant's main failure in the mazes. Euler needs a ~0.007 s step to match
+RK4, which costs about as much. ``scripts/controller_probe.py --scheme`` measures this (README, ant);
+``bench/bench_env.py --ant-integrators`` compares the schemes under random actions.
 
 Proprioception (27): ``z, quat(w, x, y, z), 8 joint angles, 6 free-joint velocities, 8 joint
 velocities`` — ``qpos[2:15]`` and ``qvel[0:14]``; the world xy ``qpos[0:2]`` goes to the planner only.
@@ -34,7 +30,7 @@ from agents.maze import Layout
 
 TIMESTEP = 0.02
 FRAME_SKIP = 10
-INTEGRATOR = "Euler"
+INTEGRATOR = "RK4"
 
 # (leg index, in-plane direction, ankle axis, ankle range in degrees); gym's naming and signs.
 _LEGS = (
