@@ -92,34 +92,39 @@ for c in ant-s0-ep500 ant-arena-s0; do
     --episodes 80 --max-steps 500 --seed 0 --json "results/ant-swap-s0-$c.json"
 done
 
-# 4. Publish. planner/ant@1 and controller/ant@1 are seed 1's complex-maze run at episode 319 (where the
-#    previous session's time stopped it; the better of its two seeds after evaluation). The longer runs
-#    above did not beat it (seed 1 at 800 episodes: the same 53.4 % mean over the five complex sets), so
-#    it stays published. The same schedule, paused at that episode, rebuilds those layers:
+# 4. Publish. planner/ant@1 and controller/ant@1 (published last round) are seed 1's complex-maze run at
+#    Euler-trained episode 319; the same schedule, paused there, rebuilds them:
 "$HIDE" train ant --maze complex --seed 1 --episodes 400 --until-episode 319 --run-dir runs/ant-complex-s1-ep319 \
   --no-progress --set controller_init=runs/ant-arena-s1 --set controller_updates=100 --set eval_every=50 \
   --set physics=Euler:0.02:10
-"$HIDE" import runs/ant-complex-s1-ep319/export/planner --kind planner --name ant
-"$HIDE" import runs/ant-complex-s1-ep319/export/controller --kind controller --name ant
-# Compose the agents — ant-ant, and the paper's Table IV transfers: ball planner -> ant controller (with
-# the 4.5 m reach: the ant planner's 90th-percentile subgoal distance, scripts/subgoal_distances.py; and
-# without, for the table), ant planner -> ball controller — and evaluate each on both suites (20
-# episodes per layout, 4 layouts each).
-"$HIDE" compose --planner ant --controller ant --name ant-ant
-"$HIDE" compose --planner ball --controller ant --name ball-ant                # agent/ball-ant@1
-"$HIDE" compose --planner ball --controller ant --name ball-ant --reach 4.5    # agent/ball-ant@2
-"$HIDE" compose --planner ant --controller ball --name ant-ball
+"$HIDE" import runs/ant-complex-s1-ep319/export/planner --kind planner --name ant       # planner/ant@1
+"$HIDE" import runs/ant-complex-s1-ep319/export/controller --kind controller --name ant # controller/ant@1
+"$HIDE" compose --planner ant@1 --controller ant@1 --name ant-ant                      # agent/ant-ant@1
+"$HIDE" compose --planner ball --controller ant@1 --name ball-ant                      # agent/ball-ant@1
+"$HIDE" compose --planner ball --controller ant@1 --name ball-ant --reach 4.5          # agent/ball-ant@2
+"$HIDE" compose --planner ant@1 --controller ball --name ant-ball                      # agent/ant-ball@1
+#    planner/ant@2 and controller/ant@2 are seed 1's complex run after the rehearsal stage (the best of the
+#    three seeds over the five complex sets, step 3; its manifests hold those results).
+"$HIDE" import runs/ant-complex-s1-rehearse/export/planner --kind planner --name ant
+"$HIDE" import runs/ant-complex-s1-rehearse/export/controller --kind controller --name ant
+"$HIDE" compose --planner ant@2 --controller ant@2 --name ant-ant                      # agent/ant-ant@2
+"$HIDE" compose --planner ball --controller ant@2 --name ball-ant --reach 4.5          # agent/ball-ant@3
+"$HIDE" compose --planner ant@2 --controller ball --name ant-ball                      # agent/ant-ball@2
+# The paper's Table IV transfers (and the ant's own planner), each on both suites (20 episodes per layout,
+# 4 layouts each); the 4.5 m reach is the ant planner's 90th-percentile subgoal distance.
 .venv/bin/python scripts/subgoal_distances.py agent/ant-ant@1 agent/ball-ant@1 agent/ball-ant@2 \
   --mazes agents/data/simple.maze --json results/subgoal-distances-simple.json
-for agent in ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1; do
-  name=${agent%@*}; [ "$agent" = ball-ant@2 ] && name=ball-ant-reach
-  for suite in simple complex; do
-    steps=500; [ "$suite" = complex ] && steps=1000
+for suite in simple complex; do
+  steps=500; [ "$suite" = complex ] && steps=1000
+  for agent in ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1 ant-ant@2 ball-ant@3 ant-ball@2; do
     "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
-      --json "results/transfer-$name-$suite.json"
+      --json "results/transfer-${agent/@/-v}-$suite.json"
   done
+  "$HIDE" eval --planner planner/ball@1 --controller controller/ant@2 --mazes "agents/data/$suite.maze" \
+    --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant2-$suite.json"
 done
-.venv/bin/python scripts/results_table.py evals results/transfer-*-simple.json results/transfer-*-complex.json
+.venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v2-*.json results/transfer-ball-ant-v3-*.json \
+  results/transfer-ant-ball-v2-*.json
 
 # 5. What the controller does alone (flips per subgoal) under three integration schemes, and the
 #    flip_ends_episode experiment (seed 0; trained under Euler like stage 1).

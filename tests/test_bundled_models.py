@@ -38,8 +38,8 @@ def test_bundled_artifact_verifies(kind: str, name: str) -> None:
 CHECKS: dict[str, tuple[int, float]] = {
     "ball-ball": (500, 0.8),    # measured 1.0 on these layouts
     "ant-ball": (500, 0.8),     # 1.0
-    "ant-ant": (1000, 0.2),     # 0.5 (5 flipped)
-    "ball-ant": (1000, 0.3),    # 0.7 (@2, reach 4.5 m; @1 without it: 0.5)
+    "ant-ant": (1000, 0.5),     # 0.8 (@2; 2 flipped)
+    "ball-ant": (1000, 0.6),    # 1.0 (@3: reach 4.5 m, controller/ant@2)
     "ball-arm": (500, 0.05),    # 0.125 (2 of 16: the arm is far from its targets, see README)
 }
 
