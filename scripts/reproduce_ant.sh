@@ -47,8 +47,9 @@ for s in $SEEDS; do
 done
 # 2c. Controller rehearsal: each run forked (runs/<run>-rehearse) and continued with one open-arena
 #     episode (random subgoals, controller updates only) after every second maze episode — 300 more maze
-#     episodes on the simple suite, 100 on the complex one (what the session's time allowed) — and, as the
-#     control, seed 0's simple run continued the same 300 episodes without it (runs/ant-simple-s0-more).
+#     episodes on the simple suite; on the complex one 100 (kept as runs/<run>-rehearse-ep1400, which
+#     planner/ant@2 and controller/ant@2 come from) and then 300 — and, as the control, seed 0's simple
+#     run continued the same 300 episodes without it (runs/ant-simple-s0-more).
 rehearse() {  # seed, suite, episodes, fork suffix, rehearsal_every
   local d="runs/ant-$2-s$1-$4" extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
   [ -e "$d" ] || cp -r "runs/ant-$2-s$1" "$d"  # the fork: a copy of the finished run, continued
@@ -58,7 +59,8 @@ rehearse() {  # seed, suite, episodes, fork suffix, rehearsal_every
 }
 for s in $SEEDS; do
   rehearse "$s" simple 1800 rehearse 2
-  rehearse "$s" complex 1400 rehearse 2
+  rehearse "$s" complex 1400 rehearse 2 && snapshot "runs/ant-complex-s$s-rehearse" 1400
+  rehearse "$s" complex 1600 rehearse 2
 done
 rehearse 0 simple 1800 more 0
 
@@ -79,7 +81,8 @@ report complex -ep400 ant-complex
 report simple "" ant-simple-rk4 --write-manifests   # the main runs end at 1,500 / 1,300 episodes
 report complex "" ant-complex-rk4 --write-manifests
 report simple -rehearse ant-simple-rehearse --write-manifests
-report complex -rehearse ant-complex-rehearse --write-manifests
+report complex -rehearse-ep1400 ant-complex-rehearse --write-manifests  # made when the runs stood there
+report complex -rehearse ant-complex-rehearse-1600
 for v in rehearse more; do
   "$HIDE" report "runs/ant-simple-s0-$v" --out "results/ant-simple-s0-$v" --episodes 20 --sets "$SIMPLE_SETS"
 done
@@ -105,8 +108,8 @@ done
 "$HIDE" compose --planner ant@1 --controller ball --name ant-ball                      # agent/ant-ball@1
 #    planner/ant@2 and controller/ant@2 are seed 1's complex run after the rehearsal stage (the best of the
 #    three seeds over the five complex sets, step 3; its manifests hold those results).
-"$HIDE" import runs/ant-complex-s1-rehearse/export/planner --kind planner --name ant
-"$HIDE" import runs/ant-complex-s1-rehearse/export/controller --kind controller --name ant
+"$HIDE" import runs/ant-complex-s1-rehearse-ep1400/export/planner --kind planner --name ant
+"$HIDE" import runs/ant-complex-s1-rehearse-ep1400/export/controller --kind controller --name ant
 "$HIDE" compose --planner ant@2 --controller ant@2 --name ant-ant                      # agent/ant-ant@2
 "$HIDE" compose --planner ball --controller ant@2 --name ball-ant --reach 4.5          # agent/ball-ant@3
 "$HIDE" compose --planner ant@2 --controller ball --name ant-ball                      # agent/ant-ball@2
