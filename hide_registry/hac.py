@@ -251,9 +251,10 @@ class Trainer:
             self._init_controller(Path(c.controller_init))
 
     # --- the planner's view ------------------------------------------------------------------
-    def _pixel(self, xy: np.ndarray) -> np.ndarray:
-        rc = self.frame.pixel_index(xy)
-        return np.clip(rc, 0, [self.frame.height - 1, self.frame.width - 1])
+    def _pixel(self, xy: np.ndarray, frame: GridFrame | None = None) -> np.ndarray:
+        frame = frame or self.frame
+        rc = frame.pixel_index(xy)
+        return np.clip(rc, 0, [frame.height - 1, frame.width - 1])
 
     def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray, rehearsal: bool = False) -> np.ndarray:
         """Explored planner decision: an absolute subgoal (world metres) at a pixel centre; in a
@@ -261,7 +262,7 @@ class Trainer:
         c = self.config
         grid_t, frame = (self._arena.grid_t, self._arena.frame) if rehearsal else (self.grid_t, self.frame)
         pixel = self.planner.explore(
-            grid_t, torch.from_numpy(np.clip(frame.pixel_index(goal), 0, [frame.height - 1, frame.width - 1]))[None],
+            grid_t, torch.from_numpy(self._pixel(goal, frame))[None],
             torch.from_numpy(frame.world_to_pixel(xy)).float()[None], self.rng,
             random_prob=1.0 if rehearsal else c.planner_random_prob,
             noise_px=c.planner_noise / frame.metres_per_pixel)

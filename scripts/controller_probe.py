@@ -69,7 +69,7 @@ def probe(controller_dir: Path, episodes: int, subgoals: int, near: float, far: 
             "episodes_flipped": flips / episodes,
             "mean_steps_to_reach": steps_to_reach / reached if reached else None,
             "distance_m": [near, far], "horizon": horizon, "seed": seed,
-            "physics": {k: env.unwrapped.body.spec.to_dict()[k] for k in ("integrator", "timestep", "frame_skip")},
+            "physics": {k: getattr(env.unwrapped.body_spec, k) for k in ("integrator", "timestep", "frame_skip")},
             "wall_clock_s": round(time.perf_counter() - t0, 1)}
 
 
@@ -94,7 +94,7 @@ def main() -> None:
             ph = r["physics"]
             label = f"{run} [{ph['integrator']} {ph['timestep']:g} s x {ph['frame_skip']}]"
             print(f"{label:60s} reach {100 * r['reach_rate']:5.1f} %  flips/100 subgoals "
-              f"{r['flips_per_100_subgoals']:5.1f}  episodes flipped {100 * r['episodes_flipped']:5.1f} %  "
+                  f"{r['flips_per_100_subgoals']:5.1f}  episodes flipped {100 * r['episodes_flipped']:5.1f} %  "
                   f"steps {r['mean_steps_to_reach'] or float('nan'):5.1f}", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
