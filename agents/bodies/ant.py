@@ -12,7 +12,7 @@ per subgoal). Cheaper schemes at the same step size walk the same under random a
 trained gait: with semi-implicit Euler at 0.02 s (this body's scheme until 2026-12-14) the same trained
 controllers flip over 5-16x as often in the open arena (published controller: 3.6 vs 0.3 flips per 100
 subgoals), and flips were the ant's main failure in the mazes. Euler needs a ~0.007 s step to match
-RK4, which costs about as much. ``scripts/controller_probe.py --scheme`` measures this (README, ant);
+RK4, which saves only ~30 % of RK4's time. ``scripts/controller_probe.py --scheme`` measures this (README, ant);
 ``bench/bench_env.py --ant-integrators`` compares the schemes under random actions.
 
 Proprioception (27): ``z, quat(w, x, y, z), 8 joint angles, 6 free-joint velocities, 8 joint
