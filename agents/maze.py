@@ -104,6 +104,18 @@ class Layout:
             grid[i][j] = sym
         return validate(Layout(tuple("".join(r) for r in grid), name or self.name))
 
+    def padded(self, cells: int) -> Layout:
+        """The same layout inside a ring of ``cells`` free cells on every side (start and goal kept), e.g.
+        the free table around the arm's grid; the centre, and so every cell's world position, is unchanged."""
+        if int(cells) != cells or cells < 0:
+            raise ValueError(f"padding must be a whole number of cells >= 0, got {cells!r}")
+        k = int(cells)
+        if k == 0:
+            return self
+        ring = FREE * (self.n_cols + 2 * k)
+        rows = [ring] * k + [FREE * k + row + FREE * k for row in self.rows] + [ring] * k
+        return Layout(tuple(rows), self.name)
+
     def to_text(self) -> str:
         """The layout in the ``.maze`` text format (no trailing blank line)."""
         return "\n".join(self.rows)

@@ -51,6 +51,11 @@ class Mismatch:
                 "why": self.why}
 
 
+def _whole(value: Any) -> Any:
+    """A manifest's whole number (JSON may spell 1 as 1.0); anything else is left for validation to refuse."""
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
 @dataclass(frozen=True)
 class Adapter:
     """An explicit unit change between the controller's world and the planner's world.
@@ -64,13 +69,16 @@ class Adapter:
     ``reach`` (controller metres, 0 = no limit) is the longest relative subgoal the controller is handed:
     a farther one is shortened along its direction (the controller chases a point ``reach`` ahead on the
     way to it) — for a controller trained on nearer subgoals than the planner emits (the ant's, under the
-    ball's planner).
+    ball's planner). ``margin`` (cells) tells the planner about free floor around the layout: it plans on
+    the layout inside a ring of that many free cells (:meth:`agents.maze.Layout.padded`) — the arm's
+    table reaches 2.5 cells beyond its 9 × 9 grid, so a cube may pass along the grid's edge with room.
     """
 
     scale: float = 1.0
     offset: tuple[float, ...] = (0.0, 0.0)
     clearance: float = 0.0
     reach: float = 0.0
+    margin: int = 0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and self.scale > 0):
@@ -81,6 +89,8 @@ class Adapter:
             raise ArtifactError(f"adapter clearance must be a finite number >= 0 metres, got {self.clearance!r}")
         if not (isinstance(self.reach, (int, float)) and math.isfinite(self.reach) and self.reach >= 0):
             raise ArtifactError(f"adapter reach must be a finite number >= 0 metres, got {self.reach!r}")
+        if isinstance(self.margin, bool) or not isinstance(self.margin, int) or not 0 <= self.margin <= 16:
+            raise ArtifactError(f"adapter margin must be a whole number of cells in 0..16, got {self.margin!r}")
 
     def to_planner(self, xy: np.ndarray) -> np.ndarray:
         """Controller-world point(s) → planner world."""
@@ -96,21 +106,24 @@ class Adapter:
             out["clearance"] = float(self.clearance)
         if self.reach:
             out["reach"] = float(self.reach)
+        if self.margin:
+            out["margin"] = int(self.margin)
         return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Adapter:
         if data.get("type", "scale_offset") != "scale_offset":
             raise ArtifactError(f"unknown adapter type {data.get('type')!r}; this hide knows 'scale_offset'")
-        unknown = set(data) - {"type", "scale", "offset", "clearance", "reach"}
+        unknown = set(data) - {"type", "scale", "offset", "clearance", "reach", "margin"}
         if unknown:  # a newer hide's adapter: refuse rather than act without part of it
             raise ArtifactError(f"adapter fields {sorted(unknown)} are unknown to this hide; upgrade it")
         return cls(float(data["scale"]), tuple(float(o) for o in data.get("offset", (0.0, 0.0))),
-                   float(data.get("clearance", 0.0)), float(data.get("reach", 0.0)))
+                   float(data.get("clearance", 0.0)), float(data.get("reach", 0.0)), _whole(data.get("margin", 0)))
 
     @property
     def is_identity(self) -> bool:
-        return abs(self.scale - 1.0) <= _REL and not any(self.offset) and not self.clearance and not self.reach
+        return (abs(self.scale - 1.0) <= _REL and not any(self.offset) and not self.clearance and not self.reach
+                and not self.margin)
 
 
 def _controller_cell_size(spec: InterfaceSpec) -> float | None:
@@ -270,9 +283,10 @@ def _adapter_arg(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSp
 
 def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
                adapter: Adapter | str | None = None, horizon: int | None = None,
-               reach: float | None = None) -> Composition:
+               reach: float | None = None, margin: int | None = None) -> Composition:
     """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing.
-    ``reach`` (controller metres) sets the adapter's subgoal reach, on top of any scale adapter."""
+    ``reach`` (controller metres) and ``margin`` (cells) set those adapter fields, on top of any scale
+    adapter."""
     p_res = registry.resolve(planner_ref, "planner")
     c_res = registry.resolve(controller_ref, "controller")
     for res in (p_res, c_res):
@@ -281,6 +295,8 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
     chosen = _adapter_arg(adapter, p, c)
     if reach is not None:
         chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), reach=float(reach))
+    if margin is not None:
+        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), margin=margin)
     mismatches = check_compatibility(p, c, chosen)
     proposed = propose_adapter(p, c) if chosen is None and mismatches else None
     h = int(horizon) if horizon is not None else int(c.horizon)
@@ -293,20 +309,21 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
     if chosen is not None:
         notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}"
                      + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else "")
-                     + (f"; subgoals cut to {chosen.reach:g} m ahead" if chosen.reach else ""))
+                     + (f"; subgoals cut to {chosen.reach:g} m ahead" if chosen.reach else "")
+                     + (f"; plans on {chosen.margin} free cell(s) around the layout" if chosen.margin else ""))
     return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes)
 
 
 def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
             adapter: Adapter | str | None = None, check_only: bool = False,
-            horizon: int | None = None, reach: float | None = None) -> Composition:
+            horizon: int | None = None, reach: float | None = None, margin: int | None = None) -> Composition:
     """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
 
     ``name`` defaults to ``<planner name>-<controller name>``; ``adapter`` is ``None``/``"none"``,
     ``"auto"`` (use :func:`propose_adapter`) or an explicit :class:`Adapter`. A pair that does not fit
     is returned with ``mismatches`` filled and nothing saved.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin)
     agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
     if check_only or not result.ok:
         return result
@@ -420,12 +437,12 @@ def load_agent(registry: Registry, ref: str | Ref) -> Any:
 
 def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
              adapter: Adapter | str | None = None, horizon: int | None = None,
-             reach: float | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
+             reach: float | None = None, margin: int | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
     """An in-memory agent from two layers (``hide eval --planner P --controller C``); nothing is saved.
 
     Raises :class:`ArtifactError` listing the mismatches when the pair does not fit.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin)
     if not result.ok:
         raise CompositionError(result)
     agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),

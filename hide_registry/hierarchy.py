@@ -56,7 +56,8 @@ class HierarchicalAgent:
     ``adapter.scale`` (if given) maps the controller's world (metres) into the planner's world:
     the planner sees ``xy * scale`` on a grid of its own cell size; subgoals come back divided by it.
     ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`);
-    ``adapter.reach`` caps how far ahead the controller is told to go (:func:`shorten`).
+    ``adapter.reach`` caps how far ahead the controller is told to go (:func:`shorten`);
+    ``adapter.margin`` adds free cells around the layout the planner may plan on.
     Positions outside the grid (a pushed cube can leave it) are planned from the nearest grid point.
     """
 
@@ -71,6 +72,7 @@ class HierarchicalAgent:
         self.scale = float(adapter.scale) if adapter is not None else 1.0
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
+        self.margin = int(getattr(adapter, "margin", 0) or 0)
         self._grid: np.ndarray | None = None
         self._frame: GridFrame | None = None
         self.subgoal: np.ndarray | None = None
@@ -83,6 +85,7 @@ class HierarchicalAgent:
         """Start an episode on ``layout`` whose cells are ``cell_size`` metres in the body's world."""
         grid_spec = self.planner.interface().grid
         ppc = grid_spec.pixels_per_cell
+        layout = layout.padded(self.margin)
         self._grid = occupancy(layout, ppc)
         self._frame = GridFrame.for_layout(layout, cell_size * self.scale, ppc)
         if self.clearance:

@@ -51,7 +51,7 @@ class PushTrainConfig:
     """Everything that defines a push-controller run (recorded in checkpoints and manifests)."""
 
     seed: int = 0
-    episodes: int = 700
+    episodes: int = 1000
     subgoals_per_episode: int = 4
     horizon: int = 40
     """H: steps per subgoal (0.05 s each: 2 s), also the Q scale."""

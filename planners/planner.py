@@ -123,6 +123,11 @@ class PlanResult:
     """(H, W) window mask ∈ [0, 1]."""
     q: float
     """Q of the chosen pixel, in [−H, 0]."""
+    escaped: bool = False
+    """True when the window offered only the agent's own pixel (e.g. pressed into a corner, where the
+    line-of-sight test hides everything around it) and the subgoal is instead the free neighbouring
+    pixel of highest value (:func:`steepest_ascent`): without it the agent would be sent to where it
+    already is, again and again."""
 
 
 def _check_batch(grid: torch.Tensor, goal_rc: torch.Tensor | None, pos_rc: torch.Tensor | None) -> None:
@@ -135,6 +140,19 @@ def _check_batch(grid: torch.Tensor, goal_rc: torch.Tensor | None, pos_rc: torch
         bad = (pos_rc[:, 0] < 0) | (pos_rc[:, 0] >= h) | (pos_rc[:, 1] < 0) | (pos_rc[:, 1] >= w)
         if bad.any() or not torch.isfinite(pos_rc).all():
             raise ValueError(f"pos_rc outside the {h}×{w} grid: {pos_rc[bad].tolist()[:4]}")
+
+
+def steepest_ascent(grid: np.ndarray, value: np.ndarray, pixel: np.ndarray) -> np.ndarray | None:
+    """The free 8-neighbour of ``pixel`` (row, col) with the highest value, if it beats ``pixel``'s own."""
+    h, w = grid.shape
+    r, c = int(pixel[0]), int(pixel[1])
+    best, best_v = None, float(value[r, c]) if 0 <= r < h and 0 <= c < w else -math.inf
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            rr, cc = r + dr, c + dc
+            if (dr or dc) and 0 <= rr < h and 0 <= cc < w and grid[rr, cc] > 0.5 and value[rr, cc] > best_v:
+                best, best_v = np.array([rr, cc], dtype=np.int64), float(value[rr, cc])
+    return best
 
 
 class HiDePlanner(nn.Module):
@@ -195,6 +213,18 @@ class HiDePlanner(nn.Module):
         flat = q.flatten(1).argmax(1)
         return torch.stack([flat // w, flat % w], 1)
 
+    def choose_pixel(self, q: torch.Tensor, grid: torch.Tensor, value: np.ndarray, own_rc: np.ndarray,
+                     goal_rc: np.ndarray) -> tuple[np.ndarray, bool]:
+        """One live decision: the greedy pixel of ``q`` (1, H, W), unless that is the agent's own pixel
+        ``own_rc`` away from the goal pixel — then the :func:`steepest_ascent` neighbour on ``value`` (H, W)
+        (see :attr:`PlanResult.escaped`). Returns ``(pixel (row, col), escaped)``."""
+        pix = self.argmax_pixel(q, grid)[0].cpu().numpy()
+        if np.array_equal(pix, own_rc) and not np.array_equal(own_rc, goal_rc):
+            step = steepest_ascent(grid[0].cpu().numpy(), value, own_rc)
+            if step is not None:
+                return step, True
+        return pix, False
+
     @torch.no_grad()
     def select(self, grid: torch.Tensor, goal_rc: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
         """Greedy subgoal pixels (B, 2) long."""
@@ -253,7 +283,8 @@ class HiDePlanner(nn.Module):
         value = self.value_map(grid, goal_rc)
         win = self.window(grid, value, pos_rc)
         q = self.q_from(value, win.mask)
-        pix = self.argmax_pixel(q, grid)[0].cpu().numpy()
+        v = value[0].cpu().numpy()
+        pix, escaped = self.choose_pixel(q, grid, v, frame.pixel_index(pos_xy), goal_rc[0].cpu().numpy())
         absolute = frame.pixel_center(pix)
         relative = absolute - pos_xy
         cov_px = win.covariance[0].double().cpu().numpy()
@@ -263,8 +294,8 @@ class HiDePlanner(nn.Module):
             subgoal=relative if self.config.subgoal_frame == "relative" else absolute,
             frame=self.config.subgoal_frame, relative=relative, absolute=absolute,
             pixel=(int(pix[0]), int(pix[1])), covariance=jac @ cov_px @ jac.T, covariance_px=cov_px,
-            value_map=value[0].cpu().numpy(), mask=win.mask[0].cpu().numpy(),
-            q=float(q[0, pix[0], pix[1]]))
+            value_map=v, mask=win.mask[0].cpu().numpy(),
+            q=float(q[0, pix[0], pix[1]]), escaped=escaped)
 
     # ---- interface --------------------------------------------------------------------------------
 

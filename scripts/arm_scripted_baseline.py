@@ -1,12 +1,13 @@
 """Baseline for the arm table: the bundled ball planner on the hand-written ScriptedPusher instead of a
-learned controller (it reads the cube's and the end effector's positions, which a controller may not).
+learned controller. The pusher reads only the controller's own inputs (its observation vector and the
+relative subgoal), so it is a hand-written controller layer, not an oracle.
 
     .venv/bin/python scripts/arm_scripted_baseline.py --episodes 100 --out results/arm-scripted-baseline.json
 
 Same adapter as agent/ball-arm (scale 80, obstacles grown by the cube's half size 2.5 cm unless
---clearance says otherwise), same episodes (layout i, seed i), same step cap. What it measures: how much
-of the table task the planner + adapter allow at all, with a pusher that never fails to get behind the cube
-on an empty table.
+--clearance says otherwise, one free cell of table around the grid unless --margin says otherwise), same
+episodes (layout i, seed i), same step cap. What it measures: how much of the table task the planner +
+adapter allow with the pusher the learned controller was shown in its demonstrations.
 """
 
 from __future__ import annotations
@@ -21,12 +22,13 @@ import numpy as np
 
 
 class ScriptedController:
-    """The controller seat filled by :class:`agents.arm.scripted.ScriptedPusher` (privileged state)."""
+    """The controller seat filled by :class:`agents.arm.scripted.ScriptedPusher`."""
 
-    def __init__(self, env: Any, horizon: int = 40, threshold: float = 0.00625) -> None:
+    def __init__(self, horizon: int = 40, threshold: float = 0.00625) -> None:
+        from agents.arm.scripted import ScriptedPusher
         from hide_registry.interface import InterfaceSpec, SubgoalSpec
 
-        self.env = env
+        self.pusher = ScriptedPusher()
         self._iface = InterfaceSpec(kind="controller", body="arm", horizon=horizon,
                                     subgoal=SubgoalSpec(dims=("x", "y"), frame="relative", units="m",
                                                         bounds=((-0.1, 0.1), (-0.1, 0.1)), threshold=threshold))
@@ -35,9 +37,7 @@ class ScriptedController:
         return self._iface
 
     def act(self, obs: np.ndarray, relative: np.ndarray) -> np.ndarray:
-        from agents.arm.scripted import ScriptedPusher
-
-        return ScriptedPusher(target=self.env.cube_xy + relative).act(self.env)
+        return self.pusher.act_observation(obs, relative)
 
 
 def main() -> None:
@@ -51,6 +51,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--clearance", type=float, default=0.025)
+    parser.add_argument("--margin", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
     args = parser.parse_args()
     planner = Registry("models").load_layer("planner/ball")
@@ -59,7 +60,8 @@ def main() -> None:
     for suite in ("simple", "complex"):
         layouts = load_random_set(suite)[: args.episodes]
         env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)
-        agent = HierarchicalAgent(planner, ScriptedController(env), adapter=Adapter(80.0, clearance=args.clearance))
+        adapter = Adapter(80.0, clearance=args.clearance, margin=args.margin)
+        agent = HierarchicalAgent(planner, ScriptedController(), adapter=adapter)
         t0 = time.perf_counter()
         result = evaluate(agent, "arm", layouts, seed=0, max_steps=args.max_steps, env=env)
         out["sets"][f"table-{suite}-random"] = {**result.to_dict(), "wall_clock_s": round(time.perf_counter() - t0, 1)}

@@ -327,7 +327,7 @@ def _plan_once(lp: LoadedPlanner, grid: ParsedGrid, cell_size: float, pose: np.n
             grid.values.put(key, value)
         win = planner.window(occ, value, torch.from_numpy(pos_rc).float()[None])
         q = planner.q_from(value, win.mask)
-        pix = planner.argmax_pixel(q)[0].numpy()
+        pix, _ = planner.choose_pixel(q, occ, value[0].numpy(), np.floor(pos_rc).astype(np.int64), goal_rc)
         cov_px = win.covariance[0].double().numpy() if want_cov else None
     absolute = np.asarray(_finite_list(frame.pixel_center(pix), "subgoal"), dtype=np.float64) / factor
     cov = _world_covariance(cov_px, cell_size / ppc) if cov_px is not None else None

@@ -102,7 +102,9 @@ def test_arm_scripted_push_moves_cube_toward_plus_x(env: ArmPushEnv) -> None:
 
 def test_arm_obstacles_block_the_cube(env: ArmPushEnv) -> None:
     obs, _ = env.reset(seed=0, options={"layout": WALL})
-    policy = ScriptedPusher()  # pushes straight at the goal, through the wall
+    # pushes straight at the goal, through the wall; gently: a full-speed push can wedge the 5 cm cube up
+    # onto the 3 cm box (real MuJoCo contact, and one of the ways an obstacle-blind pusher fails)
+    policy = ScriptedPusher(push_speed=0.5)
     hits = False
     for _ in range(90):
         obs, _, terminated, _, info = env.step(policy.act(env))
@@ -208,3 +210,15 @@ def test_arm_gymnasium_registration_and_render() -> None:
         assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8 and frame.std() > 5
     finally:
         env.close()
+
+
+def test_arm_scripted_pusher_needs_only_the_controllers_inputs(env: ArmPushEnv) -> None:
+    """The demonstrator decides from what the learned controller sees: its observation and the subgoal."""
+    obs, _ = env.reset(seed=3, options={"layout": EMPTY, "start": (0.0, 0.05), "goal": (-0.1, -0.05)})
+    policy = ScriptedPusher()
+    for _ in range(40):
+        from_env = policy.act(env)
+        from_obs = policy.act_observation(obs["observation"].astype(np.float32),
+                                          obs["desired_goal"] - obs["achieved_goal"])
+        np.testing.assert_allclose(from_env, from_obs, atol=1e-4)
+        obs, *_ = env.step(from_env)

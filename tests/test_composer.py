@@ -109,6 +109,28 @@ def test_bad_adapter_values():
                                                                                                 0.025, 0.1)
     with pytest.raises(ArtifactError, match=r"\['rotation'\] are unknown"):
         Adapter.from_dict({"type": "scale_offset", "scale": 2.0, "rotation": 0.5})
+    for margin in (-1, 1.5, True, 17, "1"):
+        with pytest.raises(ArtifactError, match="margin"):
+            Adapter(margin=margin)
+    assert Adapter.from_dict({"type": "scale_offset", "scale": 80.0, "margin": 1.0}) == Adapter(80.0, margin=1)
+    assert Adapter.from_dict(Adapter(80.0, margin=2).to_dict()).margin == 2 and not Adapter(margin=1).is_identity
+
+
+def test_compose_with_a_margin_plans_on_the_padded_layout(reg):
+    from agents.maze import Layout
+
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    result = compose(reg, "ball", "ant", margin=1)
+    assert result.ok and any("1 free cell(s) around the layout" in n for n in result.notes)
+    assert result.agent.manifest["config"]["adapter"]["margin"] == 1
+    agent = load_agent(reg, "agent/ball-ant")
+    layout = Layout(("#####", "#S.G#", "#####"))
+    agent.reset(layout, 4.0)
+    ppc = agent.planner.interface().grid.pixels_per_cell
+    assert agent._grid.shape == (5 * ppc, 7 * ppc)        # one free ring of cells around the 3 x 5 layout
+    assert agent._grid[0].all() and agent._grid[:, 0].all() and not agent._grid[ppc:2 * ppc, ppc:2 * ppc].any()
+    assert agent._frame.half_extent == (14.0, 10.0)         # centred as before: world positions unchanged
 
 
 def test_reach_shortens_far_subgoals_along_their_direction():

@@ -236,3 +236,14 @@ def test_complex_random_set():
     assert all(x.shape == (6, 6) for x in rnd)
     assert all(x.path_length() + 1 >= 3 for x in rnd)
     assert L.complex_random() is not L.complex_random()  # callers get their own list
+
+
+def test_padded_layout_keeps_cells_in_place():
+    layout = Layout(("#S#", "#G#"), "tiny")
+    big = layout.padded(2)
+    assert big.shape == (6, 7) and big.rows[0] == "......." and big.rows[2] == "..#S#.."
+    assert big.start == (2, 3) and big.goal == (3, 3) and big.name == "tiny"
+    assert big.cell_center(*big.start, 1.0) == layout.cell_center(*layout.start, 1.0)
+    assert layout.padded(0) is layout
+    with pytest.raises(ValueError, match="whole number"):
+        layout.padded(-1)

@@ -324,3 +324,25 @@ def test_plot_plan_writes_a_picture(tmp_path):
     chain = [np.array(res.pixel) + 0.5]
     out = plot_plan(occ, res, tmp_path / "plan.png", fr.world_to_pixel(pos), fr.world_to_pixel(goal), chain)
     assert out.exists() and out.stat().st_size > 5000
+
+
+def test_plan_escapes_when_the_window_offers_only_the_agents_own_pixel():
+    """Pressed into a corner of clearance-grown obstacles (table layout 7 at table scale), the bundled ball
+    planner's window sees nothing but the cube's own pixel (line of sight hides the rest), so it used to
+    send the cube to where it already was, every step; plan() then steps to the best free neighbour."""
+    from agents.arm.table import load_random_set
+    from agents.grid import grow_obstacles, occupancy
+    from hide_registry.store import Registry, default_root
+
+    layout = load_random_set("simple")[7]
+    planner = Registry(default_root()).load_layer("planner/ball")
+    frame = GridFrame.for_layout(layout, 4.0, 4)
+    grid = grow_obstacles(occupancy(layout, 4), 2.0)   # the arm adapter's 2.5 cm clearance, at 1 m pixels
+    goal = np.array([-0.05, -0.1]) * 80
+    stuck = planner.plan(grid, frame, np.array([-0.094, 0.119]) * 80, goal)
+    own = tuple(frame.pixel_index(np.array([-0.094, 0.119]) * 80))
+    assert stuck.escaped and stuck.pixel != own
+    assert max(abs(stuck.pixel[0] - own[0]), abs(stuck.pixel[1] - own[1])) == 1
+    assert grid[stuck.pixel] > 0.5 and stuck.value_map[stuck.pixel] > stuck.value_map[own]
+    free = planner.plan(grid, frame, np.array([0.0, 0.15]) * 80, goal)  # open table: the window decides
+    assert not free.escaped and max(abs(free.relative)) > 2.0

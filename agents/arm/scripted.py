@@ -1,10 +1,26 @@
-"""A hand-written pushing policy for :class:`~agents.arm.push_env.ArmPushEnv` (tests, benchmarks, demos).
+"""A hand-written pushing policy for :class:`~agents.arm.push_env.ArmPushEnv` (demonstrations, baselines,
+tests, benchmarks).
 
-It reads privileged state (the cube's and the end effector's table-frame positions) — a baseline and a
-smoke test of the task's physics, not a controller layer. Strategy: to push the cube toward a target,
-stand the end effector ``BEHIND`` metres behind the cube's centre on the line through the target;
-if it is not there, lift to ``SAFE_HEIGHT`` (above the cube and the 3 cm obstacles), move over the
-approach point and descend; once behind and low, push along the line, steering sideways to stay on it.
+It needs only what the controller layer sees: the cube relative to the end effector and the end
+effector's height (both in :data:`~agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the
+cube (the subgoal). :meth:`ScriptedPusher.act_relative` is the policy; :meth:`ScriptedPusher.act` reads
+those quantities from an env, :meth:`ScriptedPusher.act_observation` from an observation vector.
+
+Strategy — closed-loop pushing along the current cube → target line ``u``:
+
+* **push**: the end effector is behind the cube (past its back face along ``−u``), within a cube's
+  half width of the line, and low: advance along ``u`` at a speed that falls with the distance left
+  (full speed far away, slow at the end so the cube stops on the target), while a lateral term keeps
+  the contact on the line through the cube's centre; the line is recomputed every step, so a cube that
+  drifts or turns is steered back instead of abandoned;
+* **slide**: low and behind the back face but off the line: move straight to the approach point
+  ``BEHIND`` behind the cube on the line — the segment stays behind the back face, so it cannot touch
+  the cube, and it avoids a lift;
+* **reposition**: anywhere else (beside or in front of the cube): lift to ``SAFE_HEIGHT`` (above the
+  5 cm cube and the 3 cm obstacles), travel over the approach point, descend.
+
+(Speeds: robosuite's OSC moves the end effector only ~a quarter of the commanded 5 cm per step, so a
+push command of 1 advances the cube ~1 cm per step.)
 """
 
 from __future__ import annotations
@@ -13,55 +29,99 @@ from typing import Any
 
 import numpy as np
 
-from agents.arm.push_env import CUBE_HALF_SIZE, OSC_DELTA
+from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, OSC_DELTA
 
-BEHIND = CUBE_HALF_SIZE + 0.03
+BEHIND = CUBE_HALF_SIZE + 0.025
 """Approach point: this far behind the cube centre (the fingers are ~1 cm wide)."""
 PUSH_HEIGHT = 0.03
-"""End-effector site height while pushing (the cube is 5 cm tall)."""
+"""End-effector site height while pushing (the fingertips are ~1 cm below the site; the cube is 5 cm tall)."""
 SAFE_HEIGHT = 0.09
 """Travel height when repositioning: clears the cube (5 cm) and the obstacles (3 cm)."""
-ALIGN_TOL = 0.012
-"""How far (m) from the approach line the end effector may be and still count as behind the cube."""
+LOW = PUSH_HEIGHT + 0.02
+"""Below this height the end effector counts as low (pushing or sliding)."""
+ON_LINE = CUBE_HALF_SIZE - 0.005
+"""Pushing continues while the end effector is within this of the line through the cube's centre."""
+BACK_FACE = CUBE_HALF_SIZE + 0.012
+"""The end effector is *behind* the cube when it is at least this far behind its centre along the line."""
+ARRIVED = 0.003
+"""Within this of the target (m) the pusher stops pushing and holds."""
+
+
+def _index(name: str) -> slice:
+    start = 0
+    for field, size in ARM_OBSERVATION:
+        if field == name:
+            return slice(start, start + size)
+        start += size
+    raise KeyError(name)
+
+
+_EEF_HEIGHT = _index("eef_height")
+_CUBE_REL = _index("cube_rel_pos")
 
 
 class ScriptedPusher:
-    """Push the cube toward ``target`` (table-frame xy; default: the env's goal) with a P-law.
+    """Push the cube toward ``target`` (table-frame xy; default: the env's goal).
 
-    ``gain`` converts a position error (m) to an action: ``a = gain · error / OSC_DELTA``, clipped.
+    ``gain`` converts a position error (m) to an action (``a = gain · error / OSC_DELTA``, clipped);
+    ``push_speed`` is the push command far from the target, ``slow_at`` the distance (m) below which
+    it falls linearly (to a quarter of it at the target).
     """
 
-    def __init__(self, target: np.ndarray | None = None, gain: float = 1.0, push_speed: float = 0.4) -> None:
+    def __init__(self, target: np.ndarray | None = None, gain: float = 1.5, push_speed: float = 1.0,
+                 slow_at: float = 0.03, lateral_gain: float = 3.0) -> None:
         self.target = None if target is None else np.asarray(target, dtype=np.float64)
         self.gain = float(gain)
         self.push_speed = float(push_speed)
+        self.slow_at = float(slow_at)
+        self.lateral_gain = float(lateral_gain)
 
-    def _toward(self, eef: np.ndarray, point: np.ndarray) -> np.ndarray:
-        return np.clip(self.gain * (point - eef) / OSC_DELTA, -1.0, 1.0)
-
+    # --- front ends ---------------------------------------------------------------------------------
     def act(self, env: Any) -> np.ndarray:
-        """The next action for ``env`` (an :class:`ArmPushEnv`, unwrapped)."""
+        """The next action for ``env`` (an :class:`~agents.arm.push_env.ArmPushEnv`, unwrapped)."""
         eef = env.eef_pos
         cube = env.cube_xy
         target = env.goal if self.target is None else self.target
-        to_target = target - cube
+        return self.act_relative(eef[0:2] - cube, float(eef[2]), target - cube)
+
+    def act_observation(self, observation: np.ndarray, to_target: np.ndarray) -> np.ndarray:
+        """The next action from the controller's own inputs: an observation vector
+        (:data:`~agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the cube."""
+        o = np.asarray(observation, dtype=np.float64)
+        return self.act_relative(-o[_CUBE_REL][0:2], float(o[_EEF_HEIGHT][0]), np.asarray(to_target, np.float64))
+
+    # --- the policy -----------------------------------------------------------------------------------
+    def _toward(self, delta: np.ndarray) -> np.ndarray:
+        return np.clip(self.gain * np.asarray(delta) / OSC_DELTA, -1.0, 1.0)
+
+    def act_relative(self, rel_xy: np.ndarray, height: float, to_target: np.ndarray) -> np.ndarray:
+        """Action from the end effector relative to the cube (xy, m), its height above the table (m) and
+        the target relative to the cube (xy, m)."""
+        rel = np.asarray(rel_xy, dtype=np.float64)
         dist = float(np.linalg.norm(to_target))
-        if dist < 1e-6:
-            return self._toward(eef, np.array([eef[0], eef[1], SAFE_HEIGHT]))
-        u = to_target / dist
-        approach = cube - BEHIND * u
-        rel = eef[0:2] - cube
-        along = float(rel @ u)              # < 0: behind the cube
-        across = float(rel @ np.array([-u[1], u[0]]))
-        behind = along < -CUBE_HALF_SIZE and abs(across) < ALIGN_TOL
-        if behind and eef[2] < PUSH_HEIGHT + 0.02:
-            # Push: advance along u and pull back onto the line through the cube centre.
-            lateral = np.array([-u[1], u[0]]) * (-across)
-            xy = self.push_speed * u + np.clip(self.gain * lateral / OSC_DELTA, -0.5, 0.5)
-            z = np.clip(self.gain * (PUSH_HEIGHT - eef[2]) / OSC_DELTA, -1.0, 1.0)
-            return np.clip(np.array([xy[0], xy[1], z]), -1.0, 1.0)
-        if np.linalg.norm(eef[0:2] - approach) < ALIGN_TOL:
-            return self._toward(eef, np.array([approach[0], approach[1], PUSH_HEIGHT]))  # descend
-        if eef[2] < SAFE_HEIGHT - 0.01:
-            return self._toward(eef, np.array([eef[0], eef[1], SAFE_HEIGHT + 0.01]))  # lift first
-        return self._toward(eef, np.array([approach[0], approach[1], SAFE_HEIGHT]))  # travel
+        if dist < ARRIVED:  # hold: back off a little upward, leave the cube where it is
+            return np.array([0.0, 0.0, float(np.clip(self.gain * (LOW - height) / OSC_DELTA, 0.0, 0.3))])
+        u = np.asarray(to_target, dtype=np.float64) / dist
+        n = np.array([-u[1], u[0]])
+        along, across = float(rel @ u), float(rel @ n)
+        approach = -BEHIND * u
+        low = height < LOW
+        z_hold = float(np.clip(self.gain * (PUSH_HEIGHT - height) / OSC_DELTA, -1.0, 1.0))
+        if low and along <= -CUBE_HALF_SIZE - 0.003 and abs(across) < ON_LINE:
+            speed = self.push_speed * min(1.0, 0.25 + 0.75 * dist / self.slow_at)
+            lateral = np.clip(self.lateral_gain * (-across) / OSC_DELTA, -0.6, 0.6)
+            # keep the fingers on the cube's back face: close a gap before pushing on
+            gap = max(0.0, -BEHIND - along) if along < -BEHIND else 0.0
+            xy = (speed + np.clip(self.gain * gap / OSC_DELTA, 0.0, 0.5)) * u + lateral * n
+            return np.clip(np.array([xy[0], xy[1], z_hold]), -1.0, 1.0)
+        if low and along < -BACK_FACE:
+            xy = self._toward(approach - rel)
+            return np.array([xy[0], xy[1], z_hold])
+        if np.linalg.norm(rel - approach) < 0.008:  # over the approach point: descend
+            xy = self._toward(approach - rel)
+            return np.array([xy[0], xy[1], z_hold])
+        if height < SAFE_HEIGHT - 0.01:  # lift first (straight up: nothing is above the arm)
+            return np.array([0.0, 0.0, float(np.clip(self.gain * (SAFE_HEIGHT + 0.01 - height) / OSC_DELTA, 0.3, 1.0))])
+        xy = self._toward(approach - rel)
+        z = float(np.clip(self.gain * (SAFE_HEIGHT - height) / OSC_DELTA, -1.0, 1.0))
+        return np.array([xy[0], xy[1], z])

@@ -258,6 +258,10 @@ ReachOpt = Annotated[float | None, typer.Option("--reach", min=0.0, help="adapte
                                                                      "subgoal (controller metres) the "
                                                                      "controller is handed; farther ones "
                                                                      "are shortened")]
+MarginOpt = Annotated[int | None, typer.Option("--margin", min=0, max=16, help="adapter margin: free cells "
+                                                                           "around the layout the planner "
+                                                                           "may plan on (the arm's table "
+                                                                           "extends past its grid)")]
 HorizonOpt = Annotated[int | None, typer.Option("--horizon", min=1, help="steps per subgoal H (default: "
                                                                          "the controller's)")]
 
@@ -306,6 +310,7 @@ def compose_cmd(
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
+    margin: MarginOpt = None,
     as_json: JsonFlag = False,
     registry: RegistryOpt = None,
 ) -> None:
@@ -319,7 +324,7 @@ def compose_cmd(
         reg = Registry(registry)
         result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
                          adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon,
-                         reach=reach)
+                         reach=reach, margin=margin)
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
     else:
@@ -361,6 +366,7 @@ def eval_cmd(
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
+    margin: MarginOpt = None,
     registry: RegistryOpt = None,
 ) -> None:
     """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
@@ -384,7 +390,7 @@ def eval_cmd(
             try:
                 agent, comp, resolved = assemble(reg, parse_ref(planner, "planner"),
                                                  parse_ref(controller, "controller"),
-                                                 _adapter_option(adapter, scale), horizon, reach)
+                                                 _adapter_option(adapter, scale), horizon, reach, margin)
             except CompositionError as exc:
                 _console().print(_compat_table(exc.composition))
                 raise
