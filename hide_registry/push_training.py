@@ -74,6 +74,12 @@ class PushTrainConfig:
     (after 100 demonstration episodes the greedy policy's median distance left to its subgoals was
     3.4–3.7 cm over 3 seeds, against 2.8 cm for a policy fitted to the same demonstrations by cloning
     alone); at 20 it was 2.5–3.2 cm after the 200 demonstration episodes."""
+    q_filter: bool = True
+    """Clone a demonstrated action only where the critic rates it above the policy's (Nair et al.'s Q-filter);
+    ``False`` clones every demonstration throughout. On the empty table the filtered policy learns to sweep
+    round the cube low, a shortcut that runs into obstacles once the table is cluttered (the pusher it was
+    shown lifts over the cube; ``scripts/arm_travel_height.py`` measures both, README arm section);
+    cloning unfiltered is meant to keep that lift."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)
@@ -225,7 +231,7 @@ class PushTrainer:
                 # While only demonstrations were seen, the critic's optimism about unseen actions would make
                 # the Q-filter block all cloning: clone unfiltered until the policy acts itself.
                 losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos,
-                                              q_filter=mode != "demo")
+                                              q_filter=mode != "demo" and c.q_filter)
                 k.controller_updates += int(losses.get("updates", 0))
                 k.episode += 1
                 k.wall_clock_s = wall0 + time.perf_counter() - started
