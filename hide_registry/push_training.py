@@ -13,10 +13,11 @@ planner. One training episode:
 
 Pushing needs the arm to get *behind* the cube first — a long detour that random exploration almost
 never finds in the sparse reward. So the first ``demo_episodes`` episodes are driven by the
-hand-written :class:`~agents.arm.scripted.ScriptedPusher` (it reads privileged state; the policy never
-does); their transitions go to a demonstration buffer that joins every batch, with the Q-filtered
-behaviour-cloning term of Nair et al. (2018) (:attr:`controllers.ddpg.DDPGConfig.bc_weight`). The
-learned policy is then trained on its own experience (and the demonstrations) by DDPG + HER.
+hand-written :class:`~agents.arm.scripted.ScriptedPusher` (it decides from the controller's own
+inputs); their transitions go to a demonstration buffer that joins every batch, with the
+behaviour-cloning term of Nair et al. (2018) (:attr:`controllers.ddpg.DDPGConfig.bc_weight`;
+unfiltered unless :attr:`PushTrainConfig.q_filter`). The learned policy is then trained on its own
+experience (and the demonstrations) by DDPG + HER.
 
 Resumable: run the same ``hide train arm`` command again (checkpoint every ``checkpoint_every_s``).
 """
@@ -74,12 +75,14 @@ class PushTrainConfig:
     (after 100 demonstration episodes the greedy policy's median distance left to its subgoals was
     3.4–3.7 cm over 3 seeds, against 2.8 cm for a policy fitted to the same demonstrations by cloning
     alone); at 20 it was 2.5–3.2 cm after the 200 demonstration episodes."""
-    q_filter: bool = True
-    """Clone a demonstrated action only where the critic rates it above the policy's (Nair et al.'s Q-filter);
-    ``False`` clones every demonstration throughout. On the empty table the filtered policy learns to sweep
-    round the cube low, a shortcut that runs into obstacles once the table is cluttered (the pusher it was
-    shown lifts over the cube; ``scripts/arm_travel_height.py`` measures both, README arm section);
-    cloning unfiltered is meant to keep that lift."""
+    q_filter: bool = False
+    """``True``: clone a demonstrated action only where the critic rates it above the policy's (Nair et al.'s
+    Q-filter; demonstration episodes always clone unfiltered). ``False`` (default): clone every
+    demonstration throughout. On the empty table the filtered policy learns to sweep round the cube low, a
+    shortcut that runs into obstacles once the table is cluttered; the pusher it was shown lifts over the
+    cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; the README's arm
+    section has both variants' results: unfiltered 67.7 / 27.3 %, filtered 54.0 / 23.7 % simple / complex,
+    3 seeds)."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)

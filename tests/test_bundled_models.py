@@ -40,7 +40,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ant-ball": (500, 0.8),     # 1.0
     "ant-ant": (1000, 0.5),     # 0.8 (@2; 2 flipped)
     "ball-ant": (1000, 0.6),    # 1.0 (@3: reach 4.5 m, controller/ant@2)
-    "ball-arm": (500, 0.05),    # 0.125 (2 of 16: the arm is far from its targets, see README)
+    "ball-arm": (500, 0.5),     # 0.8125 (13 of 16; @2: controller/arm@2, margin 1)
 }
 
 

@@ -62,9 +62,12 @@ def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int) 
 
 
 def record_results(run_dir: Path, results: dict[str, Any]) -> None:
-    """Write evaluation results into a run's exported manifests (atomically; the weights are untouched)."""
+    """Write evaluation results into a run's exported manifests (atomically; the weights are untouched);
+    a run that exported only a controller (the arm's) has only that one."""
     for kind in ("planner", "controller"):
         path = run_dir / "export" / kind / "manifest.json"
+        if kind == "planner" and not path.exists():
+            continue
         manifest = json.loads(path.read_text())
         manifest["results"] = results
         tmp = path.with_suffix(".json.tmp")
