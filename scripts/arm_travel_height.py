@@ -5,8 +5,8 @@ harmless there, a collision among the 3 cm obstacles. This counts, over the cont
 (random start cells, 4 subgoals each within ±8 cm, 40 steps per subgoal, fixed seeds), the steps where the
 end effector is more than ``--far`` from the cube centre and how many of those are below ``--low``.
 
-    .venv/bin/python scripts/arm_travel_height.py --controller scripted --controller runs/arm-table-s1/export/controller \
-        --out results/arm-travel-height.json
+    .venv/bin/python scripts/arm_travel_height.py --controller scripted \
+        --controller runs/arm-table-s1/export/controller --out results/arm-travel-height.json
 """
 
 from __future__ import annotations
