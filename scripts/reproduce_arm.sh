@@ -71,3 +71,9 @@ done
   --out docs/img/ball-arm-success.gif
 "$HIDE" video agent/ball-arm@2 --mazes agents/data/table-simple-random.maze --find failure --every 8 --size 256 \
   --out docs/img/ball-arm-failure.gif
+
+# 6. The other two unfiltered seeds on all 500 simple layouts (their scratch registries from step 2).
+for s in 0 2; do
+  "$HIDE" eval agent/ball-arm --registry "runs/arm-registry-bc-s$s" --mazes agents/data/table-simple-random.maze \
+    --episodes 500 --max-steps 500 --seed 0 --json "results/arm-bc-s$s-table-simple-random-500.json"
+done
