@@ -80,9 +80,8 @@ class PushTrainConfig:
     Q-filter; demonstration episodes always clone unfiltered). ``False`` (default): clone every
     demonstration throughout. On the empty table the filtered policy learns to sweep round the cube low, a
     shortcut that runs into obstacles once the table is cluttered; the pusher it was shown lifts over the
-    cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; the README's arm
-    section has both variants' results: unfiltered 67.7 / 27.3 %, filtered 54.0 / 23.7 % simple / complex,
-    3 seeds)."""
+    cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; both variants'
+    results are in the README's arm section)."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)

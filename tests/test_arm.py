@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agents.arm import register_arm_envs
-from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, TABLE_HEIGHT, ArmPushEnv
+from agents.arm.push_env import ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, TABLE_HEIGHT, ArmPushEnv
 from agents.arm.scripted import ScriptedPusher
 from agents.arm.table import CELL_SIZE, empty_table_layout, load_random_set, obstacle_centers
 from agents.maze import Layout
@@ -18,14 +18,6 @@ from agents.maze import Layout
 WALL = Layout((".........", ".........", ".........", ".....#...", "..S..#.G.",
                ".....#...", ".........", ".........", "........."), "wall")
 EMPTY = empty_table_layout()
-
-
-def _slices() -> dict[str, slice]:
-    out, k = {}, 0
-    for name, size in ARM_OBSERVATION:
-        out[name] = slice(k, k + size)
-        k += size
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +45,7 @@ def test_arm_builds_and_steps(env: ArmPushEnv) -> None:
         obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.0, -1.0]))
     assert np.all(np.isfinite(obs["observation"])) and reward == -1.0 and not terminated and not truncated
     assert env.eef_pos[2] < eef0[2] - 0.03  # the OSC target moved down, the arm followed
-    s = _slices()
+    s = ARM_OBSERVATION_SLICES
     assert obs["observation"][s["eef_vel"]][2] < 0  # ... and the observation says so
 
 
@@ -63,7 +55,7 @@ def test_arm_observation_has_no_cube_world_xy(env: ArmPushEnv) -> None:
     a, b = np.array([-0.1, 0.05]), np.array([0.1, -0.1])
     obs_a, _ = env.reset(seed=3, options={"layout": EMPTY, "start": a})
     obs_b, _ = env.reset(seed=3, options={"layout": EMPTY, "start": b})
-    s = _slices()["cube_rel_pos"]
+    s = ARM_OBSERVATION_SLICES["cube_rel_pos"]
     diff = obs_a["observation"] - obs_b["observation"]
     np.testing.assert_allclose(diff[s][0:2], a - b, atol=1e-9)
     diff[s] = 0.0

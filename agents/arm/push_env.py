@@ -108,6 +108,18 @@ ARM_OBSERVATION: tuple[tuple[str, int], ...] = (
 """The arm's proprioceptive observation (40 values), in order."""
 
 
+def _field_slices(layout: tuple[tuple[str, int], ...]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in layout:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+ARM_OBSERVATION_SLICES: dict[str, slice] = _field_slices(ARM_OBSERVATION)
+"""Where each :data:`ARM_OBSERVATION` field sits in the observation vector."""
+
+
 def _import_robosuite() -> Any:
     """robosuite, imported lazily (slow, noisy) with its INFO chatter silenced."""
     import logging

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, OSC_DELTA
+from agents.arm.push_env import ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, OSC_DELTA
 
 BEHIND = CUBE_HALF_SIZE + 0.025
 """Approach point: this far behind the cube centre (the fingers are ~1 cm wide)."""
@@ -47,17 +47,8 @@ ARRIVED = 0.003
 """Within this of the target (m) the pusher stops pushing and holds."""
 
 
-def _index(name: str) -> slice:
-    start = 0
-    for field, size in ARM_OBSERVATION:
-        if field == name:
-            return slice(start, start + size)
-        start += size
-    raise KeyError(name)
-
-
-_EEF_HEIGHT = _index("eef_height")
-_CUBE_REL = _index("cube_rel_pos")
+_EEF_HEIGHT = ARM_OBSERVATION_SLICES["eef_height"]
+_CUBE_REL = ARM_OBSERVATION_SLICES["cube_rel_pos"]
 
 
 class ScriptedPusher:
