@@ -20,7 +20,7 @@ batch 1 runs in numpy on views of the parameters (no autograd or dispatcher over
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
@@ -505,13 +505,16 @@ class DDPGLearner:
             raise KeyError(f"DDPG batch is missing {missing}; it needs {list(_BATCH_KEYS)}")
 
     # ---------------------------------------------------------------- update
-    def _update(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0, q_filter: bool = True) -> torch.Tensor:
+    def _update(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0, q_filter: bool = True,
+                labels: torch.Tensor | None = None) -> torch.Tensor:
         """One gradient step on critic and actor + Polyak; returns metrics as one detached tensor.
 
-        ``n_demo``: the batch's last rows are demonstrations (the behaviour-cloning term needs autograd)."""
-        if self.config.backend == "manual" and not (n_demo and self.config.bc_weight > 0):
+        ``n_demo``: the batch's last rows are demonstrations; ``labels``: an expert's action for every row
+        (either makes a behaviour-cloning term, which needs autograd)."""
+        cloning = self.config.bc_weight > 0 and (n_demo or labels is not None)
+        if self.config.backend == "manual" and not cloning:
             return self._update_manual(batch)
-        return self._update_autograd(batch, n_demo, q_filter)
+        return self._update_autograd(batch, n_demo, q_filter, labels)
 
     def _inputs_and_target(self, batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised inputs ``x`` and the Bellman target ``y = r + γ(1 − done)Q'(s', g', π'(s', g'))``,
@@ -531,9 +534,11 @@ class DDPGLearner:
         return ctrl.normalize_input(obs, goal), y
 
     def _update_autograd(self, batch: Mapping[str, torch.Tensor], n_demo: int = 0,
-                         q_filter: bool = True) -> torch.Tensor:
+                         q_filter: bool = True, labels: torch.Tensor | None = None) -> torch.Tensor:
         """The update written with autograd (the reference formulation), plus the behaviour-cloning term
-        on the last ``n_demo`` rows when ``bc_weight > 0`` (Q-filtered unless ``q_filter`` is off)."""
+        when ``bc_weight > 0``: toward ``labels`` on every row if given (an expert queried on the sampled
+        states: DAgger's aggregation, Ross et al. 2011), else toward the demonstrated actions on the last
+        ``n_demo`` rows; Q-filtered unless ``q_filter`` is off."""
         ctrl = self.controller
         action = batch["action"]
         with torch.no_grad():
@@ -549,8 +554,11 @@ class DDPGLearner:
         # critic's weight gradients (3 matmuls per layer pair) are never formed for this loss
         pi = ctrl.act_input(x)
         actor_loss = -self.critic(x, pi).mean()
-        if n_demo and self.config.bc_weight > 0:
-            xd, ad, pid = x[-n_demo:], action[-n_demo:], pi[-n_demo:]
+        if self.config.bc_weight > 0 and (n_demo or labels is not None):
+            if labels is not None:
+                xd, ad, pid = x, labels, pi
+            else:
+                xd, ad, pid = x[-n_demo:], action[-n_demo:], pi[-n_demo:]
             sq = (pid - ad).square().sum(-1)
             if q_filter:
                 with torch.no_grad():
@@ -621,14 +629,17 @@ class DDPGLearner:
         return dict(zip(self._METRICS, m, strict=True))
 
     def updates(self, buffer: Any, n: int, rng: np.random.Generator,
-                batch_size: int | None = None, demos: Any = None, q_filter: bool = True) -> dict[str, float]:
+                batch_size: int | None = None, demos: Any = None, q_filter: bool = True,
+                expert: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None) -> dict[str, float]:
         """``n`` updates on batches sampled uniformly (with replacement) from ``buffer``.
 
         ``demos``: a buffer of demonstration transitions; ``demo_batch_size`` of its rows join every
-        batch (and the behaviour-cloning term reads them). ``q_filter=False`` clones every demonstrated
-        action — for while the critic has seen only demonstrations: it then rates any other action by
-        its optimistic initial value, and the filter would block all cloning. While ``len(buffer) < warmup`` only the
-        Polyak steps run (as in HAC). Returns mean metrics plus ``updates`` (gradient steps taken)."""
+        batch (and the behaviour-cloning term reads them). ``expert(obs, goal) → actions``: label every
+        row of every batch, and clone those labels instead of the demonstrated actions.
+        ``q_filter=False`` clones every label — for while the critic has seen only demonstrations: it then
+        rates any other action by its optimistic initial value, and the filter would block all cloning.
+        While ``len(buffer) < warmup`` only the Polyak steps run (as in HAC). Returns mean metrics plus
+        ``updates`` (gradient steps taken)."""
         bs = int(batch_size or self.config.batch_size)
         if len(buffer) < self.config.warmup:
             for _ in range(n):
@@ -643,7 +654,8 @@ class DDPGLearner:
                 batch = {k: torch.cat([batch[k], extra[k]]) for k in _BATCH_KEYS}
             if not acc:
                 self._check_batch(batch)
-            acc.append(self._update(batch, n_demo, q_filter))
+            labels = None if expert is None else expert(batch["obs"], batch["goal"])
+            acc.append(self._update(batch, n_demo, q_filter, labels))
         means = torch.stack(acc).mean(0).tolist() if acc else [float("nan")] * len(self._METRICS)
         out = dict(zip(self._METRICS, means, strict=True))
         out["updates"] = float(n)

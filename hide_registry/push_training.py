@@ -47,6 +47,9 @@ TABLE_SCALE_THRESHOLD = 0.5 * 0.05 / 4.0
 controller is trained to this precision so that the composer's threshold check passes unweakened."""
 
 
+BC_LABELS = ("demonstrations", "pusher")
+
+
 @dataclass(frozen=True)
 class PushTrainConfig:
     """Everything that defines a push-controller run (recorded in checkpoints and manifests)."""
@@ -82,6 +85,13 @@ class PushTrainConfig:
     shortcut that runs into obstacles once the table is cluttered; the pusher it was shown lifts over the
     cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; both variants'
     results are in the README's arm section)."""
+    bc_labels: str = "demonstrations"
+    """What the behaviour-cloning term clones. ``"demonstrations"``: the (noisy) actions of the
+    demonstration episodes, on the demonstration rows of each batch. ``"pusher"``: the scripted pusher's
+    action for every row of every batch — the states the policy itself visited and the hindsight goals
+    included (the pusher decides from the controller's own inputs, so it can label any stored
+    transition; DAgger's aggregation, Ross et al. 2011), so the policy learns what the pusher would do
+    where the policy actually goes, not only along the pusher's own paths."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)
@@ -91,6 +101,10 @@ class PushTrainConfig:
     """Greedy evaluation: this many episodes × ``subgoals_per_episode`` subgoals, fixed seeds."""
     checkpoint_every_s: float = 120.0
     torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.bc_labels not in BC_LABELS:
+            raise ValueError(f"PushTrainConfig.bc_labels must be one of {BC_LABELS}, got {self.bc_labels!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -104,6 +118,7 @@ class PushTrainConfig:
         if unknown:
             raise ValueError(f"unknown push-training config keys: {sorted(unknown)}")
         data = dict(data)
+        data.setdefault("bc_labels", "demonstrations")  # runs recorded before the field existed
         if "hidden" in data:
             data["hidden"] = tuple(int(h) for h in data["hidden"])
         return cls(**data)
@@ -147,6 +162,7 @@ class PushTrainer:
         self.replay = controller_replay(obs_dim, 3, c.buffer)
         self.demos = controller_replay(obs_dim, 3, c.buffer)
         self.counters = PushCounters()
+        self._expert = _pusher_labels if c.bc_labels == "pusher" else None
         self._last_checkpoint = time.perf_counter()
         self.load_checkpoint()
 
@@ -233,7 +249,7 @@ class PushTrainer:
                 # While only demonstrations were seen, the critic's optimism about unseen actions would make
                 # the Q-filter block all cloning: clone unfiltered until the policy acts itself.
                 losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos,
-                                              q_filter=mode != "demo" and c.q_filter)
+                                              q_filter=mode != "demo" and c.q_filter, expert=self._expert)
                 k.controller_updates += int(losses.get("updates", 0))
                 k.episode += 1
                 k.wall_clock_s = wall0 + time.perf_counter() - started
@@ -283,3 +299,11 @@ class PushTrainer:
         self.rng.bit_generator.state = state["numpy_rng"]
         self.counters = PushCounters(**state["counters"])
         return True
+
+
+def _pusher_labels(obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """The scripted pusher's actions for a batch of controller inputs (raw observations, relative goals)."""
+    from agents.arm.scripted import ScriptedPusher
+
+    actions = ScriptedPusher().act_observations(obs.numpy(), goal.numpy())
+    return torch.from_numpy(actions.astype(np.float32))

@@ -208,9 +208,14 @@ def test_arm_scripted_pusher_needs_only_the_controllers_inputs(env: ArmPushEnv) 
     """The demonstrator decides from what the learned controller sees: its observation and the subgoal."""
     obs, _ = env.reset(seed=3, options={"layout": EMPTY, "start": (0.0, 0.05), "goal": (-0.1, -0.05)})
     policy = ScriptedPusher()
+    rows = []
     for _ in range(40):
         from_env = policy.act(env)
         from_obs = policy.act_observation(obs["observation"].astype(np.float32),
                                           obs["desired_goal"] - obs["achieved_goal"])
         np.testing.assert_allclose(from_env, from_obs, atol=1e-4)
+        rows.append((obs["observation"].astype(np.float32), obs["desired_goal"] - obs["achieved_goal"], from_obs))
         obs, *_ = env.step(from_env)
+    # the batched front end (labels for cloning) gives each row's action
+    observations, to_targets, actions = (np.stack(column) for column in zip(*rows, strict=True))
+    np.testing.assert_allclose(policy.act_observations(observations, to_targets), actions, atol=1e-12)

@@ -377,3 +377,29 @@ def test_unfiltered_cloning_imitates_demonstrations_the_critic_has_not_rated(one
 
     unfiltered, filtered = distance(False), distance(True)
     assert unfiltered < 0.1 and unfiltered < 0.5 * filtered, (unfiltered, filtered)
+
+
+def test_expert_labels_are_cloned_on_every_row(one_thread) -> None:
+    """``expert=``: every sampled row gets the expert's action for its own state and goal (DAgger-style
+    labels), and the actor learns that state-dependent rule — no demonstration buffer involved."""
+    rows = _random_buffer(4, 2, 512, seed=2).arrays()
+    buffer = ReplayBuffer(_fields(4, 2), 512)
+    buffer.add_batch(**rows)
+    seen: list[int] = []
+
+    def expert(obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        seen.append(obs.shape[0])
+        return torch.tanh(torch.stack([obs[:, 0] - goal[:, 1], goal[:, 0]], dim=-1))
+
+    def distance(bc_weight: float) -> float:
+        torch.manual_seed(0)
+        ctrl = Controller(ControllerConfig(obs_dim=4, action_dim=2))
+        learner = DDPGLearner(ctrl, DDPGConfig(batch_size=64, bc_weight=bc_weight, warmup=0))
+        learner.updates(buffer, 150, np.random.default_rng(0), expert=expert, q_filter=False)
+        obs, goal = torch.as_tensor(rows["obs"]), torch.as_tensor(rows["goal"])
+        with torch.no_grad():
+            return float((ctrl(obs, goal) - expert(obs, goal)).square().sum(-1).mean())
+
+    cloned, plain = distance(5.0), distance(0.0)
+    assert seen[0] == 64 and len(seen) >= 300
+    assert cloned < 0.1 and cloned < 0.2 * plain, (cloned, plain)

@@ -81,6 +81,12 @@ class ScriptedPusher:
         o = np.asarray(observation, dtype=np.float64)
         return self.act_relative(-o[_CUBE_REL][0:2], float(o[_EEF_HEIGHT][0]), np.asarray(to_target, np.float64))
 
+    def act_observations(self, observations: np.ndarray, to_targets: np.ndarray) -> np.ndarray:
+        """:meth:`act_observation` for a batch: observations ``(N, 40)``, targets relative to the cube
+        ``(N, 2)`` → actions ``(N, 3)`` (labels for cloning the pusher on any state a learner visits)."""
+        o = np.asarray(observations, dtype=np.float64)
+        return self.act_batch(-o[:, _CUBE_REL][:, 0:2], o[:, _EEF_HEIGHT][:, 0], to_targets)
+
     # --- the policy -----------------------------------------------------------------------------------
     def _toward(self, delta: np.ndarray) -> np.ndarray:
         return np.clip(self.gain * np.asarray(delta) / OSC_DELTA, -1.0, 1.0)
@@ -88,31 +94,43 @@ class ScriptedPusher:
     def act_relative(self, rel_xy: np.ndarray, height: float, to_target: np.ndarray) -> np.ndarray:
         """Action from the end effector relative to the cube (xy, m), its height above the table (m) and
         the target relative to the cube (xy, m)."""
-        rel = np.asarray(rel_xy, dtype=np.float64)
-        dist = float(np.linalg.norm(to_target))
-        if dist < ARRIVED:  # hold: back off a little upward, leave the cube where it is
-            return np.array([0.0, 0.0, float(np.clip(self.gain * (LOW - height) / OSC_DELTA, 0.0, 0.3))])
-        u = np.asarray(to_target, dtype=np.float64) / dist
-        n = np.array([-u[1], u[0]])
-        along, across = float(rel @ u), float(rel @ n)
+        return self.act_batch(np.asarray(rel_xy, np.float64)[None], np.array([height], np.float64),
+                              np.asarray(to_target, np.float64)[None])[0]
+
+    def act_batch(self, rel_xy: np.ndarray, height: np.ndarray, to_target: np.ndarray) -> np.ndarray:
+        """:meth:`act_relative` on ``N`` rows at once (``(N, 2)``, ``(N,)``, ``(N, 2)`` → ``(N, 3)``): every
+        rule is evaluated and the first that applies, in the order of the module docstring, wins."""
+        rel = np.asarray(rel_xy, dtype=np.float64).reshape(-1, 2)
+        h = np.asarray(height, dtype=np.float64).reshape(-1)
+        to = np.asarray(to_target, dtype=np.float64).reshape(-1, 2)
+        dist = np.linalg.norm(to, axis=1)
+        u = to / np.maximum(dist, 1e-12)[:, None]
+        n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        along, across = np.sum(rel * u, axis=1), np.sum(rel * n, axis=1)
         approach = -BEHIND * u
-        low = height < LOW
-        z_hold = float(np.clip(self.gain * (PUSH_HEIGHT - height) / OSC_DELTA, -1.0, 1.0))
-        if low and along <= -CUBE_HALF_SIZE - 0.003 and abs(across) < ON_LINE:
-            speed = self.push_speed * min(1.0, 0.25 + 0.75 * dist / self.slow_at)
-            lateral = np.clip(self.lateral_gain * (-across) / OSC_DELTA, -0.6, 0.6)
-            # keep the fingers on the cube's back face: close a gap before pushing on
-            gap = max(0.0, -BEHIND - along) if along < -BEHIND else 0.0
-            xy = (speed + np.clip(self.gain * gap / OSC_DELTA, 0.0, 0.5)) * u + lateral * n
-            return np.clip(np.array([xy[0], xy[1], z_hold]), -1.0, 1.0)
-        if low and along < -BACK_FACE:
-            xy = self._toward(approach - rel)
-            return np.array([xy[0], xy[1], z_hold])
-        if np.linalg.norm(rel - approach) < 0.008:  # over the approach point: descend
-            xy = self._toward(approach - rel)
-            return np.array([xy[0], xy[1], z_hold])
-        if height < SAFE_HEIGHT - 0.01:  # lift first (straight up: nothing is above the arm)
-            return np.array([0.0, 0.0, float(np.clip(self.gain * (SAFE_HEIGHT + 0.01 - height) / OSC_DELTA, 0.3, 1.0))])
-        xy = self._toward(approach - rel)
-        z = float(np.clip(self.gain * (SAFE_HEIGHT - height) / OSC_DELTA, -1.0, 1.0))
-        return np.array([xy[0], xy[1], z])
+        low = h < LOW
+        z_hold = np.clip(self.gain * (PUSH_HEIGHT - h) / OSC_DELTA, -1.0, 1.0)
+        toward = self._toward(approach - rel)
+
+        # push: behind the cube, on the line, low — advance (slowing near the target), steer onto the
+        # line, and close a gap to the back face before pushing on
+        speed = self.push_speed * np.minimum(1.0, 0.25 + 0.75 * dist / self.slow_at)
+        lateral = np.clip(self.lateral_gain * (-across) / OSC_DELTA, -0.6, 0.6)
+        gap = np.where(along < -BEHIND, np.maximum(0.0, -BEHIND - along), 0.0)
+        push_xy = (speed + np.clip(self.gain * gap / OSC_DELTA, 0.0, 0.5))[:, None] * u + lateral[:, None] * n
+        push = np.clip(np.column_stack([push_xy, z_hold]), -1.0, 1.0)
+        to_approach_low = np.column_stack([toward, z_hold])      # slide low, or descend onto the approach point
+        lift = np.zeros_like(push)                                # straight up: nothing is above the arm
+        lift[:, 2] = np.clip(self.gain * (SAFE_HEIGHT + 0.01 - h) / OSC_DELTA, 0.3, 1.0)
+        travel = np.column_stack([toward, np.clip(self.gain * (SAFE_HEIGHT - h) / OSC_DELTA, -1.0, 1.0)])
+        hold = np.zeros_like(push)                                # at the target: back off a little upward
+        hold[:, 2] = np.clip(self.gain * (LOW - h) / OSC_DELTA, 0.0, 0.3)
+
+        rules = [
+            (dist < ARRIVED, hold),
+            (low & (along <= -CUBE_HALF_SIZE - 0.003) & (np.abs(across) < ON_LINE), push),
+            (low & (along < -BACK_FACE), to_approach_low),
+            (np.linalg.norm(rel - approach, axis=1) < 0.008, to_approach_low),
+            (h < SAFE_HEIGHT - 0.01, lift),
+        ]
+        return np.select([cond[:, None] for cond, _ in rules], [action for _, action in rules], default=travel)
