@@ -52,12 +52,13 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--clearance", type=float, default=0.025)
     parser.add_argument("--margin", type=int, default=1)
+    parser.add_argument("--sets", nargs="+", choices=("simple", "complex"), default=["simple", "complex"])
     parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
     args = parser.parse_args()
     planner = Registry("models").load_layer("planner/ball")
     out: dict[str, Any] = {"command": "python scripts/arm_scripted_baseline.py " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()), "sets": {}}
-    for suite in ("simple", "complex"):
+        f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}" for k, v in vars(args).items()), "sets": {}}
+    for suite in args.sets:
         layouts = load_random_set(suite)[: args.episodes]
         env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)
         adapter = Adapter(80.0, clearance=args.clearance, margin=args.margin)

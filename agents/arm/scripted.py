@@ -17,7 +17,11 @@ Strategy — closed-loop pushing along the current cube → target line ``u``:
   ``BEHIND`` behind the cube on the line — the segment stays behind the back face, so it cannot touch
   the cube, and it avoids a lift;
 * **reposition**: anywhere else (beside or in front of the cube): lift to ``SAFE_HEIGHT`` (above the
-  5 cm cube and the 3 cm obstacles), travel over the approach point, descend.
+  5 cm cube and the 3 cm obstacles), travel over the approach point, descend. The height aimed at falls
+  *continuously* from ``SAFE_HEIGHT`` to ``PUSH_HEIGHT`` as the end effector closes in on the approach
+  point (between ``2·DESCEND_AT`` and ``DESCEND_AT`` from it): a policy that imitates the pusher cannot
+  fit a jump there, and the first pusher's step from "hold the height" to "descend" at one radius made
+  cloned policies hover on that radius forever (a fixed point of the averaged actions).
 
 (Speeds: robosuite's OSC moves the end effector only ~a quarter of the commanded 5 cm per step, so a
 push command of 1 advances the cube ~1 cm per step.)
@@ -43,6 +47,9 @@ ON_LINE = CUBE_HALF_SIZE - 0.005
 """Pushing continues while the end effector is within this of the line through the cube's centre."""
 BACK_FACE = CUBE_HALF_SIZE + 0.012
 """The end effector is *behind* the cube when it is at least this far behind its centre along the line."""
+DESCEND_AT = 0.008
+"""Within this of the approach point (horizontally) the end effector aims at ``PUSH_HEIGHT``; beyond twice
+this at ``SAFE_HEIGHT``; linearly in between."""
 ARRIVED = 0.003
 """Within this of the target (m) the pusher stops pushing and holds."""
 
@@ -119,10 +126,13 @@ class ScriptedPusher:
         gap = np.where(along < -BEHIND, np.maximum(0.0, -BEHIND - along), 0.0)
         push_xy = (speed + np.clip(self.gain * gap / OSC_DELTA, 0.0, 0.5))[:, None] * u + lateral[:, None] * n
         push = np.clip(np.column_stack([push_xy, z_hold]), -1.0, 1.0)
-        to_approach_low = np.column_stack([toward, z_hold])      # slide low, or descend onto the approach point
+        to_approach_low = np.column_stack([toward, z_hold])      # slide low behind the cube
+        # repositioning: the height aimed at falls from SAFE_HEIGHT to PUSH_HEIGHT near the approach point
+        ramp = np.clip(np.linalg.norm(rel - approach, axis=1) / DESCEND_AT - 1.0, 0.0, 1.0)
+        aim = PUSH_HEIGHT + (SAFE_HEIGHT - PUSH_HEIGHT) * ramp
         lift = np.zeros_like(push)                                # straight up: nothing is above the arm
-        lift[:, 2] = np.clip(self.gain * (SAFE_HEIGHT + 0.01 - h) / OSC_DELTA, 0.3, 1.0)
-        travel = np.column_stack([toward, np.clip(self.gain * (SAFE_HEIGHT - h) / OSC_DELTA, -1.0, 1.0)])
+        lift[:, 2] = np.clip(self.gain * (aim + 0.01 - h) / OSC_DELTA, 0.3, 1.0)
+        travel = np.column_stack([toward, np.clip(self.gain * (aim - h) / OSC_DELTA, -1.0, 1.0)])
         hold = np.zeros_like(push)                                # at the target: back off a little upward
         hold[:, 2] = np.clip(self.gain * (LOW - h) / OSC_DELTA, 0.0, 0.3)
 
@@ -130,7 +140,6 @@ class ScriptedPusher:
             (dist < ARRIVED, hold),
             (low & (along <= -CUBE_HALF_SIZE - 0.003) & (np.abs(across) < ON_LINE), push),
             (low & (along < -BACK_FACE), to_approach_low),
-            (np.linalg.norm(rel - approach, axis=1) < 0.008, to_approach_low),
-            (h < SAFE_HEIGHT - 0.01, lift),
+            ((ramp > 0) & (h < aim - 0.01), lift),
         ]
         return np.select([cond[:, None] for cond, _ in rules], [action for _, action in rules], default=travel)
