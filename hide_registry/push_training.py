@@ -14,10 +14,11 @@ planner. One training episode:
 Pushing needs the arm to get *behind* the cube first — a long detour that random exploration almost
 never finds in the sparse reward. So the first ``demo_episodes`` episodes are driven by the
 hand-written :class:`~agents.arm.scripted.ScriptedPusher` (it decides from the controller's own
-inputs); their transitions go to a demonstration buffer that joins every batch, with the
-behaviour-cloning term of Nair et al. (2018) (:attr:`controllers.ddpg.DDPGConfig.bc_weight`;
-unfiltered unless :attr:`PushTrainConfig.q_filter`). The learned policy is then trained on its own
-experience (and the demonstrations) by DDPG + HER.
+inputs); their transitions go to a demonstration buffer that joins every batch. A behaviour-cloning
+term (Nair et al. 2018; :attr:`controllers.ddpg.DDPGConfig.bc_weight`, unfiltered unless
+:attr:`PushTrainConfig.q_filter`) pulls the policy toward the pusher's action on every sampled state,
+its own visits included (:attr:`PushTrainConfig.bc_labels`). The learned policy is then trained on its
+own experience (and the demonstrations) by DDPG + HER.
 
 Resumable: run the same ``hide train arm`` command again (checkpoint every ``checkpoint_every_s``).
 """
@@ -85,13 +86,14 @@ class PushTrainConfig:
     shortcut that runs into obstacles once the table is cluttered; the pusher it was shown lifts over the
     cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; both variants'
     results are in the README's arm section)."""
-    bc_labels: str = "demonstrations"
-    """What the behaviour-cloning term clones. ``"demonstrations"``: the (noisy) actions of the
-    demonstration episodes, on the demonstration rows of each batch. ``"pusher"``: the scripted pusher's
-    action for every row of every batch — the states the policy itself visited and the hindsight goals
-    included (the pusher decides from the controller's own inputs, so it can label any stored
-    transition; DAgger's aggregation, Ross et al. 2011), so the policy learns what the pusher would do
-    where the policy actually goes, not only along the pusher's own paths."""
+    bc_labels: str = "pusher"
+    """What the behaviour-cloning term clones. ``"pusher"`` (default): the scripted pusher's action for
+    every row of every batch — the states the policy itself visited and the hindsight goals included (the
+    pusher decides from the controller's own inputs, so it can label any stored transition; DAgger's
+    aggregation, Ross et al. 2011), so the policy learns what the pusher would do where the policy
+    actually goes, not only along the pusher's own paths. ``"demonstrations"``: the (noisy) actions of
+    the demonstration episodes, on the demonstration rows of each batch (the recipe before; runs recorded
+    before this field existed read as that). Both variants' results are in the README's arm section."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)

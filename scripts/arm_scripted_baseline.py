@@ -56,8 +56,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
     args = parser.parse_args()
     planner = Registry("models").load_layer("planner/ball")
-    out: dict[str, Any] = {"command": "python scripts/arm_scripted_baseline.py " + " ".join(
-        f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}" for k, v in vars(args).items()), "sets": {}}
+    options = " ".join(f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}"
+                       for k, v in vars(args).items())
+    out: dict[str, Any] = {"command": f"python scripts/arm_scripted_baseline.py {options}", "sets": {}}
     for suite in args.sets:
         layouts = load_random_set(suite)[: args.episodes]
         env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)

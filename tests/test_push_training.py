@@ -42,29 +42,29 @@ def test_arm_push_training_demonstrates_then_explores_and_resumes(trained: PushT
         PushTrainer(PushTrainConfig(seed=2, **TINY), trained.run_dir)
 
 
-def test_arm_training_can_clone_the_pusher_on_every_stored_state(trained: PushTrainer) -> None:
-    """``bc_labels="pusher"``: the labels are the scripted pusher's actions for the stored rows' own
-    observations and (hindsight) goals; a run recorded before the option existed reads as
+def test_arm_training_clones_the_pusher_on_every_stored_state(trained: PushTrainer) -> None:
+    """``bc_labels="pusher"`` (default): the labels are the scripted pusher's actions for the stored rows'
+    own observations and (hindsight) goals; a run recorded before the option existed reads as
     ``"demonstrations"``; an unknown value is refused."""
     from agents.arm.scripted import ScriptedPusher
     from hide_registry.push_training import _pusher_labels
 
-    assert trained.config.bc_labels == "demonstrations" and trained._expert is None
+    assert trained.config.bc_labels == "pusher" and trained._expert is _pusher_labels
     rows = trained.replay.arrays()
     labels = _pusher_labels(torch.as_tensor(rows["obs"][:50]), torch.as_tensor(rows["goal"][:50])).numpy()
     pusher = ScriptedPusher()
     expected = [pusher.act_observation(o, g) for o, g in zip(rows["obs"][:50], rows["goal"][:50], strict=True)]
     np.testing.assert_allclose(labels, np.stack(expected), atol=1e-6)
     legacy = {k: v for k, v in trained.config.to_dict().items() if k != "bc_labels"}
-    assert PushTrainConfig.from_dict(legacy) == trained.config
+    assert PushTrainConfig.from_dict(legacy).bc_labels == "demonstrations"
     with pytest.raises(ValueError, match="bc_labels"):
         PushTrainConfig(bc_labels="oracle")
 
 
-def test_arm_training_with_pusher_labels_runs(tmp_path: Path) -> None:
-    trainer = PushTrainer(PushTrainConfig(seed=3, bc_labels="pusher", **{**TINY, "episodes": 2, "demo_episodes": 1}),
-                          tmp_path / "run")
-    assert trainer._expert is not None
+def test_arm_training_cloning_the_demonstrations_only_runs(tmp_path: Path) -> None:
+    config = PushTrainConfig(seed=3, bc_labels="demonstrations", **{**TINY, "episodes": 2, "demo_episodes": 1})
+    trainer = PushTrainer(config, tmp_path / "run")
+    assert trainer._expert is None
     k = trainer.train(progress=False)
     assert k.episode == 2 and k.controller_updates > 0
 
