@@ -40,7 +40,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ant-ball": (500, 0.8),     # 1.0
     "ant-ant": (1000, 0.5),     # 0.8 (@2; 2 flipped)
     "ball-ant": (1000, 0.6),    # 1.0 (@3: reach 4.5 m, controller/ant@2)
-    "ball-arm": (500, 0.5),     # 0.8125 (13 of 16; @2: controller/arm@2, margin 1)
+    "ball-arm": (500, 0.6),     # 0.9375 (15 of 16; @3: controller/arm@3, margin 1, reach 8 cm)
 }
 
 
