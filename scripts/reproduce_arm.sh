@@ -66,3 +66,11 @@ done
   --out docs/img/ball-arm-success.gif
 "$HIDE" video agent/ball-arm@3 --mazes agents/data/table-complex-random.maze --find failure --every 8 --size 256 \
   --out docs/img/ball-arm-failure.gif
+
+# 6. The other two seeds on all 500 layouts of both sets (their scratch registries from step 2).
+for s in $(echo "$SEEDS" | tr ' ' '\n' | grep -vx "$PUBLISH"); do
+  for set in simple complex; do
+    "$HIDE" eval agent/ball-arm --registry "runs/arm-registry-pusher-s$s" --mazes "agents/data/table-$set-random.maze" \
+      --episodes 500 --max-steps 500 --seed 0 --json "results/arm-pusher-reach-s$s-table-$set-random-500.json"
+  done
+done
