@@ -4,10 +4,12 @@ relative subgoal), so it is a hand-written controller layer, not an oracle.
 
     .venv/bin/python scripts/arm_scripted_baseline.py --episodes 100 --out results/arm-scripted-baseline.json
 
-Same adapter as agent/ball-arm (scale 80, obstacles grown by the cube's half size 2.5 cm unless
---clearance says otherwise, one free cell of table around the grid unless --margin says otherwise), same
-episodes (layout i, seed i), same step cap. What it measures: how much of the table task the planner +
-adapter allow with the pusher the learned controller was shown in its demonstrations.
+The adapter of agent/ball-arm (scale 80, obstacles grown by the cube's half size 2.5 cm unless
+--clearance says otherwise, one free cell of table around the grid unless --margin says otherwise), but
+no subgoal cut unless --reach gives one (agent/ball-arm@3 cuts at 0.08 m: the learned controller's
+training range; the pusher reads a far subgoal's direction only); same episodes (layout i, seed i), same
+step cap. What it measures: how much of the table task the planner + adapter allow with the pusher the
+learned controller imitates.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--clearance", type=float, default=0.025)
     parser.add_argument("--margin", type=int, default=1)
+    parser.add_argument("--reach", type=float, default=0.0, help="Adapter reach (m; 0: no cut).")
     parser.add_argument("--sets", nargs="+", choices=("simple", "complex"), default=["simple", "complex"])
     parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
     args = parser.parse_args()
@@ -62,7 +65,7 @@ def main() -> None:
     for suite in args.sets:
         layouts = load_random_set(suite)[: args.episodes]
         env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)
-        adapter = Adapter(80.0, clearance=args.clearance, margin=args.margin)
+        adapter = Adapter(80.0, clearance=args.clearance, margin=args.margin, reach=args.reach)
         agent = HierarchicalAgent(planner, ScriptedController(), adapter=adapter)
         t0 = time.perf_counter()
         result = evaluate(agent, "arm", layouts, seed=0, max_steps=args.max_steps, env=env)

@@ -43,10 +43,11 @@ for variant in pusher-reach pusher; do
     results/arm-${variant}-s?-table-complex-random$suffix.json
 done
 
-# 3. Reference: the ball planner on the hand-written pusher itself (same adapter, no cut: the pusher only
-#    reads the subgoal's direction far from it).
+# 3. Reference: the ball planner on the hand-written pusher itself, without and with the 8 cm cut.
 .venv/bin/python scripts/arm_scripted_baseline.py --episodes "$EPISODES" --max-steps 500 \
   --out "results/arm-scripted-baseline$suffix.json"
+.venv/bin/python scripts/arm_scripted_baseline.py --episodes "$EPISODES" --max-steps 500 --reach 0.08 \
+  --out "results/arm-scripted-baseline-reach$suffix.json"
 
 # 4. Learning curves.
 .venv/bin/python scripts/plot_arm_curves.py $(for s in $SEEDS; do echo runs/arm-table-pusher-s$s; done) \
