@@ -196,8 +196,8 @@ class DDPGConfig:
     """Weight of the Q-filtered behaviour-cloning term on demonstration rows (Nair et al. 2018,
     "Overcoming exploration in RL with demonstrations"): ``λ·mean‖π(s,g) − a_demo‖²`` over the demo
     rows, counting only those where the critic rates the demonstrated action above the actor's. Used
-    when ``updates`` is given a demonstration buffer; 0 turns the term off (demonstrations are then
-    plain off-policy data)."""
+    when ``updates`` is given a demonstration buffer, or an ``expert`` (then toward its labels on every
+    row); 0 turns the term off (demonstrations are then plain off-policy data)."""
     demo_batch_size: int = 128
     """Demonstration rows appended to every batch when a demonstration buffer is given."""
 
