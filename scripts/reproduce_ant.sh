@@ -139,3 +139,24 @@ arena=(--set physics=Euler:0.02:10 --set planner_random_prob=1.0 --set planner_u
 .venv/bin/python scripts/controller_probe.py models/controller/ant/1 runs/ant-arena-s0 runs/ant-arenamore-s0 \
   runs/ant-arenaflip-s0 --episodes 60 --subgoals 10 --scheme RK4:0.02:10 --scheme Euler:0.02:10 \
   --scheme Euler:0.00666667:30 --json results/ant-controller-probe.json
+
+# 6. Round 3: the schedule under the reference's RK4 from the first step, with flip_ends_episode (a flip ends
+#    the training episode as a -H failure) in both stages and controller rehearsal from the first joint
+#    episode — 1,500 arena episodes, then 800 joint episodes on each suite (fixed in advance).
+for s in $SEEDS; do
+  "$HIDE" train ant --maze arena --seed "$s" --episodes 1500 --run-dir "runs/ant-arena-rk4-s$s" --no-progress \
+    --set physics=RK4:0.02:10 --set flip_ends_episode=true --set planner_random_prob=1.0 --set planner_updates=0 \
+    --set controller_updates=150 --set episode_step_cap=500 --set eval_every=100
+done
+for s in $SEEDS; do
+  "$HIDE" train ant --maze simple --seed "$s" --episodes 800 --run-dir "runs/ant-simple-s$s-rk4r" --no-progress \
+    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
+    --set episode_step_cap=500 --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+  "$HIDE" train ant --maze complex --seed "$s" --episodes 800 --run-dir "runs/ant-complex-s$s-rk4r" --no-progress \
+    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
+    --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+done
+.venv/bin/python scripts/controller_probe.py models/controller/ant/1 models/controller/ant/2 $(runs arena-rk4 "") --episodes 60 --subgoals 10 \
+  --scheme RK4:0.02:10 --json results/ant-controller-probe-rk4.json
+report simple -rk4r ant-simple-rk4r
+report complex -rk4r ant-complex-rk4r
