@@ -159,4 +159,22 @@ done
 .venv/bin/python scripts/controller_probe.py models/controller/ant/1 models/controller/ant/2 $(runs arena-rk4 "") --episodes 60 --subgoals 10 \
   --scheme RK4:0.02:10 --json results/ant-controller-probe-rk4.json
 report simple -rk4r ant-simple-rk4r
-report complex -rk4r ant-complex-rk4r
+report complex -rk4r ant-complex-rk4r --write-manifests
+# Publish round 3: seed 0's complex run (the best of the three over the five complex sets; the report above
+# wrote its results into the run's manifests), and the transfers.
+"$HIDE" import runs/ant-complex-s0-rk4r/export/planner --kind planner --name ant         # planner/ant@3
+"$HIDE" import runs/ant-complex-s0-rk4r/export/controller --kind controller --name ant   # controller/ant@3
+"$HIDE" compose --planner ant@3 --controller ant@3 --name ant-ant                        # agent/ant-ant@3
+"$HIDE" compose --planner ball --controller ant@3 --name ball-ant --reach 4.5            # agent/ball-ant@4
+"$HIDE" compose --planner ant@3 --controller ball --name ant-ball                        # agent/ant-ball@3
+for suite in simple complex; do
+  steps=500; [ "$suite" = complex ] && steps=1000
+  for agent in ant-ant@3 ball-ant@4 ant-ball@3; do
+    "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
+      --json "results/transfer-${agent/@/-v}-$suite.json"
+  done
+  "$HIDE" eval --planner planner/ball@1 --controller controller/ant@3 --mazes "agents/data/$suite.maze" \
+    --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant3-$suite.json"
+done
+.venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v3-*.json results/transfer-ball-ant-v4-*.json \
+  results/transfer-ant-ball-v3-*.json
