@@ -178,3 +178,11 @@ for suite in simple complex; do
 done
 .venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v3-*.json results/transfer-ball-ant-v4-*.json \
   results/transfer-ant-ball-v3-*.json
+# The simple runs continued 300 more joint episodes as forks (800 -> 1,100), and their report.
+for s in $SEEDS; do
+  d="runs/ant-simple-s$s-rk4r-more"; [ -e "$d" ] || cp -r "runs/ant-simple-s$s-rk4r" "$d"
+  "$HIDE" train ant --maze simple --seed "$s" --episodes 1100 --run-dir "$d" --no-progress \
+    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
+    --set episode_step_cap=500 --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+done
+report simple -rk4r-more ant-simple-rk4r-1100
