@@ -117,15 +117,19 @@ done
 # 4 layouts each); the 4.5 m reach is the ant planner's 90th-percentile subgoal distance.
 .venv/bin/python scripts/subgoal_distances.py agent/ant-ant@1 agent/ball-ant@1 agent/ball-ant@2 \
   --mazes agents/data/simple.maze --json results/subgoal-distances-simple.json
-for suite in simple complex; do
-  steps=500; [ "$suite" = complex ] && steps=1000
-  for agent in ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1 ant-ant@2 ball-ant@3 ant-ball@2; do
-    "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
-      --json "results/transfer-${agent/@/-v}-$suite.json"
+transfers() {  # ant controller version (for the no-adapter row), agents...: 80 episodes on each suite
+  local v=$1 suite steps agent; shift
+  for suite in simple complex; do
+    steps=500; [ "$suite" = complex ] && steps=1000
+    for agent in "$@"; do
+      "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
+        --json "results/transfer-${agent/@/-v}-$suite.json"
+    done
+    "$HIDE" eval --planner planner/ball@1 --controller "controller/ant@$v" --mazes "agents/data/$suite.maze" \
+      --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant$v-$suite.json"
   done
-  "$HIDE" eval --planner planner/ball@1 --controller controller/ant@2 --mazes "agents/data/$suite.maze" \
-    --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant2-$suite.json"
-done
+}
+transfers 2 ant-ant@1 ball-ant@1 ball-ant@2 ant-ball@1 ant-ant@2 ball-ant@3 ant-ball@2
 .venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v2-*.json results/transfer-ball-ant-v3-*.json \
   results/transfer-ant-ball-v2-*.json
 
@@ -148,13 +152,15 @@ for s in $SEEDS; do
     --set physics=RK4:0.02:10 --set flip_ends_episode=true --set planner_random_prob=1.0 --set planner_updates=0 \
     --set controller_updates=150 --set episode_step_cap=500 --set eval_every=100
 done
-for s in $SEEDS; do
-  "$HIDE" train ant --maze simple --seed "$s" --episodes 800 --run-dir "runs/ant-simple-s$s-rk4r" --no-progress \
-    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
-    --set episode_step_cap=500 --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
-  "$HIDE" train ant --maze complex --seed "$s" --episodes 800 --run-dir "runs/ant-complex-s$s-rk4r" --no-progress \
-    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
+joint_rk4() {  # seed, suite, episodes, run dir
+  local extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
+  "$HIDE" train ant --maze "$2" --seed "$1" --episodes "$3" --run-dir "$4" --no-progress \
+    --set controller_init="runs/ant-arena-rk4-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}" \
     --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+}
+for s in $SEEDS; do
+  joint_rk4 "$s" simple 800 "runs/ant-simple-s$s-rk4r"
+  joint_rk4 "$s" complex 800 "runs/ant-complex-s$s-rk4r"
 done
 .venv/bin/python scripts/controller_probe.py models/controller/ant/1 models/controller/ant/2 $(runs arena-rk4 "") --episodes 60 --subgoals 10 \
   --scheme RK4:0.02:10 --json results/ant-controller-probe-rk4.json
@@ -167,22 +173,12 @@ report complex -rk4r ant-complex-rk4r --write-manifests
 "$HIDE" compose --planner ant@3 --controller ant@3 --name ant-ant                        # agent/ant-ant@3
 "$HIDE" compose --planner ball --controller ant@3 --name ball-ant --reach 4.5            # agent/ball-ant@4
 "$HIDE" compose --planner ant@3 --controller ball --name ant-ball                        # agent/ant-ball@3
-for suite in simple complex; do
-  steps=500; [ "$suite" = complex ] && steps=1000
-  for agent in ant-ant@3 ball-ant@4 ant-ball@3; do
-    "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
-      --json "results/transfer-${agent/@/-v}-$suite.json"
-  done
-  "$HIDE" eval --planner planner/ball@1 --controller controller/ant@3 --mazes "agents/data/$suite.maze" \
-    --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant3-$suite.json"
-done
+transfers 3 ant-ant@3 ball-ant@4 ant-ball@3
 .venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v3-*.json results/transfer-ball-ant-v4-*.json \
   results/transfer-ant-ball-v3-*.json
 # The simple runs continued 300 more joint episodes as forks (800 -> 1,100), and their report.
 for s in $SEEDS; do
   d="runs/ant-simple-s$s-rk4r-more"; [ -e "$d" ] || cp -r "runs/ant-simple-s$s-rk4r" "$d"
-  "$HIDE" train ant --maze simple --seed "$s" --episodes 1100 --run-dir "$d" --no-progress \
-    --set controller_init="runs/ant-arena-rk4-s$s" --set controller_updates=100 --set eval_every=50 \
-    --set episode_step_cap=500 --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+  joint_rk4 "$s" simple 1100 "$d"
 done
 report simple -rk4r-more ant-simple-rk4r-1100
