@@ -457,9 +457,14 @@ _BATCH_KEYS = ("obs", "goal", "action", "reward", "next_obs", "next_goal", "done
 class DDPGLearner:
     """Trains a :class:`Controller` with DDPG: critic, targets, optimisers, exploration and checkpoints."""
 
-    def __init__(self, controller: Controller, config: DDPGConfig | None = None) -> None:
+    def __init__(self, controller: Controller, config: DDPGConfig | None = None,
+                 augment: Callable[[dict[str, torch.Tensor], np.random.Generator], dict[str, torch.Tensor]]
+                 | None = None) -> None:
         self.controller = controller
         self.config = config = config or DDPGConfig()
+        self.augment = augment
+        """Applied to every batch drawn from the replay buffer (not to demonstrations), e.g. a
+        :class:`controllers.symmetry.SymmetryAugmentation`."""
         cc = controller.config
         hidden = config.critic_hidden or cc.hidden
         with torch.random.fork_rng(devices=[]):
@@ -649,6 +654,8 @@ class DDPGLearner:
         acc = []
         for _ in range(n):
             batch = buffer.sample(bs, rng)
+            if self.augment is not None:
+                batch = self.augment(batch, rng)
             if n_demo:
                 extra = demos.sample(n_demo, rng)
                 batch = {k: torch.cat([batch[k], extra[k]]) for k in _BATCH_KEYS}

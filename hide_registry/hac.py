@@ -110,6 +110,10 @@ class TrainConfig:
     controller only — so it keeps walking in every direction instead of only along the training
     maze's route. The planner learns from maze episodes only. 0 = off (the paper's protocol). A
     continued run may change it (recorded in ``config_changes``)."""
+    controller_symmetry: bool = False
+    """Augment every controller batch with the body's symmetries (the ant: rotations by 90° and
+    reflections, :mod:`controllers.symmetry`): each row is replaced by its image under a random one, so
+    maze transitions teach every heading, not only the training route's. Off = the paper's protocol."""
     controller_init: str = ""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
     starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
@@ -242,7 +246,13 @@ class Trainer:
             action_high=spec.action_high, horizon=c.horizon, body=c.body,
             observation=tuple(spec.observation), control_period=spec.control_period,
             goal_threshold=c.subgoal_threshold))
-        self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch))
+        augment = None
+        if c.controller_symmetry:
+            from controllers.symmetry import SymmetryAugmentation
+
+            augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
+        self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch),
+                                              augment=augment)
         self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
         self._arena_cache: _Arena | None = None

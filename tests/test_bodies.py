@@ -127,3 +127,80 @@ def test_unknown_body_and_bad_integrator() -> None:
 
     with pytest.raises(ValueError, match="unknown MuJoCo integrator 'rk5'"):
         Ant(integrator="rk5")
+
+
+def _state_obs(data) -> np.ndarray:
+    return np.concatenate((data.qpos[2:15], data.qvel[0:14]))
+
+
+def _signed(perm, v: np.ndarray) -> np.ndarray:
+    index, sign = perm
+    return np.asarray(sign) * v[list(index)]
+
+
+def _symmetry_error(body, model, data, symmetry, q0: np.ndarray, v0: np.ndarray, actions: np.ndarray) -> float:
+    """Largest gap between ``σ`` of the trajectory from (q0, v0) and the trajectory from ``σ(q0, v0)``
+    under ``σ(actions)`` — in proprioception and in the xy displacement."""
+
+    def rollout(q, v, acts):
+        data.qpos[:], data.qvel[:] = q, v
+        mujoco.mj_forward(model, data)
+        out = []
+        for a in acts:
+            data.ctrl[:] = a
+            mujoco.mj_step(model, data, nstep=body.spec.frame_skip)
+            out.append((data.qpos[0:2] - q[0:2], _state_obs(data)))
+        return out
+
+    reference = rollout(q0, v0, actions)
+    o = _signed(symmetry.obs, np.concatenate((q0[2:15], v0[0:14])))
+    q, v = q0.copy(), v0.copy()
+    q[2:15], v[0:14] = o[:13], o[13:]
+    mapped = rollout(q, v, [_signed(symmetry.action, a) for a in actions])
+    return max(max(np.abs(_signed(symmetry.obs, r[1]) - m[1]).max(),
+                   np.abs(_signed(symmetry.xy, r[0]) - m[0]).max()) for r, m in zip(reference, mapped, strict=True))
+
+
+def test_ant_symmetries_commute_with_the_physics() -> None:
+    """Each of the ant's 8 declared symmetries maps a real MuJoCo trajectory (moving, legs on the floor)
+    onto the trajectory of the mapped state under the mapped actions, to rounding; a map with one sign
+    wrong (the mirror without its hip sign flip) does not — so the check can fail."""
+    from agents.bodies.base import Symmetry
+    from agents.maze_env import arena_layout
+
+    arena = arena_layout()
+    body, model, data = _compile("ant", arena)
+    centre = arena.cell_center(arena.n_rows // 2, arena.n_cols // 2, 4.0)
+    body.reset(model, data, np.random.default_rng(0), centre)
+    rng = np.random.default_rng(1)
+    for _ in range(15):                      # a generic state: walking, tilted, feet in contact
+        data.ctrl[:] = rng.uniform(-1, 1, model.nu)
+        mujoco.mj_step(model, data, nstep=body.spec.frame_skip)
+    assert data.ncon > 0
+    q0, v0, actions = data.qpos.copy(), data.qvel.copy(), rng.uniform(-1, 1, (5, model.nu))
+
+    group = body.symmetries()
+    assert [s.name for s in group][0] == "identity" and len(group) == 8
+    assert len({(s.obs, s.action, s.xy) for s in group}) == 8
+    for symmetry in group:
+        assert _symmetry_error(body, model, data, symmetry, q0, v0, actions) < 1e-9, symmetry.name
+
+    mirror = next(s for s in group if s.name == "mirror")
+    index, sign = mirror.obs
+    wrong_sign = tuple(-x if 5 <= j < 13 and j % 2 == 1 else x for j, x in enumerate(sign))  # hips 5, 7, 9, 11
+    wrong = Symmetry("mirror-without-hip-flip", (index, wrong_sign), mirror.action, mirror.xy)
+    assert _symmetry_error(body, model, data, wrong, q0, v0, actions) > 1e-3
+
+
+def test_symmetry_group_closure_and_validation() -> None:
+    from agents.bodies.base import Symmetry
+
+    flip = np.array([[0.0, 1.0], [1.0, 0.0]])
+    neg = -np.eye(2)
+    group = Symmetry.group({"swap": (flip, flip, flip), "neg": (neg, neg, neg)})
+    assert [s.name for s in group] == ["identity", "swap", "neg", "neg*swap"]
+    assert get_body("ball").symmetries() == ()
+    with pytest.raises(ValueError, match="signed permutation"):
+        Symmetry.signed_permutation(np.array([[1.0, 1.0], [0.0, 1.0]]))
+    with pytest.raises(ValueError, match="signed permutation"):
+        Symmetry.signed_permutation(np.array([[2.0, 0.0], [0.0, 1.0]]))

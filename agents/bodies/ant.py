@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.bodies.base import Binding, Body, BodySpec, assets_xml, maze_world_xml
+from agents.bodies.base import Binding, Body, BodySpec, Symmetry, assets_xml, maze_world_xml
 from agents.maze import Layout
 
 TIMESTEP = 0.02
@@ -61,6 +61,47 @@ def _leg_xml(index: int, d: tuple[float, float], axis: tuple[float, float],
           </body>
         </body>
       </body>"""
+
+
+def _joint_map(sources: dict[int, tuple[int, float, float]]) -> np.ndarray:
+    """8×8 matrix over the hinge joints (``JOINT_NAMES`` order): leg ``k`` of the new state takes the
+    hip and ankle angles of leg ``j``, times their signs, for ``sources[k] = (j, hip sign, ankle sign)``."""
+    m = np.zeros((8, 8))
+    for k, (j, hip_sign, ankle_sign) in sources.items():
+        m[2 * (k - 1), 2 * (j - 1)] = hip_sign
+        m[2 * (k - 1) + 1, 2 * (j - 1) + 1] = ankle_sign
+    return m
+
+
+def _ant_generators() -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The ant's two symmetry generators as ``(obs, action, xy)`` matrices.
+
+    ``rot90``: the world turned 90° counter-clockwise about z, legs relabelled ``k → k+1`` so the torso
+    keeps its orientation (``R' = Rz R Rzᵀ``): the quaternion's vector part, the world linear velocity,
+    the torso-frame angular velocity and planar vectors all turn by Rz; a hip angle moves to the next
+    leg as it is, an ankle angle with the sign of the two legs' ankle axes (``−`` from an odd leg to an
+    even one: their "foot down" directions are opposite). ``mirror``: ``y → −y``, legs ``1↔4, 2↔3``;
+    polar vectors flip y, axial ones (the quaternion's vector part, the angular velocity) flip x and z,
+    hip angles change sign (their axis is z), ankle angles keep theirs."""
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    flip_polar, flip_axial = np.diag([1.0, -1.0, 1.0]), np.diag([-1.0, 1.0, -1.0])
+    joints = {"rot90": _joint_map({2: (1, 1.0, -1.0), 3: (2, 1.0, 1.0), 4: (3, 1.0, -1.0), 1: (4, 1.0, 1.0)}),
+              "mirror": _joint_map({1: (4, -1.0, 1.0), 4: (1, -1.0, 1.0), 2: (3, -1.0, 1.0), 3: (2, -1.0, 1.0)})}
+    vectors = {"rot90": (turn, turn), "mirror": (flip_polar, flip_axial)}
+    act = [JOINT_NAMES.index(f"{kind}_{k}") for k in _ACTUATOR_ORDER for kind in ("hip", "ankle")]
+    out = {}
+    for name, joint in joints.items():
+        polar, axial = vectors[name]
+        obs = np.zeros((27, 27))
+        obs[0, 0] = 1.0                                          # torso height
+        obs[1, 1] = 1.0                                          # quaternion w
+        obs[2:5, 2:5] = axial                                    # quaternion x, y, z
+        obs[5:13, 5:13] = joint                                  # joint angles
+        obs[13:16, 13:16] = polar                                # world linear velocity
+        obs[16:19, 16:19] = axial                                # torso-frame angular velocity
+        obs[19:27, 19:27] = joint                                # joint velocities
+        out[name] = (obs, joint[np.ix_(act, act)], polar[:2, :2])
+    return out
 
 
 class Ant(Body):
@@ -127,6 +168,12 @@ class Ant(Body):
             return {"flipped": bool(up_z[0] < 0.0)}
 
         return Binding(observe=observe, qpos=qpos, qvel=qvel, ctrl=data.ctrl, extra_info=extra_info)
+
+    def symmetries(self) -> tuple[Symmetry, ...]:
+        """The 8 symmetries of the square (rotations by 90° and reflections): the legs sit on the
+        diagonals and the floor's friction pyramids are axis-aligned, so the physics is invariant
+        under exactly this group (see :func:`_ant_generators`)."""
+        return Symmetry.group(_ant_generators())
 
     def reset(self, model: Any, data: Any, rng: np.random.Generator, xy: tuple[float, float]) -> None:
         # Reference (§5.3): qpos0 + U(−0.1, 0.1) on every entry, qvel ~ N(0, 0.1²), xy then set to
