@@ -283,10 +283,11 @@ def _adapter_arg(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSp
 
 def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
                adapter: Adapter | str | None = None, horizon: int | None = None,
-               reach: float | None = None, margin: int | None = None) -> Composition:
+               reach: float | None = None, margin: int | None = None,
+               clearance: float | None = None) -> Composition:
     """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing.
-    ``reach`` (controller metres) and ``margin`` (cells) set those adapter fields, on top of any scale
-    adapter."""
+    ``reach`` and ``clearance`` (controller metres) and ``margin`` (cells) set those adapter fields, on
+    top of any scale adapter."""
     p_res = registry.resolve(planner_ref, "planner")
     c_res = registry.resolve(controller_ref, "controller")
     for res in (p_res, c_res):
@@ -297,6 +298,8 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
         chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), reach=float(reach))
     if margin is not None:
         chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), margin=margin)
+    if clearance is not None:
+        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), clearance=float(clearance))
     mismatches = check_compatibility(p, c, chosen)
     proposed = propose_adapter(p, c) if chosen is None and mismatches else None
     h = int(horizon) if horizon is not None else int(c.horizon)
@@ -316,14 +319,15 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
 
 def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
             adapter: Adapter | str | None = None, check_only: bool = False,
-            horizon: int | None = None, reach: float | None = None, margin: int | None = None) -> Composition:
+            horizon: int | None = None, reach: float | None = None, margin: int | None = None,
+            clearance: float | None = None) -> Composition:
     """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
 
     ``name`` defaults to ``<planner name>-<controller name>``; ``adapter`` is ``None``/``"none"``,
     ``"auto"`` (use :func:`propose_adapter`) or an explicit :class:`Adapter`. A pair that does not fit
     is returned with ``mismatches`` filled and nothing saved.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance)
     agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
     if check_only or not result.ok:
         return result
@@ -437,12 +441,13 @@ def load_agent(registry: Registry, ref: str | Ref) -> Any:
 
 def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
              adapter: Adapter | str | None = None, horizon: int | None = None,
-             reach: float | None = None, margin: int | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
+             reach: float | None = None, margin: int | None = None,
+             clearance: float | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
     """An in-memory agent from two layers (``hide eval --planner P --controller C``); nothing is saved.
 
     Raises :class:`ArtifactError` listing the mismatches when the pair does not fit.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance)
     if not result.ok:
         raise CompositionError(result)
     agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),

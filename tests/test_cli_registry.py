@@ -178,7 +178,14 @@ def test_compose_adapter_only_when_asked(reg):
     assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in reached.output
     adapter = json.loads(hide(reg, "show", "agent/short", "--json").output)["manifest"]["config"]["adapter"]
     assert adapter["scale"] == 80.0 and adapter["reach"] == 0.1
+    grown = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
+                 "--clearance", "0.05", "--name", "wide")
+    assert grown.exit_code == 0 and "obstacles grown by 0.05 m" in grown.output
+    adapter = json.loads(hide(reg, "show", "agent/wide", "--json").output)["manifest"]["config"]["adapter"]
+    assert adapter["scale"] == 80.0 and adapter["clearance"] == 0.05   # replaces the controller's 0.025
     before = len(reg.list("agent"))
+    negative = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--clearance", "-1", "--name", "neg")
+    assert negative.exit_code == 2 and len(reg.list("agent")) == before
     negative = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--reach", "-1", "--name", "neg")
     assert negative.exit_code == 2 and len(reg.list("agent")) == before
 

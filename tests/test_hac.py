@@ -100,6 +100,15 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     assert set(record["summary"]) == {"complex/training", "simple/training"}
     assert record["runs"][0]["sets"]["complex/training"]["episodes"] == 1
     assert out.with_name("tiny-curve.png").stat().st_size > 1000
+    grown = tmp_path / "res" / "grown"
+    result = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--episodes", "1",
+                                 "--sets", "complex/training", "--clearance", "1"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(grown.with_suffix(".json").read_text())
+    assert record["command"].endswith("--clearance 1") and record["runs"][0]["adapter"] == {"clearance": 1.0}
+    refused = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--clearance", "1",
+                                  "--write-manifests"])
+    assert refused.exit_code == 2 and "records the layers' own results" in refused.output
     result = runner.invoke(app, ["window-figures", str(tmp_path / "run"), "--out", str(tmp_path / "res" / "w")])
     assert result.exit_code == 0, result.output
     figures = json.loads((tmp_path / "res" / "w.json").read_text())

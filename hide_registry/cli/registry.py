@@ -262,6 +262,10 @@ MarginOpt = Annotated[int | None, typer.Option("--margin", min=0, max=16, help="
                                                                            "around the layout the planner "
                                                                            "may plan on (the arm's table "
                                                                            "extends past its grid)")]
+ClearanceOpt = Annotated[float | None, typer.Option("--clearance", min=0.0, help="adapter clearance: grow "
+                                                                             "the planner's obstacles by "
+                                                                             "this many controller metres "
+                                                                             "(a body that is not a point)")]
 HorizonOpt = Annotated[int | None, typer.Option("--horizon", min=1, help="steps per subgoal H (default: "
                                                                          "the controller's)")]
 
@@ -311,6 +315,7 @@ def compose_cmd(
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
     margin: MarginOpt = None,
+    clearance: ClearanceOpt = None,
     as_json: JsonFlag = False,
     registry: RegistryOpt = None,
 ) -> None:
@@ -324,7 +329,7 @@ def compose_cmd(
         reg = Registry(registry)
         result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
                          adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon,
-                         reach=reach, margin=margin)
+                         reach=reach, margin=margin, clearance=clearance)
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
     else:
@@ -367,6 +372,7 @@ def eval_cmd(
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
     margin: MarginOpt = None,
+    clearance: ClearanceOpt = None,
     registry: RegistryOpt = None,
 ) -> None:
     """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
@@ -390,7 +396,8 @@ def eval_cmd(
             try:
                 agent, comp, resolved = assemble(reg, parse_ref(planner, "planner"),
                                                  parse_ref(controller, "controller"),
-                                                 _adapter_option(adapter, scale), horizon, reach, margin)
+                                                 _adapter_option(adapter, scale), horizon, reach, margin,
+                                                 clearance)
             except CompositionError as exc:
                 _console().print(_compat_table(exc.composition))
                 raise

@@ -33,9 +33,12 @@ def _layouts(name: str) -> tuple[list[Any], int]:
     return ([SUITES[suite][variant]] if variant else complex_random()), cap
 
 
-def load_run_agent(run_dir: Path) -> tuple[Any, dict[str, Any]]:
-    """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``)."""
+def load_run_agent(run_dir: Path, clearance: float = 0.0) -> tuple[Any, dict[str, Any]]:
+    """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``);
+    ``clearance`` (metres): the planner plans on the maze with its obstacles grown by that much (the
+    composer's adapter field of that name)."""
     from hide_registry.artifact import load_artifact
+    from hide_registry.composer import Adapter
     from hide_registry.hierarchy import HierarchicalAgent
     from hide_registry.layers import build_layer
 
@@ -43,16 +46,20 @@ def load_run_agent(run_dir: Path) -> tuple[Any, dict[str, Any]]:
     for kind in ("planner", "controller"):
         artifact = load_artifact(run_dir / "export" / kind)
         layers[kind], manifests[kind] = build_layer(artifact), artifact.manifest
-    return HierarchicalAgent(layers["planner"], layers["controller"]), manifests
+    adapter = Adapter(clearance=clearance) if clearance else None
+    return HierarchicalAgent(layers["planner"], layers["controller"], adapter=adapter), manifests
 
 
-def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int) -> dict[str, Any]:
+def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int,
+                 clearance: float = 0.0) -> dict[str, Any]:
     from hide_registry.hierarchy import evaluate
 
-    agent, manifests = load_run_agent(run_dir)
+    agent, manifests = load_run_agent(run_dir, clearance)
     body = agent.controller.interface().body
     out: dict[str, Any] = {"run_dir": str(run_dir), "training": manifests["planner"].get("training", {}),
                            "sha256": {k: m["sha256"] for k, m in manifests.items()}, "sets": {}}
+    if clearance:
+        out["adapter"] = {"clearance": clearance}
     for name in test_sets:
         layouts, cap = _layouts(name)
         n = max(episodes, len(layouts)) if len(layouts) > 1 else episodes
@@ -135,6 +142,8 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(20, help="Episodes per single-layout set (the random set: one per layout)."),
         seed: int = typer.Option(0, help="Evaluation seed (reset noise)."),
         write_manifests: bool = typer.Option(False, help="Record each run's results in its export/ manifests."),
+        clearance: float = typer.Option(0.0, min=0.0, help="Grow the planner's obstacles by this many metres "
+                                                            "(the composer's clearance adapter)."),
     ) -> None:
         """Evaluate each run greedily on the test sets; write mean ± std over runs and a learning curve."""
         from rich.console import Console
@@ -145,12 +154,15 @@ def register(app: typer.Typer) -> None:
         if unknown:
             raise typer.BadParameter(f"unknown test sets {unknown}; known: {list(TEST_SETS)}")
         t0 = time.perf_counter()
-        per_run = [evaluate_run(run, chosen, episodes, seed) for run in runs]
+        if write_manifests and clearance:
+            raise typer.BadParameter("--write-manifests records the layers' own results; drop --clearance")
+        per_run = [evaluate_run(run, chosen, episodes, seed, clearance) for run in runs]
         table = summarise(per_run)
         out.parent.mkdir(parents=True, exist_ok=True)
         curve = plot_learning_curves(runs, out.with_name(out.name + "-curve.png"))
         command = ("hide report " + " ".join(str(r) for r in runs) + f" --out {out} --episodes {episodes} "
-                   f"--seed {seed}" + (f" --sets {sets}" if chosen != list(TEST_SETS) else ""))
+                   f"--seed {seed}" + (f" --sets {sets}" if chosen != list(TEST_SETS) else "")
+                   + (f" --clearance {clearance:g}" if clearance else ""))
         record = {"command": command, "machine": platform.processor() or platform.machine(),
                   "eval_wall_clock_s": round(time.perf_counter() - t0, 1), "summary": table, "runs": per_run}
         out.with_suffix(".json").write_text(json.dumps(record, indent=2))
