@@ -117,7 +117,7 @@ done
 # 4 layouts each); the 4.5 m reach is the ant planner's 90th-percentile subgoal distance.
 .venv/bin/python scripts/subgoal_distances.py agent/ant-ant@1 agent/ball-ant@1 agent/ball-ant@2 \
   --mazes agents/data/simple.maze --json results/subgoal-distances-simple.json
-transfers() {  # ant controller version (for the no-adapter row), agents...: 80 episodes on each suite
+transfers() {  # ant controller version (for the no-adapter row; - for none), agents...: 80 episodes per suite
   local v=$1 suite steps agent; shift
   for suite in simple complex; do
     steps=500; [ "$suite" = complex ] && steps=1000
@@ -125,6 +125,7 @@ transfers() {  # ant controller version (for the no-adapter row), agents...: 80 
       "$HIDE" eval "agent/$agent" --mazes "agents/data/$suite.maze" --episodes 80 --max-steps "$steps" --seed 0 \
         --json "results/transfer-${agent/@/-v}-$suite.json"
     done
+    [ "$v" = - ] && continue
     "$HIDE" eval --planner planner/ball@1 --controller "controller/ant@$v" --mazes "agents/data/$suite.maze" \
       --episodes 80 --max-steps "$steps" --seed 0 --json "results/transfer-ball-ant-noadapter-ant$v-$suite.json"
   done
@@ -152,11 +153,11 @@ for s in $SEEDS; do
     --set physics=RK4:0.02:10 --set flip_ends_episode=true --set planner_random_prob=1.0 --set planner_updates=0 \
     --set controller_updates=150 --set episode_step_cap=500 --set eval_every=100
 done
-joint_rk4() {  # seed, suite, episodes, run dir
+joint_rk4() {  # seed, suite, episodes, run dir, extra train options...
   local extra=(); [ "$2" = simple ] && extra=(--set episode_step_cap=500)
   "$HIDE" train ant --maze "$2" --seed "$1" --episodes "$3" --run-dir "$4" --no-progress \
     --set controller_init="runs/ant-arena-rk4-s$1" --set controller_updates=100 --set eval_every=50 "${extra[@]}" \
-    --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2
+    --set physics=RK4:0.02:10 --set flip_ends_episode=true --set rehearsal_every=2 "${@:5}"
 }
 for s in $SEEDS; do
   joint_rk4 "$s" simple 800 "runs/ant-simple-s$s-rk4r"
@@ -182,3 +183,31 @@ for s in $SEEDS; do
   joint_rk4 "$s" simple 1100 "$d"
 done
 report simple -rk4r-more ant-simple-rk4r-1100
+
+# 7. Round 4: the round-3 layers deployed with the planner's obstacles grown by 1 m (one planner pixel; the
+#    ant's legs reach about 1 m from its centre). The clearance was chosen (0 or 1 m: at 1 m per pixel 0.5 m
+#    grows nothing and 2 m closes the corridors) on the training maze and on random validation layouts,
+#    before any test set ran with it; then the test sets, once.
+for suite in simple complex; do
+  # shellcheck disable=SC2046
+  .venv/bin/python scripts/clearance_validation.py $(runs "$suite" -rk4r) --suite "$suite" --clearance 0 \
+    --clearance 1 --json "results/ant-clearance-validation-$suite.json"
+done
+report simple -rk4r ant-simple-rk4r-clear1 --clearance 1
+report complex -rk4r ant-complex-rk4r-clear1 --clearance 1
+"$HIDE" compose --planner ant@3 --controller ant@3 --clearance 1 --name ant-ant   # agent/ant-ant@4
+transfers - ant-ant@4
+.venv/bin/python scripts/results_table.py evals results/transfer-ant-ant-v4-*.json
+# The symmetry-augmentation experiment: round 3's joint stage with controller_symmetry=true (each controller
+# batch row mapped by one of the ant's 8 symmetries), from the same arena controllers, no clearance.
+for s in $SEEDS; do
+  joint_rk4 "$s" simple 800 "runs/ant-simple-s$s-sym" --set controller_symmetry=true
+  joint_rk4 "$s" complex 800 "runs/ant-complex-s$s-sym" --set controller_symmetry=true
+done
+report simple -sym ant-simple-sym
+report complex -sym ant-complex-sym
+# The README's two pictures of the published agents without and with the clearance (simple/flipped).
+for v in 3 4; do
+  MUJOCO_GL=egl "$HIDE" demo --agent "agent/ant-ant@$v" --suite simple --out "out/demo-ant-ant-v$v"
+  cp "out/demo-ant-ant-v$v/simple-flipped.png" "docs/img/ant-ant-v$v-simple-flipped.png"
+done

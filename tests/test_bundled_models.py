@@ -38,7 +38,7 @@ def test_bundled_artifact_verifies(kind: str, name: str) -> None:
 CHECKS: dict[str, tuple[int, float]] = {
     "ball-ball": (500, 0.8),    # measured 1.0 on these layouts
     "ant-ball": (500, 0.8),     # 1.0
-    "ant-ant": (1000, 0.5),     # 0.9 (@3; 1 flipped)
+    "ant-ant": (1000, 0.5),     # 1.0 (@4: ant@3 layers, clearance 1 m; @3 without it: 0.9, 1 flipped)
     "ball-ant": (1000, 0.6),    # 1.0 (@4: reach 4.5 m, controller/ant@3)
     "ball-arm": (500, 0.6),     # 0.9375 (15 of 16; @3: controller/arm@3, margin 1, reach 8 cm)
 }
