@@ -294,12 +294,10 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
         load_artifact(res.path)  # integrity before semantics: a tampered layer is refused here
     p, c = _interface(p_res), _interface(c_res)
     chosen = _adapter_arg(adapter, p, c)
-    if reach is not None:
-        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), reach=float(reach))
-    if margin is not None:
-        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), margin=margin)
-    if clearance is not None:
-        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), clearance=float(clearance))
+    overrides = {k: v for k, v in (("reach", None if reach is None else float(reach)), ("margin", margin),
+                                 ("clearance", None if clearance is None else float(clearance))) if v is not None}
+    if overrides:
+        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), **overrides)
     mismatches = check_compatibility(p, c, chosen)
     proposed = propose_adapter(p, c) if chosen is None and mismatches else None
     h = int(horizon) if horizon is not None else int(c.horizon)
