@@ -16,7 +16,10 @@ from dataclasses import dataclass
 
 from hide_registry.artifact import KINDS, ArtifactError
 
-NAME_RE = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
+NAME_RE = re.compile(r"[a-z0-9][a-z0-9._-]{0,63}\Z")
+"""ASCII only, matched to the very end (``\\Z``: ``$`` would also accept a trailing newline)."""
+VERSION_RE = re.compile(r"[0-9]{1,9}\Z")
+"""ASCII digits only: ``str.isdigit`` also accepts ``²`` and ``١``, which ``int`` reads (or fails on)."""
 LATEST = "latest"
 
 
@@ -35,7 +38,7 @@ def validate_name(name: str, what: str = "name") -> str:
 def validate_alias(alias: str) -> str:
     """Aliases follow the name rule, may not be all digits (those are versions) nor ``latest`` (computed)."""
     validate_name(alias, "alias")
-    if alias.isdigit():
+    if VERSION_RE.match(alias):
         raise RefError(f"invalid alias {alias!r}: an all-digit alias would be read as a version number")
     if alias == LATEST:
         raise RefError("'latest' is not settable: it always means the highest published version")
@@ -91,7 +94,7 @@ def parse_ref(text: str, kind: str | None = None) -> Ref:
     validate_name(name)
     selector: int | str = LATEST
     if sep:
-        if selector_text.isdigit():
+        if VERSION_RE.match(selector_text):
             selector = int(selector_text)
             if selector < 1:
                 raise RefError(f"version must be >= 1 in {raw!r}")
