@@ -138,6 +138,19 @@ class Layout:
         return self.n_cols * cell_size / 2, self.n_rows * cell_size / 2
 
 
+def grid_problem(rows: Sequence[str]) -> tuple[int, int, str] | None:
+    """The first reason ``rows`` are not a rectangular grid of known symbols, as (row, column, message)
+    (0-based), or None. The one grid check: :func:`validate` and the REST server (``server.models``) use it."""
+    width = len(rows[0]) if rows else 0
+    for i, row in enumerate(rows):
+        if len(row) != width:
+            return i, min(len(row), width), f"ragged row: {len(row)} cells, the first row has {width}"
+        for j, c in enumerate(row):
+            if c not in SYMBOLS:
+                return i, j, f"unknown symbol {c!r} (expected one of '#', '.', 'S', 'G')"
+    return None
+
+
 def validate(layout: Layout, *, source: str = "<maze>", index: int | None = None,
              first_line: int = 1, line_numbers: Sequence[int] | None = None) -> Layout:
     """Check a layout and return it; raise :class:`MazeError` naming line and column otherwise.
@@ -151,15 +164,10 @@ def validate(layout: Layout, *, source: str = "<maze>", index: int | None = None
     def line_of(i: int) -> int:
         return line_numbers[i] if line_numbers is not None else first_line + i
 
-    width = len(layout.rows[0])
-    for i, row in enumerate(layout.rows):
-        if len(row) != width:
-            raise MazeError(f"ragged row: {len(row)} cells, the first row has {width}", source=source,
-                            layout=index, line=line_of(i), column=min(len(row), width) + 1)
-        for j, c in enumerate(row):
-            if c not in SYMBOLS:
-                raise MazeError(f"unknown symbol {c!r} (expected one of '#', '.', 'S', 'G')", source=source,
-                                layout=index, line=line_of(i), column=j + 1)
+    problem = grid_problem(layout.rows)
+    if problem is not None:
+        i, j, message = problem
+        raise MazeError(message, source=source, layout=index, line=line_of(i), column=j + 1)
     for sym, label in ((START, "start"), (GOAL, "goal")):
         cells = layout.find(sym)
         if not cells:

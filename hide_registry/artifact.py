@@ -384,6 +384,9 @@ def load_artifact(directory: str | os.PathLike[str], *, expected_sha256: str | N
             parts.append(f"not in the manifest: {', '.join(extra)}")
         raise ArtifactError(f"{path}: tensor keys differ from the manifest ({'; '.join(parts)})")
     for key, spec in declared.items():
+        if not isinstance(spec, dict) or not isinstance(spec.get("shape", []), list):
+            raise ArtifactError(f"{path / MANIFEST}: tensors[{key!r}] must be an object "
+                                f'{{"shape": [...], "dtype": "..."}}, got {spec!r:.80}')
         got = {"shape": header[key]["shape"], "dtype": header[key]["dtype"]}
         if list(spec.get("shape", [])) != got["shape"] or spec.get("dtype") != got["dtype"]:
             raise ArtifactError(f"{path}: tensor {key!r} is {got['dtype']}{got['shape']} in the weights but "

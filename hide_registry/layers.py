@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import json
 import typing
 from typing import Any
 
@@ -122,34 +123,76 @@ def export_layer(layer: nn.Module, *, name: str = "", training: dict[str, Any] |
 
 def load_state_strict(layer: nn.Module, tensors: dict[str, torch.Tensor], source: str = "artifact") -> None:
     """``load_state_dict`` with exact keys and shapes; the error names each missing/extra/mis-shaped key."""
-    expected = layer.state_dict()
+    problems = _shape_problems(layer.state_dict(), tensors)
+    if problems:
+        raise ArtifactError(f"{source}: weights do not fit {type(layer).__name__} built from its config "
+                            f"({'; '.join(problems)})")
+    layer.load_state_dict(tensors, strict=True)
+
+
+def _shape_problems(expected: dict[str, Any], tensors: dict[str, torch.Tensor]) -> list[str]:
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))
     shapes = sorted(f"{k} {list(tensors[k].shape)} vs {list(expected[k].shape)}" for k in expected
                     if k in tensors and tuple(tensors[k].shape) != tuple(expected[k].shape))
-    if missing or extra or shapes:
-        parts = [f"missing: {', '.join(missing)}" if missing else "",
-                 f"unexpected: {', '.join(extra)}" if extra else "",
-                 f"shape (artifact vs layer): {'; '.join(shapes)}" if shapes else ""]
-        raise ArtifactError(f"{source}: weights do not fit {type(layer).__name__} built from its config "
-                            f"({'; '.join(p for p in parts if p)})")
-    layer.load_state_dict(tensors, strict=True)
+    return [p for p in (f"missing: {', '.join(missing)}" if missing else "",
+                        f"unexpected: {', '.join(extra)}" if extra else "",
+                        f"shape (artifact vs layer): {'; '.join(shapes)}" if shapes else "") if p]
 
 
 def build_layer(artifact: Artifact) -> nn.Module:
-    """The layer an artifact describes, with its weights loaded strictly, in eval mode."""
+    """The layer an artifact describes, with its weights loaded strictly, in eval mode.
+
+    Verifies the manifest against the layer its config builds: the class is built first on torch's
+    ``meta`` device (no memory), so a config that asks for more than the weights hold (``hidden:
+    20000``) is refused before anything is allocated; then the real layer's ``LAYER_TYPE``, kind and
+    :meth:`interface` must equal what the manifest declares (a controller's weights published as a
+    planner, or ``interface: "x"``, are refused).
+    """
     manifest = artifact.manifest
+    source = str(artifact.path or f"{manifest.get('kind')}/{manifest.get('name')}")
     if manifest["kind"] not in ("planner", "controller"):
         raise ArtifactError(f"{manifest['kind']} artifacts are not layers; load agents with "
                             "hide_registry.composer.load_agent")
+    if not isinstance(manifest.get("layer_type"), str):
+        raise ArtifactError(f"{source}: layer_type must be a string, got {manifest.get('layer_type')!r}")
     cls = layer_class(manifest["layer_type"])
-    source = str(artifact.path or f"{manifest['kind']}/{manifest['name']}")
+    config = manifest.get("config")
+    if not isinstance(config, dict):
+        raise ArtifactError(f"{source}: config must be a JSON object, got {type(config).__name__}")
     try:
-        layer = construct(cls, manifest["config"])
+        with torch.device("meta"):  # shapes only: nothing is allocated for what the config asks
+            probe = construct(cls, config)
     except ArtifactError:
         raise
     except Exception as exc:  # a config the class rejects: say which artifact and why
         raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
+    problems = _shape_problems(probe.state_dict(), artifact.tensors)
+    if problems:
+        raise ArtifactError(f"{source}: weights do not fit {cls.__name__} built from its config "
+                            f"({'; '.join(problems)})")
+    del probe
+    try:
+        layer = construct(cls, config)
+    except Exception as exc:  # pragma: no cover - the meta build above accepted the same config
+        raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
     load_state_strict(layer, artifact.tensors, source)
     layer.eval()
+    check_declared_interface(layer, manifest, source)
     return layer
+
+
+def check_declared_interface(layer: nn.Module, manifest: dict[str, Any], source: str) -> None:
+    """The manifest's kind and ``interface`` must be exactly what ``layer`` declares (ArtifactError if not)."""
+    spec = layer_interface(layer)
+    if spec.kind != manifest["kind"]:
+        raise ArtifactError(f"{source}: the manifest says kind {manifest['kind']!r} but its layer "
+                            f"({manifest['layer_type']}) is a {spec.kind}")
+    declared = manifest.get("interface")
+    built = json.loads(json.dumps(spec.to_dict()))  # tuples -> lists, as in the manifest
+    if declared != built:
+        if not isinstance(declared, dict):
+            raise ArtifactError(f"{source}: interface must be the layer's interface object, got {declared!r:.80}")
+        diff = sorted(k for k in set(declared) | set(built) if declared.get(k) != built.get(k))
+        raise ArtifactError(f"{source}: the manifest's interface differs from the one its layer declares "
+                            f"(fields: {', '.join(diff)})")

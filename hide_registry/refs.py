@@ -73,7 +73,9 @@ def parse_ref(text: str, kind: str | None = None) -> Ref:
     """
     if not isinstance(text, str) or not text.strip():
         raise RefError("empty reference; expected kind/name[@version|@alias], e.g. planner/ball@3")
-    raw = text.strip()
+    raw = text
+    if raw != raw.strip():
+        raise RefError(f"reference {raw!r} has leading or trailing whitespace")
     body, sep, selector_text = raw.partition("@")
     if sep and not selector_text:
         raise RefError(f"reference {raw!r} ends with '@'; give a version number or an alias")

@@ -273,16 +273,67 @@ class Registry:
                         name: str | None = None) -> Resolved:
         """Publish an exported (unversioned) artifact directory as a new version, byte for byte.
 
-        The weights file is copied unchanged, so the sha256 a training run reported stays valid.
+        The weights file is copied unchanged, so the sha256 a training run reported stays valid. Verified
+        fully before anything is written (files, then :meth:`verify_artifact`).
         """
         src = Path(directory)
-        artifact = load_artifact(src)  # verifies before anything is written
+        artifact, mkind, target_name = self._verified_import(src, kind, name)
+        return self._import_bytes(src, artifact, mkind, target_name)
+
+    def import_or_find(self, directory: str | os.PathLike[str], kind: str | None = None,
+                       name: str | None = None) -> tuple[Resolved, bool]:
+        """:meth:`import_artifact`, unless a version with the same weights (sha256) exists: then that one.
+
+        Returns ``(version, created)``. Idempotent under concurrency (processes included): the check and
+        the publish hold the name's lock, so N identical uploads make exactly one version.
+        """
+        src = Path(directory)
+        artifact, mkind, target_name = self._verified_import(src, kind, name)
+        name_dir = self._name_dir(mkind, target_name)
+        name_dir.mkdir(parents=True, exist_ok=True)
+        with _locked(name_dir / ".publish.lock"):
+            for v in reversed(self.versions(mkind, target_name)):
+                res = self.resolve(Ref(mkind, target_name, v))
+                if res.sha256 == artifact.sha256:
+                    return res, False
+            return self._import_bytes(src, artifact, mkind, target_name), True
+
+    def _verified_import(self, src: Path, kind: str | None, name: str | None) -> tuple[Artifact, str, str]:
+        artifact = load_artifact(src)  # framing, schema, sha256, tensor table: before anything is written
         mkind = artifact.manifest["kind"]
         if kind is not None and kind != mkind:
             raise ArtifactError(f"{src} holds a {mkind}, not a {kind}")
         target_name = name or artifact.manifest.get("name")
-        if not target_name:
+        if not target_name or not isinstance(target_name, str):
             raise ArtifactError(f"{src}: the manifest has no name; pass --name")
+        validate_name(target_name)
+        self.verify_artifact(artifact)
+        return artifact, mkind, target_name
+
+    def verify_artifact(self, artifact: Artifact) -> None:
+        """What a publish checks beyond the files: a layer is rebuilt from its config and must declare the
+        manifest's kind and interface (``hide_registry.layers.build_layer``); an agent's layer references
+        must resolve to the recorded sha256s and build."""
+        if artifact.manifest["kind"] == "agent":
+            from hide_registry.composer import verify_agent
+
+            verify_agent(self, artifact, build=True)
+        else:
+            from hide_registry.layers import build_layer
+
+            build_layer(artifact)
+
+    @contextlib.contextmanager
+    def staging(self) -> Iterator[Path]:
+        """A private directory inside the registry's staging area, removed afterwards — and, if this process
+        is killed first, by the next publish or :meth:`clean_staging` (its pid is in the name)."""
+        stage = self._new_stage()
+        try:
+            yield stage
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+    def _import_bytes(self, src: Path, artifact: Artifact, mkind: str, target_name: str) -> Resolved:
         data = (src / WEIGHTS).read_bytes()
 
         def fill(stage: Path, base: dict[str, Any]) -> dict[str, Any]:

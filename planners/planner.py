@@ -10,6 +10,7 @@ to the agent (HiDe) or absolute (HiDe-A). Everything is fully convolutional, so 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
@@ -24,6 +25,8 @@ from planners.visibility import VisibilityCache
 from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
 
 SubgoalFrame = Literal["relative", "absolute"]
+ValueMapFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""``(grid (B, H, W), goal_rc (B, 2) long) -> V (B, H, W)``, as :meth:`HiDePlanner.value_map`."""
 
 
 @dataclass(frozen=True)
@@ -169,7 +172,8 @@ class HiDePlanner(nn.Module):
             c.window, patch=c.patch, hidden=c.hidden, sigma_min=c.sigma_min, sigma_max=c.sigma_max,
             sigma_init=c.sigma_init, rho_max=c.rho_max, shape=c.mask_shape, radius=c.ellipse_radius,
             temperature=c.ellipse_temperature, truncate=c.truncate)
-        self._visibility = VisibilityCache(c.clearance) if c.line_of_sight else None
+        self._visibility = (VisibilityCache(c.clearance, reach_px=self.attention.reach_px) if c.line_of_sight
+                            else None)
 
     # ---- batched torch API ------------------------------------------------------------------------
 
@@ -193,7 +197,9 @@ class HiDePlanner(nn.Module):
         return WindowOutput(params, cov, mask)
 
     def visibility(self, grid: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor | None:
-        """(B, H, W) 1/0 line-of-sight mask from each position, or None if ``line_of_sight`` is off."""
+        """(B, H, W) 1/0 line-of-sight mask from each position, or None if ``line_of_sight`` is off.
+
+        Computed within the window's reach only (0 beyond it, where the window is 0 as well)."""
         return None if self._visibility is None else self._visibility(grid, pos_rc)
 
     def q_from(self, value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -262,8 +268,14 @@ class HiDePlanner(nn.Module):
     # ---- numpy convenience ------------------------------------------------------------------------
 
     @torch.no_grad()
-    def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray) -> PlanResult:
-        """One greedy decision for world positions (m); see :class:`PlanResult`."""
+    def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray, *,
+             value_map: ValueMapFn | None = None) -> PlanResult:
+        """One greedy decision for world positions (m); see :class:`PlanResult`.
+
+        ``value_map(grid (1, H, W), goal_rc (1, 2)) -> V (1, H, W)`` replaces :meth:`value_map` — the hook
+        for a caller that caches value maps (they depend on the grid and the goal pixel, not the pose):
+        the REST server does, so that every request takes this one planning path.
+        """
         occ = np.asarray(occupancy, dtype=np.float32)
         if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
             raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
@@ -280,7 +292,7 @@ class HiDePlanner(nn.Module):
         grid = torch.from_numpy(occ).to(device)[None]
         pos_rc = torch.from_numpy(frame.world_to_pixel(pos_xy)).float().to(device)[None]
         goal_rc = torch.from_numpy(frame.pixel_index(goal_xy)).to(device)[None]
-        value = self.value_map(grid, goal_rc)
+        value = (value_map or self.value_map)(grid, goal_rc)
         win = self.window(grid, value, pos_rc)
         q = self.q_from(value, win.mask)
         v = value[0].cpu().numpy()

@@ -7,26 +7,37 @@ visibility mask, so the argmax only considers subgoals the controller can actual
 
 A target pixel is visible from the body's pixel when the straight segment between the two pixel
 centres, thickened by ``clearance`` pixels on both sides (the body's radius), crosses no wall pixel.
-Maps are cached per (grid, body pixel): in a maze the body visits a few hundred pixels.
+
+Cost: only pixels the window can select matter (the planner multiplies the window by this mask, and
+the window is zero beyond ``reach_px`` of the body along each axis), so :class:`VisibilityCache` with a
+finite ``reach_px`` computes the targets in the square of half side ``reach_px + 2`` around the body
+pixel and leaves the rest 0: O(reach³) instead of O(H·W·ray length) — on a 512×512-pixel grid
+(128×128 cells) ~0.3 ms instead of ~3 s, and the same mask wherever the window is non-zero
+(``tests/test_planner.py`` checks it on random grids). Maps are cached per (grid, body pixel) in an LRU
+bounded in bytes (a body visits a few hundred pixels of a maze).
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections import OrderedDict
+import math
 
 import numba
 import numpy as np
 import torch
 
+from planners.cache import ByteLRU
+
 
 @numba.njit(cache=True, nogil=True)
-def _visible_from(free: np.ndarray, r0: int, c0: int, clearance: float, step: float) -> np.ndarray:
+def _visible_in_box(free: np.ndarray, r0: int, c0: int, clearance: float, step: float,
+                    r_lo: int, r_hi: int, c_lo: int, c_hi: int) -> np.ndarray:
+    """Visibility from pixel (r0, c0) of the targets in rows [r_lo, r_hi) × cols [c_lo, c_hi)."""
     h, w = free.shape
-    out = np.zeros((h, w), dtype=np.bool_)
+    out = np.zeros((r_hi - r_lo, c_hi - c_lo), dtype=np.bool_)
     y0, x0 = r0 + 0.5, c0 + 0.5
-    for r in range(h):
-        for c in range(w):
+    for r in range(r_lo, r_hi):
+        for c in range(c_lo, c_hi):
             if not free[r, c]:
                 continue
             dy, dx = r + 0.5 - y0, c + 0.5 - x0
@@ -46,7 +57,7 @@ def _visible_from(free: np.ndarray, r0: int, c0: int, clearance: float, step: fl
                         break
                 if not ok:
                     break
-            out[r, c] = ok
+            out[r - r_lo, c - c_lo] = ok
     return out
 
 
@@ -56,7 +67,14 @@ def visible_from(grid: np.ndarray, pixel: tuple[int, int], clearance: float = 0.
     r, c = int(pixel[0]), int(pixel[1])
     if not (0 <= r < free.shape[0] and 0 <= c < free.shape[1]):
         raise ValueError(f"pixel {pixel} outside the {free.shape} grid")
-    return _visible_from(free, r, c, float(clearance), 0.25)
+    return _visible_in_box(free, r, c, float(clearance), STEP, 0, free.shape[0], 0, free.shape[1])
+
+
+STEP = 0.25
+"""Ray sampling step (px)."""
+MARGIN_PX = 2
+"""Box margin beyond the window's reach: the body pixel may be moved by one (``_nearest_free``) and the
+window is centred on the continuous position inside the floor pixel."""
 
 
 def _nearest_free(free: np.ndarray, pix: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -77,12 +95,24 @@ def _nearest_free(free: np.ndarray, pix: np.ndarray, pos: np.ndarray) -> np.ndar
 
 
 class VisibilityCache:
-    """Batched visibility maps with an LRU cache keyed by (grid digest, body pixel)."""
+    """Batched visibility maps with an LRU cache keyed by (grid digest, body pixel), bounded in bytes.
 
-    def __init__(self, clearance: float = 0.45, capacity: int = 50_000) -> None:
+    ``reach_px``: the window's reach (``AttentionWindow.reach_px``); targets farther than ``reach_px +
+    MARGIN_PX`` along an axis are left 0 (the window is 0 there). ``math.inf`` computes the whole grid.
+    """
+
+    def __init__(self, clearance: float = 0.45, capacity_bytes: int = 32 << 20, reach_px: float = math.inf) -> None:
         self.clearance = clearance
-        self.capacity = capacity
-        self._maps: OrderedDict[tuple[bytes, int, int], np.ndarray] = OrderedDict()
+        self.reach_px = reach_px
+        # entries: (r_lo, c_lo, bool box); a box costs its bytes plus ~200 bytes of bookkeeping
+        self._maps: ByteLRU[tuple[bytes, int, int], tuple[int, int, np.ndarray]] = ByteLRU(
+            capacity_bytes, lambda e: e[2].nbytes + 200)
+
+    def _box(self, r: int, c: int, h: int, w: int) -> tuple[int, int, int, int]:
+        if not math.isfinite(self.reach_px):
+            return 0, h, 0, w
+        half = int(math.ceil(self.reach_px)) + MARGIN_PX
+        return max(0, r - half), min(h, r + half + 1), max(0, c - half), min(w, c + half + 1)
 
     def __call__(self, grid: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
         """(B, H, W) float mask: 1 where visible from the pixel containing ``pos_rc`` (B, 2)."""
@@ -93,19 +123,18 @@ class VisibilityCache:
         pix[:, 1] = np.clip(pix[:, 1], 0, w - 1)
         pix = _nearest_free(g, pix, pos_rc.detach().cpu().numpy())
         digests: dict[int, bytes] = {}
-        out = np.empty((b, h, w), dtype=np.float32)
+        out = np.zeros((b, h, w), dtype=np.float32)
         for i in range(b):
             gi = g[i]
             raw = gi.tobytes()
             digest = digests.setdefault(hash(raw), hashlib.blake2b(raw, digest_size=12).digest())
             key = (digest, int(pix[i, 0]), int(pix[i, 1]))
-            vis = self._maps.get(key)
-            if vis is None:
-                vis = _visible_from(np.ascontiguousarray(gi), key[1], key[2], self.clearance, 0.25)
-                self._maps[key] = vis
-                if len(self._maps) > self.capacity:
-                    self._maps.popitem(last=False)
-            else:
-                self._maps.move_to_end(key)
-            out[i] = vis
+            entry = self._maps.get(key)
+            if entry is None:
+                r_lo, r_hi, c_lo, c_hi = self._box(key[1], key[2], h, w)
+                vis = _visible_in_box(np.ascontiguousarray(gi), key[1], key[2], self.clearance, STEP,
+                                      r_lo, r_hi, c_lo, c_hi)
+                entry = self._maps.put(key, (r_lo, c_lo, vis))
+            r_lo, c_lo, vis = entry
+            out[i, r_lo:r_lo + vis.shape[0], c_lo:c_lo + vis.shape[1]] = vis
         return torch.from_numpy(out).to(grid.device)

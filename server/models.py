@@ -1,65 +1,35 @@
-"""What the server keeps in memory between requests: loaded layers, resolved refs and parsed grids.
+"""What the server keeps in memory between requests: loaded layers, resolved refs, parsed grids,
+occupancy images and value maps — every cache bounded (layers by count, the rest in bytes).
 
 * Resolved references (``ball`` → ``planner/ball@3``) are cached for ``ref_ttl_s`` seconds, so a hot
   path does not list the registry directory per request while a newly published version still becomes
   ``latest`` within a second or two (publishing through this server invalidates at once).
-* Loaded planners and agents are cached in bounded LRUs keyed by the **exact** version and sha256
-  (versions are immutable, so an entry never goes stale).
-* Parsed grids (validated rows → occupancy image per pixels-per-cell) are cached in a bounded LRU
-  keyed by the rows themselves: a client that asks many subgoals on one maze pays the parse once.
+* Loaded planners and agents are cached in LRUs keyed by the **exact** version and sha256 (versions are
+  immutable, so an entry never goes stale).
+* Parsed grids (validated rows) are keyed by the rows themselves; their occupancy images by (grid
+  digest, pixels per cell); value maps by (grid digest, planner version, goal pixel) — a value map
+  depends on the grid and the goal only, not on the pose, so an agent walking to a fixed goal computes
+  it once. All three are :class:`planners.cache.ByteLRU` with a byte budget.
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
 import threading
 import time
-from collections import OrderedDict
-from collections.abc import Callable, Hashable
-from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from agents.maze import SYMBOLS, WALL, Layout
+from agents.maze import WALL, Layout, grid_problem
 from hide_registry.refs import Ref, parse_ref
 from hide_registry.store import Registry, Resolved
+from planners.cache import ByteLRU
 
-K = TypeVar("K", bound=Hashable)
-V = TypeVar("V")
-
-
-class LRU(Generic[K, V]):
-    """A small thread-safe LRU map."""
-
-    def __init__(self, capacity: int) -> None:
-        if capacity < 1:
-            raise ValueError(f"LRU capacity must be >= 1, got {capacity}")
-        self.capacity = capacity
-        self._data: OrderedDict[K, V] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key: K) -> V | None:
-        with self._lock:
-            value = self._data.get(key)
-            if value is not None:
-                self._data.move_to_end(key)
-            return value
-
-    def put(self, key: K, value: V) -> V:
-        with self._lock:
-            self._data[key] = value
-            self._data.move_to_end(key)
-            while len(self._data) > self.capacity:
-                self._data.popitem(last=False)
-            return value
-
-    def discard(self, predicate: Callable[[K], bool]) -> None:
-        with self._lock:
-            for key in [k for k in self._data if predicate(k)]:
-                del self._data[key]
-
-    def __len__(self) -> int:
-        return len(self._data)
+PlannerKey = tuple[str, int, str]
+"""(name, version, sha256): one exact planner version."""
 
 
 class InputError(ValueError):
@@ -74,16 +44,13 @@ class InputError(ValueError):
 # --------------------------------------------------------------------------------------------------
 # grids
 # --------------------------------------------------------------------------------------------------
-@dataclass
+@dataclass(frozen=True)
 class ParsedGrid:
-    """A validated grid: its rows, size and occupancy images (built lazily per pixels-per-cell)."""
+    """A validated grid: its rows, the :class:`Layout` and a digest that keys derived caches."""
 
     rows: tuple[str, ...]
     layout: Layout
-    _images: dict[int, np.ndarray] = field(default_factory=dict)
-    _tensors: dict[int, Any] = field(default_factory=dict)
-    values: LRU[tuple[Any, int, int], Any] = field(default_factory=lambda: LRU(64))
-    """Value maps per (planner version key, goal row, goal col): they depend on grid and goal only, not the pose."""
+    digest: bytes
 
     @property
     def n_rows(self) -> int:
@@ -93,36 +60,24 @@ class ParsedGrid:
     def n_cols(self) -> int:
         return len(self.rows[0])
 
-    def image(self, pixels_per_cell: int) -> np.ndarray:
-        """Occupancy (1 free, 0 wall) at ``pixels_per_cell``; read-only, shared between requests."""
-        img = self._images.get(pixels_per_cell)
-        if img is None:
-            cells = np.array([[c != WALL for c in row] for row in self.rows], dtype=np.float32)
-            img = np.kron(cells, np.ones((pixels_per_cell, pixels_per_cell), dtype=np.float32))
-            img.setflags(write=False)  # shared: a planner that wrote into it would corrupt later requests
-            self._images[pixels_per_cell] = img
-        return img
-
-    def tensor(self, pixels_per_cell: int) -> Any:
-        """The occupancy as a (1, H, W) float32 torch tensor (shared, never written)."""
-        t = self._tensors.get(pixels_per_cell)
-        if t is None:
-            import torch
-
-            t = torch.from_numpy(self.image(pixels_per_cell).copy())[None]
-            self._tensors[pixels_per_cell] = t
-        return t
+    @property
+    def nbytes(self) -> int:
+        """Approximate memory held (the rows twice: here and in the layout share the strings)."""
+        return sum(len(r) + 49 for r in self.rows) + 8 * len(self.rows) + 200
 
     def locate(self, xy: list[float], cell_size: float, what: str) -> tuple[int, int]:
         """The (row, col) cell holding world ``xy``; :class:`InputError` if outside the grid or in a wall."""
         x, y = float(xy[0]), float(xy[1])
         hx, hy = self.n_cols * cell_size / 2, self.n_rows * cell_size / 2
-        col = int(np.floor((x + hx) / cell_size))
-        row = int(np.floor((hy - y) / cell_size))
-        if not (0 <= row < self.n_rows and 0 <= col < self.n_cols):
+        col_f, row_f = (x + hx) / cell_size, (hy - y) / cell_size
+        # compare as floats first: a huge coordinate over a small cell size overflows to inf, and
+        # int(floor(inf)) would raise OverflowError
+        if not (math.isfinite(col_f) and math.isfinite(row_f) and 0 <= row_f < self.n_rows
+                and 0 <= col_f < self.n_cols):
             raise InputError(f"{what} [{x:g}, {y:g}] is outside the grid: with {self.n_rows}×{self.n_cols} cells "
                              f"of {cell_size:g} m centred on the origin, x must be in [{-hx:g}, {hx:g}) and y in "
                              f"({-hy:g}, {hy:g}]", what, "outside_grid")
+        row, col = int(math.floor(row_f)), int(math.floor(col_f))
         if self.rows[row][col] == WALL:
             raise InputError(f"{what} [{x:g}, {y:g}] lies inside a wall: cell row {row}, column {col} "
                              f"(from the north-west corner, 0-based) is '#'", what, "inside_wall")
@@ -137,24 +92,22 @@ def parse_grid(rows: list[str], max_side: int, field_name: str = "grid") -> Pars
     if len(rows) > max_side or width > max_side:
         raise InputError(f"grid is {len(rows)}×{width} cells; this server accepts at most {max_side}×{max_side} "
                          "(hide serve --max-grid)", field_name, "grid_too_large")
-    for i, row in enumerate(rows):
-        if len(row) != width:
-            raise InputError(f"ragged grid: row {i} has {len(row)} cells, row 0 has {width}",
-                             f"{field_name}[{i}]", "invalid_grid")
-        for j, c in enumerate(row):
-            if c not in SYMBOLS:
-                raise InputError(f"unknown symbol {c!r} in row {i}, column {j}; use '#' wall, '.' free "
-                                 "('S' and 'G' count as free)", f"{field_name}[{i}]", "invalid_grid")
+    problem = grid_problem(rows)
+    if problem is not None:
+        i, j, message = problem
+        raise InputError(f"grid row {i}, column {j}: {message}", f"{field_name}[{i}]", "invalid_grid")
     if all(c == WALL for row in rows for c in row):
         raise InputError("grid has no free cell", field_name, "invalid_grid")
-    return ParsedGrid(tuple(rows), Layout(tuple(rows)))
+    key = tuple(rows)
+    digest = hashlib.blake2b("\n".join(key).encode(), digest_size=16).digest()
+    return ParsedGrid(key, Layout(key), digest)
 
 
 class GridCache:
-    """Parsed grids keyed by their rows (bounded LRU)."""
+    """Parsed grids keyed by their rows (LRU bounded in bytes)."""
 
-    def __init__(self, capacity: int, max_side: int) -> None:
-        self._lru: LRU[tuple[str, ...], ParsedGrid] = LRU(capacity)
+    def __init__(self, max_bytes: int, max_side: int) -> None:
+        self._lru: ByteLRU[tuple[str, ...], ParsedGrid] = ByteLRU(max_bytes, lambda g: g.nbytes)
         self.max_side = max_side
 
     def get(self, rows: list[str], field_name: str = "grid") -> ParsedGrid:
@@ -163,6 +116,47 @@ class GridCache:
         if hit is not None:
             return hit
         return self._lru.put(key, parse_grid(rows, self.max_side, field_name))
+
+
+class OccupancyCache:
+    """Occupancy images (float32, 1 free / 0 wall) per (grid, pixels per cell), bounded in bytes."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self._lru: ByteLRU[tuple[bytes, int], np.ndarray] = ByteLRU(max_bytes, lambda a: a.nbytes + 200)
+
+    def get(self, grid: ParsedGrid, pixels_per_cell: int) -> np.ndarray:
+        """The image (shared between requests: never write into it)."""
+        key = (grid.digest, pixels_per_cell)
+        img = self._lru.get(key)
+        if img is None:
+            from agents.grid import occupancy
+
+            img = self._lru.put(key, occupancy(grid.layout, pixels_per_cell))
+        return img
+
+
+class ValueCache:
+    """Value maps per (grid digest, planner version, goal pixel), bounded in bytes."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self._lru: ByteLRU[tuple[bytes, PlannerKey, int, int], Any] = ByteLRU(
+            max_bytes, lambda t: t.element_size() * t.nelement() + 200)
+
+    def value_map_fn(self, planner: Any, grid: ParsedGrid, planner_key: PlannerKey) -> Any:
+        """A ``value_map(grid, goal_rc)`` for :meth:`HiDePlanner.plan` that reads and fills this cache."""
+
+        def value_map(occ: Any, goal_rc: Any) -> Any:
+            key = (grid.digest, planner_key, int(goal_rc[0, 0]), int(goal_rc[0, 1]))
+            hit = self._lru.get(key)
+            if hit is None:
+                hit = self._lru.put(key, planner.value_map(occ, goal_rc))
+            return hit
+
+        return value_map
+
+    @property
+    def nbytes(self) -> int:
+        return self._lru.nbytes
 
 
 # --------------------------------------------------------------------------------------------------
@@ -179,7 +173,7 @@ class LoadedPlanner:
     threshold: float
 
     @property
-    def key(self) -> tuple[str, int, str]:
+    def key(self) -> PlannerKey:
         """(name, version, sha256): identifies the exact planner version."""
         return (self.resolved.name, self.resolved.version, self.resolved.sha256)
 
@@ -212,6 +206,10 @@ class LoadedAgent:
                                  threshold=t.threshold)
 
 
+def _count_lru(n: int) -> ByteLRU[Any, Any]:
+    return ByteLRU(1 << 62, lambda _: 0, max_entries=n)
+
+
 class ModelCache:
     """Resolve references and keep loaded planners/agents (see the module docstring)."""
 
@@ -220,8 +218,8 @@ class ModelCache:
         self.ref_ttl_s = ref_ttl_s
         self._refs: dict[tuple[str, str], tuple[float, Resolved]] = {}
         self._refs_lock = threading.Lock()
-        self._planners: LRU[tuple[str, int, str], LoadedPlanner] = LRU(planners)
-        self._agents: LRU[tuple[str, int, str], LoadedAgent] = LRU(agents)
+        self._planners: ByteLRU[PlannerKey, LoadedPlanner] = _count_lru(planners)
+        self._agents: ByteLRU[PlannerKey, LoadedAgent] = _count_lru(agents)
         self._load_lock = threading.Lock()
 
     def resolve(self, text: str, kind: str) -> Resolved:

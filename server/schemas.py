@@ -40,7 +40,8 @@ CellSize = Annotated[float, Field(gt=0.0, le=1.0e4, allow_inf_nan=False,
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    # strict: no coercion ("1" or true for a number, 1 for a boolean are 422s, not silently converted)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -59,7 +60,9 @@ class ErrorBody(BaseModel):
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorBody, "description": text}
     for code, text in ((400, "malformed request (e.g. invalid JSON)"), (404, "unknown model or resource"),
-                       (413, "request body too large"), (422, "a field has a bad value"))
+                       (408, "the request body did not arrive in time"), (413, "request body too large"),
+                       (415, "the body is not application/json"), (422, "a field has a bad value"),
+                       (503, "overloaded or over the per-request time budget (see Retry-After)"))
 }
 
 

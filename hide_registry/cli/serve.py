@@ -214,6 +214,14 @@ def register(app: typer.Typer) -> None:
                                                         "used session only if idle this long (else 429)")] = 5.0,
         max_body_kb: Annotated[int, typer.Option(help="request body limit (KiB), uploads excepted")] = 1024,
         max_upload_mb: Annotated[float, typer.Option(help="publish request body limit (MiB)")] = 64.0,
+        threads: Annotated[int, typer.Option(help="worker threads for planning, acting and publishing")] = 2,
+        queue: Annotated[int, typer.Option(help="requests that may wait for a worker thread (503 beyond)")] = 32,
+        request_budget: Annotated[float, typer.Option(help="seconds of work one request may take (503 "
+                                                      "beyond)")] = 10.0,
+        read_timeout: Annotated[float, typer.Option(help="seconds a request body may take to arrive (408 "
+                                                    "beyond)")] = 10.0,
+        max_plan_work: Annotated[int, typer.Option(help="/v1/plan_path: max_steps x planner pixels at most "
+                                                   "(422 beyond)")] = 1 << 22,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
@@ -226,13 +234,17 @@ def register(app: typer.Typer) -> None:
             token = os.environ.get(token_env)
             if not token:
                 _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
+        if threads < 1 or queue < 0 or request_budget <= 0 or read_timeout <= 0 or max_plan_work < 1:
+            _fail("--threads must be >= 1, --queue >= 0, --request-budget, --read-timeout and --max-plan-work > 0", 2)
         if registry is not None and not registry.is_dir():
             _fail(f"--registry {registry}: no such directory", 2)
         app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
                                        max_grid_side=max_grid, max_sessions=max_sessions,
                                        session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
                                        max_body_bytes=max_body_kb * 1024,
-                                       max_upload_bytes=int(max_upload_mb * (1 << 20))))
+                                       max_upload_bytes=int(max_upload_mb * (1 << 20)), workers=threads,
+                                       queue_depth=queue, request_budget_s=request_budget,
+                                       read_timeout_s=read_timeout, max_plan_work=max_plan_work))
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)

@@ -1,0 +1,66 @@
+"""Health, readiness, the bundled layouts and the web viewer."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse, Response
+
+from hide_registry.artifact import ArtifactError
+from server.errors import error_response
+from server.respond import dumps
+from server.schemas import ErrorBody
+from server.state import State
+
+STATIC = Path(__file__).resolve().parents[1] / "static"
+router = APIRouter()
+
+
+@router.get("/healthz", tags=["health"])
+async def healthz() -> dict[str, str]:
+    """Liveness: the process answers (on the event loop, never behind the worker pool)."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz", tags=["health"], responses={503: {"model": ErrorBody}})
+def readyz(state: State) -> Response:
+    """Readiness: the registry is readable and the default planner loads."""
+    registry, config = state.registry, state.config
+    try:
+        entries = registry.list()
+    except (OSError, ArtifactError) as exc:
+        return error_response(503, "not_ready", f"registry {registry.root} is not readable: {exc}")
+    try:
+        lp = state.models.planner(config.default_planner)
+    except (OSError, ArtifactError) as exc:
+        return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
+    return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
+                  "pool": {"workers": state.pool.workers, "admitted": state.pool.admitted,
+                           "capacity": state.pool.capacity}})
+
+
+@router.get("/v1/layouts", tags=["viewer"])
+def layouts() -> Response:
+    """The bundled maze suites (and the scaling series and a few random layouts) as grids."""
+    return dumps({"layouts": _bundled_layouts(), "cell_size": 4.0})
+
+
+@router.get("/", include_in_schema=False)
+def index() -> Response:
+    return FileResponse(STATIC / "index.html", media_type="text/html")
+
+
+def _bundled_layouts() -> list[dict[str, Any]]:
+    from agents import layouts as bundled
+
+    out = []
+    for suite, variants in bundled.SUITES.items():
+        for variant, lay in variants.items():
+            out.append({"suite": suite, "variant": variant, "name": lay.name, "rows": list(lay.rows)})
+    for lay in bundled.scaling_series():
+        out.append({"suite": "scaling", "variant": lay.name, "name": lay.name, "rows": list(lay.rows)})
+    for lay in bundled.complex_random()[:8]:
+        out.append({"suite": "random", "variant": lay.name, "name": lay.name, "rows": list(lay.rows)})
+    return out

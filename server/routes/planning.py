@@ -1,0 +1,138 @@
+"""``POST /v1/subgoal`` (contract) and ``POST /v1/plan_path`` (the viewer's chain of subgoals).
+
+Both run the planner's own :meth:`HiDePlanner.plan` — the one planning path — with the server's value-map
+cache plugged into its ``value_map`` hook, in the worker pool under the request's time budget.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, Literal
+
+import numpy as np
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from agents.grid import GridFrame
+from hide_registry.artifact import ArtifactError
+from server.errors import model_error
+from server.models import InputError, LoadedPlanner, ParsedGrid
+from server.pool import Deadline
+from server.respond import dumps, finite_list, value_map_rows
+from server.schemas import ERROR_RESPONSES, PlanPathRequest, PlanPathResponse, SubgoalRequest, SubgoalResponse
+from server.state import ServerState, State
+
+router = APIRouter(tags=["planning"])
+
+
+def loaded_planner(state: ServerState, ref: str) -> LoadedPlanner:
+    """The planner ``ref`` names; 404/422 in the error shape otherwise."""
+    try:
+        return state.models.planner(ref)
+    except (ArtifactError, OSError) as exc:
+        raise model_error(exc, "planner") from exc
+
+
+@dataclass
+class WorldPlan:
+    """One decision in the caller's world and units."""
+
+    absolute: np.ndarray
+    pixel: list[int]
+    covariance: list[list[float]]
+    value_map: np.ndarray
+
+
+def plan_in_world(state: ServerState, lp: LoadedPlanner, grid: ParsedGrid, cell_size: float, pose: np.ndarray,
+                  goal: np.ndarray) -> WorldPlan:
+    """``HiDePlanner.plan`` with explicit scaling: the planner sees ``pose·f``, ``goal·f`` on its own cell
+    size (``f = planner_cell / cell_size``); the subgoal and covariance come back divided by ``f`` and ``f²``."""
+    ppc = lp.pixels_per_cell
+    factor = lp.cell_size / cell_size
+    frame = GridFrame(grid.n_rows * ppc, grid.n_cols * ppc, lp.cell_size / ppc)
+    occ = state.occupancy.get(grid, ppc)
+    try:
+        res = lp.planner.plan(occ, frame, pose * factor, goal * factor,
+                              value_map=state.values.value_map_fn(lp.planner, grid, lp.key))
+    except ValueError as exc:  # locate() accepted it in the caller's units; the scaled frame's edge did not
+        raise InputError(f"pose {pose.tolist()} or goal {goal.tolist()} lies on the grid's outer edge; move it "
+                         f"inside ({exc})", "pose", "outside_grid") from exc
+    absolute = np.asarray(finite_list(res.absolute / factor, "subgoal", "pose"))
+    cov = [finite_list(row, "covariance", "pose") for row in res.covariance / factor**2]
+    return WorldPlan(absolute, [int(res.pixel[0]), int(res.pixel[1])], cov, res.value_map)
+
+
+def _scale_info(lp: LoadedPlanner, cell_size: float) -> dict[str, float]:
+    return {"request_cell_size": float(cell_size), "planner_cell_size": lp.cell_size,
+            "factor": lp.cell_size / float(cell_size)}
+
+
+def _prepare(state: ServerState, req: SubgoalRequest | PlanPathRequest) -> tuple[ParsedGrid, LoadedPlanner]:
+    grid = state.grids.get(req.grid)
+    grid.locate(req.pose, req.cell_size, "pose")
+    grid.locate(req.goal, req.cell_size, "goal")
+    return grid, loaded_planner(state, req.planner)
+
+
+def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> dict[str, Any]:
+    grid, lp = _prepare(state, req)
+    pose, goal = np.asarray(req.pose, dtype=np.float64), np.asarray(req.goal, dtype=np.float64)
+    plan = plan_in_world(state, lp, grid, req.cell_size, pose, goal)
+    out: dict[str, Any] = {
+        "subgoal": finite_list(plan.absolute - pose, "subgoal", "pose"), "frame": "relative",
+        "absolute": [float(v) for v in plan.absolute], "pixel": plan.pixel, "model": lp.info,
+        "scale": _scale_info(lp, req.cell_size), "pixels_per_cell": lp.pixels_per_cell,
+    }
+    if req.return_covariance:
+        out["covariance"] = plan.covariance
+    if req.return_value_map:
+        out["value_map"] = value_map_rows(plan.value_map)
+    return out
+
+
+@router.post("/v1/subgoal", response_model=SubgoalResponse, responses=ERROR_RESPONSES)
+async def subgoal(req: SubgoalRequest, state: State) -> Response:
+    """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
+    return dumps(await state.pool.run(partial(_subgoal, state, req)))
+
+
+def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> dict[str, Any]:
+    grid, lp = _prepare(state, req)
+    pixels = grid.n_rows * grid.n_cols * lp.pixels_per_cell ** 2
+    limit = state.config.max_plan_work
+    if req.max_steps * pixels > limit:
+        raise InputError(f"max_steps {req.max_steps} on this {grid.n_rows}×{grid.n_cols}-cell grid ({pixels} planner "
+                         f"pixels) is {req.max_steps * pixels} pixel-steps; this server allows {limit}, i.e. at most "
+                         f"{max(limit // pixels, 0)} steps on this grid", "max_steps", "too_much_work")
+    tol = req.tolerance if req.tolerance is not None else req.cell_size / 4
+    pose, goal = np.asarray(req.pose, dtype=np.float64), np.asarray(req.goal, dtype=np.float64)
+    steps: list[dict[str, Any]] = []
+    value_map = None
+    stop: Literal["reached", "max_steps", "stalled"] = "max_steps"
+    if float(np.max(np.abs(goal - pose))) <= tol:
+        stop = "reached"
+    else:
+        for _ in range(req.max_steps):
+            deadline.check()
+            plan = plan_in_world(state, lp, grid, req.cell_size, pose, goal)
+            if value_map is None and req.return_value_map:
+                value_map = value_map_rows(plan.value_map)
+            steps.append({"pose": [float(v) for v in pose], "subgoal": [float(v) for v in plan.absolute - pose],
+                          "absolute": [float(v) for v in plan.absolute], "covariance": plan.covariance})
+            moved = float(np.max(np.abs(plan.absolute - pose)))
+            pose = plan.absolute
+            if float(np.max(np.abs(goal - pose))) <= tol:
+                stop = "reached"
+                break
+            if moved < 1e-9:
+                stop = "stalled"
+                break
+    return {"steps": steps, "reached": stop == "reached", "stop": stop, "model": lp.info,
+            "scale": _scale_info(lp, req.cell_size), "value_map": value_map, "pixels_per_cell": lp.pixels_per_cell}
+
+
+@router.post("/v1/plan_path", response_model=PlanPathResponse, responses=ERROR_RESPONSES)
+async def plan_path(req: PlanPathRequest, state: State) -> Response:
+    """The chain of subgoals from ``pose`` to ``goal``: plan, jump to the absolute subgoal, repeat."""
+    return dumps(await state.pool.run(partial(_plan_path, state, req)))

@@ -1,0 +1,197 @@
+"""The registry over HTTP: list, show, manifest, download, and the authenticated publish.
+
+Publishing checks the bearer token **before** reading the body (:func:`require_publisher`, a
+dependency: the endpoint takes no body parameter, so FastAPI reads nothing first), then streams the
+body with a size cap and a read timeout (:func:`server.guard.read_body`), at most
+``max_concurrent_uploads`` at once. The upload is written into the registry's own staging area (a
+killed server leaves nothing the next start does not remove) and published with
+:meth:`Registry.import_or_find`: verified like a local import (files, the layer rebuilt and its declared
+kind and interface checked, an agent's references), and idempotent for identical bytes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import binascii
+import hmac
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import FileResponse, Response
+from fastapi.security import HTTPBearer
+from pydantic import ValidationError
+
+from hide_registry.artifact import KINDS, MANIFEST, WEIGHTS, ArtifactError
+from hide_registry.refs import RefError, validate_name
+from hide_registry.store import NotFoundError, Resolved
+from server.errors import ApiError, validation_error
+from server.guard import BodyError, read_body
+from server.pool import Deadline
+from server.respond import dumps
+from server.schemas import ERROR_RESPONSES, ErrorBody, PublishRequest, PublishResponse
+from server.state import ServerState, State
+
+router = APIRouter(tags=["registry"])
+UPLOAD_PREFIX = "/v1/models/"
+"""POST bodies under this prefix are streamed by the endpoint itself (after the token check)."""
+
+# auto_error=False: the scheme only documents itself in /openapi.json; require_publisher decides, so that a
+# missing header is a 401 and a wrong token a 403 in our error format.
+_bearer = HTTPBearer(auto_error=False, description="the token given to `hide serve --token-env`")
+
+
+def _kind(kind: str) -> str:
+    if kind not in KINDS:
+        raise ApiError(404, "unknown_kind", f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}", "kind")
+    return kind
+
+
+def _name(name: str, status: int = 404, code: str = "not_found") -> str:
+    try:
+        return validate_name(name)
+    except RefError as exc:
+        raise ApiError(status, code, str(exc), "name") from exc
+
+
+def _resolve(state: ServerState, kind: str, name: str, version: str) -> Resolved:
+    _kind(kind)
+    _name(name)
+    try:
+        return state.registry.resolve(f"{kind}/{name}@{version}")
+    except RefError as exc:
+        raise ApiError(404, "not_found", str(exc), "version") from exc
+    except NotFoundError as exc:
+        raise ApiError(404, "unknown_model", str(exc), "version") from exc
+
+
+@router.get("/v1/models", responses={404: {"model": ErrorBody}})
+def list_models(state: State, kind: str | None = None) -> Response:
+    """Every kind/name with its versions and aliases; ``?kind=planner`` filters."""
+    if kind is not None:
+        _kind(kind)
+    return dumps({"models": [{"kind": e.kind, "name": e.name, "versions": e.versions,
+                              "aliases": {**e.aliases, "latest": e.latest}, "latest": e.latest}
+                             for e in state.registry.list(kind)]})
+
+
+@router.get("/v1/models/{kind}/{name}", responses={404: {"model": ErrorBody}})
+def show_model(kind: str, name: str, state: State) -> Response:
+    """Versions (with sha256, layer type, creation time) and aliases of one name."""
+    _kind(kind)
+    _name(name)
+    versions = state.registry.versions(kind, name)
+    if not versions:
+        raise ApiError(404, "unknown_model", f"{kind}/{name} not found in this registry", "name")
+    items = []
+    for v in versions:
+        m = state.registry.resolve(f"{kind}/{name}@{v}").manifest
+        interface = m.get("interface") if isinstance(m.get("interface"), dict) else {}
+        items.append({"version": v, "ref": f"{kind}/{name}@{v}", "sha256": m.get("sha256"),
+                      "layer_type": m.get("layer_type"), "created": m.get("created"),
+                      "body": interface.get("body") if kind != "agent" else None})
+    return dumps({"kind": kind, "name": name, "versions": items,
+                  "aliases": {**state.registry.aliases(kind, name), "latest": versions[-1]}})
+
+
+@router.get("/v1/models/{kind}/{name}/{version}", responses={404: {"model": ErrorBody}})
+def get_manifest(kind: str, name: str, version: str, state: State) -> Response:
+    """The manifest of one version (``version``: a number or an alias such as ``latest``)."""
+    res = _resolve(state, kind, name, version)
+    return dumps({"ref": str(res.ref), "manifest": res.manifest})
+
+
+@router.get("/v1/models/{kind}/{name}/{version}/files/{filename}", responses={404: {"model": ErrorBody}})
+def download(kind: str, name: str, version: str, filename: str, state: State) -> Response:
+    """Download ``model.safetensors`` or ``manifest.json`` of one version."""
+    if filename not in (WEIGHTS, MANIFEST):
+        raise ApiError(404, "not_found", f"no file {filename!r}; an artifact has {WEIGHTS} and {MANIFEST}",
+                       "filename")
+    res = _resolve(state, kind, name, version)
+    headers = {"X-Hide-Ref": str(res.ref), "X-Hide-Sha256": res.sha256}
+    media = "application/json" if filename == MANIFEST else "application/octet-stream"
+    return FileResponse(res.path / filename, media_type=media, headers=headers, filename=filename)
+
+
+def require_publisher(request: Request, state: State, _: Annotated[Any, Depends(_bearer)] = None) -> None:
+    """The publish token check (a dependency; runs before the body is read)."""
+    token = state.config.token
+    if token is None:
+        raise ApiError(403, "publish_disabled", "this server accepts no uploads: it was started without a "
+                       "publish token (hide serve --token-env VAR)", headers=_UNREAD)
+    header = request.headers.get("authorization")
+    if not header:
+        raise ApiError(401, "unauthorized", "publishing needs 'Authorization: Bearer <token>'",
+                       headers={"WWW-Authenticate": "Bearer", **_UNREAD})
+    scheme, _, given = header.partition(" ")
+    if scheme.lower() != "bearer" or not given:
+        raise ApiError(401, "unauthorized", "the Authorization header must be 'Bearer <token>'",
+                       headers={"WWW-Authenticate": "Bearer", **_UNREAD})
+    if not hmac.compare_digest(given.strip().encode(), token.encode()):
+        raise ApiError(403, "forbidden", "wrong publish token", headers=_UNREAD)
+
+
+_UNREAD = {"Connection": "close"}
+"""On answers given before the body was read: the client must not reuse the connection."""
+_publish_schema = PublishRequest.model_json_schema()
+
+
+@router.post("/v1/models/{kind}/{name}", status_code=201, response_model=PublishResponse,
+             dependencies=[Depends(require_publisher)],
+             responses={**ERROR_RESPONSES, 401: {"model": ErrorBody}, 403: {"model": ErrorBody},
+                        408: {"model": ErrorBody}, 200: {"model": PublishResponse}},
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/json": {"schema": _publish_schema}}}})
+async def publish(kind: str, name: str, request: Request, state: State) -> Response:
+    """Publish a new version (bearer token required). Body: ``{"manifest", "weights_b64"}``."""
+    _kind(kind)
+    _name(name, 422, "invalid_name")
+    slots: asyncio.Semaphore = state.upload_slots
+    if slots.locked():
+        raise ApiError(503, "overloaded", f"{state.config.max_concurrent_uploads} uploads are in progress; retry "
+                       "shortly", headers={"Retry-After": "2"})
+    async with slots:
+        try:
+            body = await read_body(request.scope, request.receive, state.config.max_upload_bytes,
+                                   state.config.upload_timeout_s)
+        except BodyError as exc:
+            if exc.status == 0:
+                raise
+            raise ApiError(exc.status, exc.code, exc.message, headers={"Connection": "close"}) from exc
+        try:
+            req = PublishRequest.model_validate_json(body)
+        except ValidationError as exc:
+            raise validation_error([dict(e, loc=("body", *e["loc"])) for e in exc.errors()]) from exc
+        del body
+        out, created = await state.pool.run(lambda d: _publish_upload(state, kind, name, req, d))
+    return dumps(out, status=201 if created else 200)
+
+
+def _publish_upload(state: ServerState, kind: str, name: str, req: PublishRequest,
+                    _: Deadline) -> tuple[dict[str, Any], bool]:
+    """Verify an upload in a staging directory of the registry, then publish it (or find its twin)."""
+    try:
+        blob = base64.b64decode(req.weights_b64, validate=True)
+    except (binascii.Error, ValueError) as exc:
+        raise ApiError(422, "invalid_upload", f"weights_b64 is not valid base64: {exc}", "weights_b64") from exc
+    manifest = dict(req.manifest)
+    if manifest.get("kind") != kind:
+        raise ApiError(422, "invalid_upload", f"the manifest's kind is {manifest.get('kind')!r} but the upload "
+                       f"goes to {kind}/{name}", "manifest.kind")
+    with state.registry.staging() as stage:
+        (stage / WEIGHTS).write_bytes(blob)
+        del blob
+        try:
+            (stage / MANIFEST).write_text(json.dumps(manifest, allow_nan=False), encoding="utf-8")
+        except (TypeError, ValueError) as exc:
+            raise ApiError(422, "invalid_upload", f"manifest is not plain JSON: {exc}", "manifest") from exc
+        try:
+            res, created = state.registry.import_or_find(stage, kind, name)
+        except ArtifactError as exc:
+            msg = str(exc).replace(str(stage / WEIGHTS), "the uploaded weights").replace(str(stage), "the upload")
+            raise ApiError(422, "invalid_artifact", msg, "manifest") from exc
+    if created:
+        state.models.invalidate(kind, name)
+    return {"ref": str(res.ref), "kind": kind, "name": name, "version": res.version, "sha256": res.sha256,
+            "created": created}, created

@@ -1,0 +1,88 @@
+"""What one server holds (limits, registry, caches, sessions, the worker pool) and the FastAPI
+dependencies through which the routers get at it."""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from hide_registry.store import Registry
+from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
+from server.pool import WorkPool
+from server.sessions import SessionStore
+
+
+@dataclass
+class ServerConfig:
+    """Limits and settings of one server (``hide serve`` options map onto these)."""
+
+    registry: str | Path | None = None
+    """Registry root (default: ``$HIDE_REGISTRY`` or the bundled ``models/``)."""
+    token: str | None = None
+    """Bearer token that allows publishing; ``None`` disables ``POST /v1/models/...`` (403)."""
+    default_planner: str = "ball"
+    max_grid_side: int = 128
+    """Largest accepted grid side in cells."""
+    max_plan_work: int = 1 << 22
+    """``/v1/plan_path``: ``max_steps`` × planner pixels at most (422 above; 16 steps on a 128×128 grid at 4 px
+    per cell, 256 on 32×32)."""
+    max_body_bytes: int = 1 << 20
+    """Request body limit for every endpoint except publishing (413 above it)."""
+    max_upload_bytes: int = 64 << 20
+    """Request body limit for ``POST /v1/models/{kind}/{name}`` (base64 inflates the weights by 4/3)."""
+    read_timeout_s: float = 10.0
+    """A request body must arrive within this (408 otherwise)."""
+    upload_timeout_s: float = 60.0
+    """An upload body must arrive within this (408 otherwise)."""
+    max_concurrent_uploads: int = 2
+    """Uploads being read or verified at once (503 beyond: each may hold ``max_upload_bytes``)."""
+    workers: int = 2
+    """Threads for CPU work (planning, acting, publishing)."""
+    queue_depth: int = 32
+    """Jobs that may wait for a worker; beyond ``workers + queue_depth`` a request gets 503 at once."""
+    request_budget_s: float = 10.0
+    """Time budget of one request's CPU work (503 ``time_budget_exceeded`` beyond)."""
+    planner_cache: int = 8
+    agent_cache: int = 8
+    grid_cache_bytes: int = 32 << 20
+    """Parsed grids (their rows) kept, in bytes."""
+    occupancy_cache_bytes: int = 64 << 20
+    """Occupancy images (float32, one per grid and pixels-per-cell) kept, in bytes."""
+    value_cache_bytes: int = 256 << 20
+    """Value maps (float32, one per planner × grid × goal pixel) kept, in bytes."""
+    ref_ttl_s: float = 2.0
+    session_ttl_s: float = 600.0
+    max_sessions: int = 64
+    session_min_idle_s: float = 5.0
+    torch_threads: int | None = 1
+    """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
+
+
+@dataclass
+class ServerState:
+    """Everything the routers share; one per app (``app.state.hide``)."""
+
+    config: ServerConfig
+    registry: Registry
+    models: ModelCache
+    grids: GridCache
+    occupancy: OccupancyCache
+    values: ValueCache
+    sessions: SessionStore
+    pool: WorkPool
+    upload_slots: asyncio.Semaphore
+    """Uploads being read or verified now (``max_concurrent_uploads``)."""
+
+
+def get_state(request: Request) -> ServerState:
+    """The app's :class:`ServerState` (a FastAPI dependency)."""
+    state: ServerState = request.app.state.hide
+    return state
+
+
+State = Annotated[ServerState, Depends(get_state)]
+"""Parameter annotation that injects the server state into an endpoint."""
