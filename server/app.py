@@ -110,5 +110,5 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     if health.STATIC.is_dir():
         app.mount("/static", StaticFiles(directory=health.STATIC), name="static")
     app.add_middleware(RequestGuard, body_limit=config.max_body_bytes, read_timeout_s=config.read_timeout_s,
-                       stream_paths=(registry.UPLOAD_PREFIX,))
+                       stream_paths=(registry.UPLOAD_PREFIX,), overloaded=state.pool.full)
     return app

@@ -7,6 +7,8 @@ Before any parsing, :class:`RequestGuard`
   soon as it passes the limit;
 * answers ``408`` when the body has not fully arrived within ``read_timeout_s`` (slow senders cannot
   hold a socket and a buffer open for ever);
+* answers ``503 overloaded`` before reading the body when ``overloaded()`` says the worker pool is full
+  (load shedding: a refused request costs no parsing);
 * reads and replays the (bounded) body, except for upload paths: those check the publish token first
   and then stream their body themselves with :func:`read_body` (``server.routes.registry``), so an
   unauthenticated caller costs nothing;
@@ -105,6 +107,8 @@ async def send_error(send: Send, status: int, code: str, message: str, *, close:
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     if close:
         headers.append((b"connection", b"close"))
+    if status == 503:
+        headers.append((b"retry-after", b"1"))
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
@@ -113,9 +117,9 @@ class RequestGuard:
     """See the module docstring. ``stream_paths``: path prefixes whose POST bodies the endpoint reads itself."""
 
     def __init__(self, app: ASGIApp, *, body_limit: int, read_timeout_s: float,
-                 stream_paths: tuple[str, ...] = ()) -> None:
+                 stream_paths: tuple[str, ...] = (), overloaded: Callable[[], bool] | None = None) -> None:
         self.app, self.body_limit, self.read_timeout_s = app, body_limit, read_timeout_s
-        self.stream_paths = stream_paths
+        self.stream_paths, self.overloaded = stream_paths, overloaded
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -152,6 +156,9 @@ class RequestGuard:
         if scope.get("path", "").startswith(self.stream_paths):
             await self.app(scope, receive, send)
             return
+        if self.overloaded is not None and self.overloaded():
+            raise BodyError(503, "overloaded", "the server is busy (every worker and queue slot is taken); "
+                            "retry shortly")
         payload = await read_body(scope, receive, self.body_limit, self.read_timeout_s)
         sent = False
 

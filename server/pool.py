@@ -65,6 +65,10 @@ class WorkPool:
         """Jobs running or queued now."""
         return self._admitted
 
+    def full(self) -> bool:
+        """Whether the next job would be refused now."""
+        return self._admitted >= self.capacity
+
     def _release(self, _: Future[object]) -> None:
         with self._lock:
             self._admitted -= 1

@@ -12,13 +12,23 @@ from fastapi.responses import Response
 from server.errors import ApiError
 
 
-def dumps(data: Any, status: int = 200) -> Response:
-    """JSON straight to bytes (FastAPI's jsonable_encoder walk costs more than the planner on the hot path).
+def encode(data: Any) -> bytes:
+    """JSON bytes (FastAPI's jsonable_encoder walk costs more than the planner on the hot path). Pool jobs
+    encode in their worker thread: a value map of 512×512 pixels is ~0.1 s of encoding, off the event loop.
 
     ``allow_nan=False``: a non-finite number that slipped through would be a bug, never invalid JSON.
     """
-    return Response(json.dumps(data, allow_nan=False, separators=(",", ":")), status_code=status,
-                    media_type="application/json")
+    return json.dumps(data, allow_nan=False, separators=(",", ":")).encode()
+
+
+def json_bytes(body: bytes, status: int = 200) -> Response:
+    """A response of already encoded JSON."""
+    return Response(body, status_code=status, media_type="application/json")
+
+
+def dumps(data: Any, status: int = 200) -> Response:
+    """``data`` as a JSON response (for small answers made on the event loop)."""
+    return json_bytes(encode(data), status)
 
 
 def finite_list(values: Any, what: str, field: str | None = None) -> list[float]:
@@ -34,10 +44,26 @@ def finite_list(values: Any, what: str, field: str | None = None) -> list[float]
     return out
 
 
-def value_map_rows(vm: Any) -> list[list[float | None]]:
-    """A value map as JSON rows (5 decimals); ``None`` where it is not finite (JSON has no infinities)."""
+def value_map_json(vm: Any) -> bytes:
+    """A value map as JSON rows (5 decimals; ``null`` where not finite — JSON has no infinities).
+
+    Encoded row by row: ``json.dumps`` holds the GIL for the whole call, and one call over a 512×512 map
+    (~0.1 s) would stall the event loop (``/healthz``) for as long; between rows other threads run.
+    """
     arr = np.round(np.asarray(vm, dtype=np.float64), 5)
-    rows = arr.tolist()
-    if not np.isfinite(arr).all():
-        rows = [[v if math.isfinite(v) else None for v in row] for row in rows]
-    return rows
+    parts = []
+    for row in arr:
+        values = row.tolist()
+        if not np.isfinite(row).all():
+            values = [v if math.isfinite(v) else None for v in values]
+        parts.append(json.dumps(values, allow_nan=False, separators=(",", ":")))
+    return ("[" + ",".join(parts) + "]").encode()
+
+
+def encode_with(data: dict[str, Any], extra: dict[str, bytes]) -> bytes:
+    """:func:`encode` of ``data`` with already encoded JSON values ``extra`` added as further keys."""
+    head = encode(data)
+    if not extra:
+        return head
+    tail = b",".join(json.dumps(k).encode() + b":" + v for k, v in extra.items())
+    return head[:-1] + (b"," if data else b"") + tail + b"}"

@@ -19,7 +19,7 @@ from hide_registry.artifact import ArtifactError
 from server.errors import model_error
 from server.models import InputError, LoadedPlanner, ParsedGrid
 from server.pool import Deadline
-from server.respond import dumps, finite_list, value_map_rows
+from server.respond import encode_with, finite_list, json_bytes, value_map_json
 from server.schemas import ERROR_RESPONSES, PlanPathRequest, PlanPathResponse, SubgoalRequest, SubgoalResponse
 from server.state import ServerState, State
 
@@ -75,7 +75,7 @@ def _prepare(state: ServerState, req: SubgoalRequest | PlanPathRequest) -> tuple
     return grid, loaded_planner(state, req.planner)
 
 
-def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> dict[str, Any]:
+def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> bytes:
     grid, lp = _prepare(state, req)
     pose, goal = np.asarray(req.pose, dtype=np.float64), np.asarray(req.goal, dtype=np.float64)
     plan = plan_in_world(state, lp, grid, req.cell_size, pose, goal)
@@ -86,18 +86,16 @@ def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> dict[str, 
     }
     if req.return_covariance:
         out["covariance"] = plan.covariance
-    if req.return_value_map:
-        out["value_map"] = value_map_rows(plan.value_map)
-    return out
+    return encode_with(out, {"value_map": value_map_json(plan.value_map)} if req.return_value_map else {})
 
 
 @router.post("/v1/subgoal", response_model=SubgoalResponse, responses=ERROR_RESPONSES)
 async def subgoal(req: SubgoalRequest, state: State) -> Response:
     """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
-    return dumps(await state.pool.run(partial(_subgoal, state, req)))
+    return json_bytes(await state.pool.run(partial(_subgoal, state, req)))
 
 
-def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> dict[str, Any]:
+def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> bytes:
     grid, lp = _prepare(state, req)
     pixels = grid.n_rows * grid.n_cols * lp.pixels_per_cell ** 2
     limit = state.config.max_plan_work
@@ -117,7 +115,7 @@ def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> 
             deadline.check()
             plan = plan_in_world(state, lp, grid, req.cell_size, pose, goal)
             if value_map is None and req.return_value_map:
-                value_map = value_map_rows(plan.value_map)
+                value_map = value_map_json(plan.value_map)
             steps.append({"pose": [float(v) for v in pose], "subgoal": [float(v) for v in plan.absolute - pose],
                           "absolute": [float(v) for v in plan.absolute], "covariance": plan.covariance})
             moved = float(np.max(np.abs(plan.absolute - pose)))
@@ -128,11 +126,12 @@ def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> 
             if moved < 1e-9:
                 stop = "stalled"
                 break
-    return {"steps": steps, "reached": stop == "reached", "stop": stop, "model": lp.info,
-            "scale": _scale_info(lp, req.cell_size), "value_map": value_map, "pixels_per_cell": lp.pixels_per_cell}
+    out = {"steps": steps, "reached": stop == "reached", "stop": stop, "model": lp.info,
+           "scale": _scale_info(lp, req.cell_size), "pixels_per_cell": lp.pixels_per_cell}
+    return encode_with(out, {"value_map": value_map or b"null"})
 
 
 @router.post("/v1/plan_path", response_model=PlanPathResponse, responses=ERROR_RESPONSES)
 async def plan_path(req: PlanPathRequest, state: State) -> Response:
     """The chain of subgoals from ``pose`` to ``goal``: plan, jump to the absolute subgoal, repeat."""
-    return dumps(await state.pool.run(partial(_plan_path, state, req)))
+    return json_bytes(await state.pool.run(partial(_plan_path, state, req)))
