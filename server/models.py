@@ -192,6 +192,16 @@ class LoadedAgent:
     observation_fields: list[tuple[str, int]]
     observation_dim: int
     action_dim: int
+    cell_size: float
+    """The maze cell size (m, in the body's world) the agent plans on: its planner's cell size divided by
+    its adapter's scale. Sessions on another cell size would need another adapter (422)."""
+
+    def check_cell_size(self, cell_size: float) -> None:
+        """:class:`InputError` unless ``cell_size`` is the one this agent is composed for."""
+        if not math.isclose(cell_size, self.cell_size, rel_tol=1e-9):
+            raise InputError(f"cell_size {cell_size:g}: {self.resolved.ref} plans on {self.cell_size:g} m cells "
+                             "(its planner's cell size over its adapter's scale); compose an agent with an adapter "
+                             "whose scale fits this maze (hide compose --scale)", "cell_size", "cell_size_mismatch")
 
     @property
     def info(self) -> dict[str, Any]:
@@ -277,5 +287,6 @@ class ModelCache:
             spec = template.controller.interface()
             fields = [(f.name, f.size) for f in spec.observation]
             action_dim = spec.action.dim if spec.action is not None else -1
+            planner_cell = float(template.planner.interface().grid.cell_size)
             return self._agents.put(key, LoadedAgent(resolved, template, fields, spec.observation_dim,
-                                                     action_dim))
+                                                     action_dim, planner_cell / template.scale))

@@ -34,6 +34,7 @@ def loaded_agent(state: ServerState, ref: str) -> LoadedAgent:
 
 def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> dict[str, Any]:
     la = loaded_agent(state, req.agent)
+    la.check_cell_size(req.cell_size)
     grid = state.grids.get(req.grid)
     agent = la.new_agent()
     agent.reset(grid.layout, req.cell_size)
@@ -76,6 +77,7 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> dict[str, Any]:
             raise ApiError(422, "invalid_request", f"'{missing}' is required without a 'session' (stateless "
                            "act: agent + grid + cell_size, plans on every call)", missing)
         la = loaded_agent(state, req.agent)
+        la.check_cell_size(req.cell_size)
         grid = state.grids.get(req.grid)
         cell_size = req.cell_size
     if len(req.observation) != la.observation_dim:
