@@ -1,29 +1,41 @@
-"""Benchmark ``POST /v1/subgoal`` over loopback against a real ``hide serve`` process.
+"""Load test of ``hide serve`` over loopback: a real load generator against a real server process.
 
-    .venv/bin/python bench/bench_server.py [--registry DIR] [--clients 8] [--seconds 10] [--soak 60]
+    .venv/bin/python bench/bench_server.py [--registry DIR] [--clients 8] [--seconds 10] [--soak 30]
 
 Starts ``hide serve`` (one uvicorn worker, uvloop + httptools) on a free loopback port, on the given
-registry or — by default — a temporary one holding a seeded untrained ball planner (the compute is
-the same as a trained one's: same network and value propagation). Drives ``/v1/subgoal`` on the
-complex maze (6×6 cells at 4 px per cell = 24×24 pixels) with N concurrent clients (threads, one
-keep-alive ``httpx.Client`` each), poses drawn uniformly in free cells, goals cycling over 4 free
-cells. Reports p50/p99 latency and requests/s, and the same decision computed in-process
-(``HiDePlanner.plan``) for the overhead ratio. Then a soak: the same load for ``--soak`` seconds,
-counting errors and sampling the server's RSS every second (start / end / max).
+registry or — by default — a temporary one holding a seeded untrained ball planner (the compute is the
+same as a trained one's: same network and value propagation), and, as the **floor**, a trivial FastAPI
+app under the same uvicorn settings whose one endpoint parses the same JSON bodies and answers
+``{"ok": true}``. The load generator is N client threads, one keep-alive ``httpx.Client`` each, closed
+loop (next request when the last returns) or paced (open loop at a fixed total rate, latency measured
+from the scheduled send time). Scenarios, all ``POST /v1/subgoal`` unless noted:
 
-Prints a table and writes ``results/bench/server.json``.
+* **warm**: the complex maze (6×6 cells, 24×24 px), poses uniform in free cells, 4 goals — caches warm;
+* **new grid**: every request a grid not seen before (random 12×12 mazes, 48×48 px) — parse, occupancy,
+  value map and line of sight computed each time;
+* **hostile mix**: the warm clients plus ``--hostile`` clients sending, in turn, huge coordinates,
+  strings for numbers, the wrong content type, malformed JSON, non-ASCII versions, oversized bodies,
+  ``/v1/act`` with ``[1e308]*4`` and 128×128 ``/v1/plan_path`` requests (the most expensive valid work).
+  Good requests must all be 200, hostile ones never 5xx; the server's RSS is sampled every second;
+* **soak**: warm load for ``--soak`` seconds, RSS sampled.
+
+Prints a table and the issue-22 targets (p50 ≤ 3 ms at 1 client; p99 ≤ 2× the floor's p99 at 8
+clients; hostile mix: 0 × 5xx, good p99 ≤ 3× warm p99, RSS flat) and writes ``results/bench/server.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,14 +44,44 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from server.testing import ServerProcess, make_tiny_registry  # noqa: E402
+from server.testing import ServerProcess, free_port, make_tiny_registry  # noqa: E402
 
 GRID = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
 CELL = 4.0
+JSON = "application/json"
+
+FLOOR_APP = """
+import sys
+from typing import Any
+import uvicorn
+from fastapi import FastAPI
+app = FastAPI()
+
+@app.post("/floor")
+async def floor(body: dict[str, Any]) -> dict[str, bool]:
+    return {"ok": True}
+
+@app.get("/healthz")
+async def healthz() -> dict[str, str]:
+    return {"status": "ok"}
+
+uvicorn.run(app, host="127.0.0.1", port=int(sys.argv[1]), loop="uvloop", http="httptools", workers=1,
+            access_log=False, log_level="warning")
+"""
 
 
-def requests_for(n: int, seed: int) -> list[dict[str, Any]]:
-    """``n`` request bodies: uniform poses in free cells, goals from 4 fixed free cells."""
+@dataclass(frozen=True)
+class Call:
+    """One request: path, body bytes, content type, and whether a 200 is expected (else: any 4xx)."""
+
+    path: str
+    body: bytes
+    content_type: str = JSON
+    good: bool = True
+
+
+def warm_calls(n: int, seed: int, path: str = "/v1/subgoal") -> list[Call]:
+    """``n`` subgoal requests on the complex maze: uniform poses in free cells, goals from 4 free cells."""
     from agents.maze import Layout
 
     lay = Layout(tuple(GRID))
@@ -51,33 +93,79 @@ def requests_for(n: int, seed: int) -> list[dict[str, Any]]:
         r, c = free[int(rng.integers(len(free)))]
         x0, y0 = lay.cell_center(r, c, CELL)
         pose = [float(x0 + rng.uniform(-1.9, 1.9)), float(y0 + rng.uniform(-1.9, 1.9))]
-        out.append({"planner": "ball", "grid": GRID, "cell_size": CELL, "pose": pose,
-                    "goal": [float(v) for v in goals[k % 4]]})
+        body = {"planner": "ball", "grid": GRID, "cell_size": CELL, "pose": pose,
+                "goal": [float(v) for v in goals[k % 4]]}
+        out.append(Call(path, json.dumps(body).encode()))
     return out
 
 
-def drive(url: str, bodies: list[dict[str, Any]], clients: int, seconds: float,
-          sample: Any = None, rate: float | None = None, pid: int | None = None) -> dict[str, Any]:
-    """Run ``clients`` threads posting bodies for ``seconds``; latencies in ms, error counts.
+def new_grid_calls(n: int, seed: int) -> list[Call]:
+    """``n`` subgoal requests, each on its own random 12×12 maze (start to goal)."""
+    from agents.generator import random_layouts
 
-    ``rate=None``: closed loop (each client sends its next request as soon as the last one returns —
-    the maximum throughput; latency then includes queueing, ≈ clients / throughput by Little's law).
-    ``rate=R``: open loop at R requests/s in total, spread evenly over the clients; each latency is
-    measured from the request's *scheduled* time, so a server that falls behind is not flattered.
+    out = []
+    for lay in random_layouts(n, seed, size=12):
+        (sr, sc), (gr, gc) = lay.start, lay.goal
+        body = {"planner": "ball", "grid": list(lay.rows), "cell_size": CELL,
+                "pose": list(lay.cell_center(sr, sc, CELL)), "goal": list(lay.cell_center(gr, gc, CELL))}
+        out.append(Call("/v1/subgoal", json.dumps(body).encode()))
+    return out
+
+
+def hostile_calls() -> list[Call]:
+    """The issue-22 attacks, each a request the server must answer with a 4xx (never a 5xx) cheaply."""
+    base = {"planner": "ball", "grid": GRID, "cell_size": CELL, "pose": [-6.0, 6.0], "goal": [2.0, 6.0]}
+    big = 128
+    big_grid = ["#" * big] + ["#" + "." * (big - 2) + "#" for _ in range(big - 2)] + ["#" * big]
+    half = big * CELL / 2
+    js = lambda d: json.dumps(d).encode()  # noqa: E731
+    calls = [
+        Call("/v1/subgoal", js({**base, "pose": [1e308, 0.0], "cell_size": 0.5}), good=False),
+        Call("/v1/subgoal", js({**base, "pose": ["1", "2"]}), good=False),
+        Call("/v1/subgoal", js({**base, "cell_size": "4"}), good=False),
+        Call("/v1/subgoal", js({**base, "planner": "ball@²"}), good=False),
+        Call("/v1/subgoal", js({**base, "planner": "ball@١"}), good=False),
+        Call("/v1/subgoal", js(base), content_type="text/plain", good=False),
+        Call("/v1/subgoal", b'{"grid": [', good=False),
+        Call("/v1/subgoal", b'{"pose": [NaN, 1]}', good=False),
+        Call("/v1/subgoal", js({**base, "grid": ["." * 1000] * 1100}), good=False),  # 1.1 MB > 1 MiB: 413
+        Call("/v1/act", js({"agent": "agent/ball-ball", "grid": GRID, "observation": [1e308] * 4,
+                            "position": [-6.0, 6.0], "goal": [2.0, 6.0]}), good=False),
+        Call("/v1/plan_path", js({**base, "grid": big_grid, "max_steps": 256, "pose": [-half + 6, half - 6],
+                                  "goal": [half - 6, -half + 6]}), good=False),  # refused: too much work
+        # the most expensive *accepted* work: 16 steps on a 128×128 grid (new goal each time: no cache)
+        *[Call("/v1/plan_path", js({**base, "grid": big_grid, "max_steps": 16, "pose": [-half + 6, half - 6],
+                                    "goal": [half - 6 - 4 * k, -half + 6]}), good=False) for k in range(40)],
+    ]
+    return calls
+
+
+def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | None = None,
+          sample: Any = None, pid: int | None = None) -> dict[str, Any]:
+    """Run one thread per entry of ``clients`` (its calls in turn) for ``seconds``.
+
+    ``rate=None``: closed loop. ``rate=R``: open loop at R requests/s over the clients, latency from the
+    scheduled time. Good calls: latency recorded, anything but 200 is an error. Other calls: status
+    counted, a 5xx or a transport error is an error.
     """
     import httpx
 
-    lat: list[list[float]] = [[] for _ in range(clients)]
-    errors: list[list[str]] = [[] for _ in range(clients)]
+    n = len(clients)
+    lat: list[list[float]] = [[] for _ in range(n)]
+    bad_lat: list[list[float]] = [[] for _ in range(n)]
+    errors: list[list[str]] = [[] for _ in range(n)]
+    statuses: list[dict[int, int]] = [{} for _ in range(n)]
     stop = threading.Event()
-    payloads = [json.dumps(b).encode() for b in bodies]
 
     def worker(i: int) -> None:
-        with httpx.Client(base_url=url, timeout=10.0, headers={"content-type": "application/json"}) as client:
-            k = i
-            period = clients / rate if rate else 0.0
-            next_t = time.perf_counter() + (i * period / clients)
+        calls = clients[i]
+        with httpx.Client(base_url=url, timeout=30.0) as client:
+            k = 0
+            period = n / rate if rate else 0.0
+            next_t = time.perf_counter() + (i * period / n)
             while not stop.is_set():
+                call = calls[k % len(calls)]
+                k += 1
                 if rate:
                     delay = next_t - time.perf_counter()
                     if delay > 0:
@@ -87,17 +175,16 @@ def drive(url: str, bodies: list[dict[str, Any]], clients: int, seconds: float,
                 else:
                     t0 = time.perf_counter()
                 try:
-                    resp = client.post("/v1/subgoal", content=payloads[k % len(payloads)])
-                    ok = resp.status_code == 200
-                    if not ok:
-                        errors[i].append(f"HTTP {resp.status_code}: {resp.text[:200]}")
+                    resp = client.post(call.path, content=call.body, headers={"content-type": call.content_type})
+                    code = resp.status_code
+                    statuses[i][code] = statuses[i].get(code, 0) + 1
+                    if (call.good and code != 200) or code >= 500:
+                        errors[i].append(f"{call.path} HTTP {code}: {resp.text[:200]}")
                 except httpx.HTTPError as exc:
-                    ok = False
-                    errors[i].append(f"{type(exc).__name__}: {exc}")
-                lat[i].append((time.perf_counter() - t0) * 1e3)
-                k += clients
+                    errors[i].append(f"{call.path} {type(exc).__name__}: {exc}")
+                (lat if call.good else bad_lat)[i].append((time.perf_counter() - t0) * 1e3)
 
-    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(clients)]
+    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
     cpu0 = cpu_s(pid) if pid else None
     t0 = time.perf_counter()
     for t in threads:
@@ -112,21 +199,35 @@ def drive(url: str, bodies: list[dict[str, Any]], clients: int, seconds: float,
         t.join()
     wall = time.perf_counter() - t0
     cpu = (cpu_s(pid) - cpu0) if pid else None
-    all_lat = sorted(x for lst in lat for x in lst)
+    good = sorted(x for lst in lat for x in lst)
+    other = sorted(x for lst in bad_lat for x in lst)
     errs = [e for lst in errors for e in lst]
-    return {"requests": len(all_lat), "errors": len(errs), "first_errors": errs[:3], "wall_s": wall,
-            "rps": len(all_lat) / wall, "p50_ms": pct(all_lat, 50), "p90_ms": pct(all_lat, 90),
-            "p99_ms": pct(all_lat, 99), "max_ms": all_lat[-1] if all_lat else None,
-            "mean_ms": statistics.fmean(all_lat) if all_lat else None, "samples": samples,
-            "offered_rps": rate, "server_cpu_ms_per_request": (cpu * 1e3 / len(all_lat)) if cpu and all_lat else None}
+    codes: dict[str, int] = {}
+    for d in statuses:
+        for code, count in d.items():
+            codes[str(code)] = codes.get(str(code), 0) + count
+    total = len(good) + len(other)
+    return {"requests": total, "good_requests": len(good), "errors": len(errs), "first_errors": errs[:3],
+            "statuses": dict(sorted(codes.items())), "server_errors": sum(v for k, v in codes.items() if int(k) >= 500),
+            "wall_s": wall, "rps": len(good) / wall, "p50_ms": pct(good, 50), "p90_ms": pct(good, 90),
+            "p99_ms": pct(good, 99), "max_ms": good[-1] if good else None,
+            "mean_ms": statistics.fmean(good) if good else None,
+            "hostile_p50_ms": pct(other, 50), "hostile_max_ms": other[-1] if other else None,
+            "samples": samples, "offered_rps": rate,
+            "server_cpu_ms_per_request": (cpu * 1e3 / total) if cpu and total else None}
 
 
 def cpu_s(pid: int) -> float:
     """CPU seconds (user + system) a process has used, from /proc."""
-    import os
-
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise RuntimeError("VmRSS not found")
 
 
 def pct(sorted_values: list[float], q: float) -> float | None:
@@ -135,7 +236,7 @@ def pct(sorted_values: list[float], q: float) -> float | None:
     return float(np.percentile(np.asarray(sorted_values), q))
 
 
-def in_process(registry: Path, bodies: list[dict[str, Any]], n: int) -> dict[str, float]:
+def in_process(registry: Path, calls: list[Call], n: int) -> dict[str, float]:
     """The same decisions computed directly with ``HiDePlanner.plan`` (one thread), for the overhead ratio."""
     import torch
 
@@ -151,7 +252,7 @@ def in_process(registry: Path, bodies: list[dict[str, Any]], n: int) -> dict[str
     frame = GridFrame.for_layout(lay, CELL, spec.pixels_per_cell)
     times = []
     for k in range(n + 20):
-        b = bodies[k % len(bodies)]
+        b = json.loads(calls[k % len(calls)].body)
         t0 = time.perf_counter()
         planner.plan(occ, frame, np.asarray(b["pose"]), np.asarray(b["goal"]))
         if k >= 20:  # warm-up excluded (numba/torch first calls)
@@ -160,17 +261,45 @@ def in_process(registry: Path, bodies: list[dict[str, Any]], n: int) -> dict[str
     return {"p50_ms": pct(times, 50), "p99_ms": pct(times, 99), "calls": n}
 
 
+class FloorServer:
+    """The trivial FastAPI app (see FLOOR_APP) in a subprocess."""
+
+    def __enter__(self) -> FloorServer:
+        import httpx
+
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc = subprocess.Popen([sys.executable, "-c", FLOOR_APP, str(self.port)])
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise RuntimeError("floor server did not start")
+
+    def __exit__(self, *exc: Any) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
+def split(calls: list[Call], clients: int) -> list[list[Call]]:
+    return [calls[i::clients] for i in range(clients)]
+
+
 def main() -> None:
-    # The 8 clients are threads of this process: with CPython's default 5 ms GIL switch interval a
-    # client that has its response waits up to several intervals to read it, which would be counted as
-    # server latency. A short interval keeps the measurement about the server.
+    # The clients are threads of this process: with CPython's default 5 ms GIL switch interval a client
+    # that has its response waits up to several intervals to read it, which would be counted as server
+    # latency. A short interval keeps the measurement about the server.
     sys.setswitchinterval(0.0002)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--registry", type=Path, default=None, help="registry with planner/ball (default: a tmp one)")
     ap.add_argument("--clients", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=10.0, help="duration of the latency/throughput run")
-    ap.add_argument("--soak", type=float, default=60.0, help="duration of the soak run (0 to skip)")
-    ap.add_argument("--rate", type=float, default=300.0, help="offered load (req/s) of the paced and soak runs")
+    ap.add_argument("--hostile", type=int, default=2, help="extra hostile clients in the hostile mix")
+    ap.add_argument("--seconds", type=float, default=10.0, help="duration of each run")
+    ap.add_argument("--soak", type=float, default=30.0, help="duration of the soak run (0 to skip)")
+    ap.add_argument("--rate", type=float, default=300.0, help="offered load (req/s) of the paced runs")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "server.json")
     args = ap.parse_args()
 
@@ -179,69 +308,101 @@ def main() -> None:
     if registry is None:
         registry = Path(tmp.name) / "registry"
         make_tiny_registry(registry)
-    bodies = requests_for(512, seed=0)
-    load_before = __import__("os").getloadavg()
-    direct = in_process(registry, bodies, 500)
+    warm = warm_calls(512, seed=0)
+    fresh = new_grid_calls(4000, seed=1)
+    floor_calls = [Call("/floor", c.body) for c in warm]
+    load_before = os.getloadavg()
+    direct = in_process(registry, warm, 500)
+    runs: dict[str, dict[str, Any]] = {}
+    c = args.clients
+
+    with FloorServer() as floor:
+        drive(floor.url, split(floor_calls, c), 2.0)  # warm-up
+        runs["floor_1"] = drive(floor.url, [floor_calls], min(args.seconds, 5.0), pid=floor.proc.pid)
+        runs["floor_closed"] = drive(floor.url, split(floor_calls, c), args.seconds, pid=floor.proc.pid)
+        runs["floor_paced"] = drive(floor.url, split(floor_calls, c), args.seconds, rate=args.rate,
+                                    pid=floor.proc.pid)
 
     with ServerProcess(registry, log=Path(tmp.name) / "server.log") as srv:
         import httpx
 
         assert httpx.get(srv.url + "/readyz", timeout=30).status_code == 200
-        drive(srv.url, bodies, args.clients, 2.0)  # warm-up: loads, JIT, caches
+        drive(srv.url, split(warm, c), 2.0)  # warm-up: loads, JIT, caches
         rss_start = srv.rss_kib()
-        run = drive(srv.url, bodies, args.clients, args.seconds, pid=srv.pid)
-        paced = drive(srv.url, bodies, args.clients, args.seconds, rate=args.rate, pid=srv.pid)
-        seq = drive(srv.url, bodies, 1, min(args.seconds, 5.0), pid=srv.pid)
-        soak = None
+        runs["warm_1"] = drive(srv.url, [warm], min(args.seconds, 5.0), pid=srv.pid)
+        runs["warm_closed"] = drive(srv.url, split(warm, c), args.seconds, pid=srv.pid)
+        runs["warm_paced"] = drive(srv.url, split(warm, c), args.seconds, rate=args.rate, pid=srv.pid)
+        runs["new_grid_1"] = drive(srv.url, [fresh], min(args.seconds, 5.0), pid=srv.pid)
+        runs["new_grid_closed"] = drive(srv.url, split(fresh, c), args.seconds, pid=srv.pid)
+        rss_hostile0 = srv.rss_kib()
+        hostile = hostile_calls()
+        mix = split(warm, c) + [hostile[i::args.hostile] for i in range(args.hostile)]
+        # paced: the good clients offer the warm-paced load, the hostile ones run flat out on top of it
+        rate = args.rate * len(mix) / c
+        runs["hostile_mix_paced"] = drive(srv.url, mix, args.seconds, rate=rate, sample=srv.rss_kib, pid=srv.pid)
+        rss_hostile_mid = srv.rss_kib()  # the first pass filled the caches for the hostile grids
+        runs["hostile_mix_closed"] = drive(srv.url, mix, args.seconds, sample=srv.rss_kib, pid=srv.pid)
+        rss_hostile1 = srv.rss_kib()
         if args.soak > 0:
-            soak = drive(srv.url, bodies, args.clients, args.soak, sample=srv.rss_kib, rate=args.rate, pid=srv.pid)
-            rss = soak.pop("samples")
-            soak["rss_kib"] = {"start": rss_start, "end": rss[-1], "max": max(rss), "min": min(rss),
-                               "samples": len(rss)}
-        for r in (run, paced, seq):
-            r.pop("samples")
+            soak = drive(srv.url, split(warm, c), args.soak, sample=srv.rss_kib, rate=args.rate, pid=srv.pid)
+            runs["soak"] = soak
+        rss_end = srv.rss_kib()
+    rss = {"start_kib": rss_start, "before_hostile_kib": rss_hostile0, "after_hostile_paced_kib": rss_hostile_mid,
+           "after_hostile_kib": rss_hostile1,
+           "end_kib": rss_end,
+           "hostile_samples_kib": runs["hostile_mix_paced"]["samples"] + runs["hostile_mix_closed"]["samples"],
+           "soak_samples_kib": runs["soak"]["samples"] if "soak" in runs else []}
+    for r in runs.values():
+        r.pop("samples", None)
 
-    targets = {"p50_ms": 3.0, "p99_ms": 10.0, "rps": 300.0}
+    w1, wc, wp, fc, fp = (runs[k] for k in ("warm_1", "warm_closed", "warm_paced", "floor_closed", "floor_paced"))
+    hp = runs["hostile_mix_paced"]
+    hostile_5xx = runs["hostile_mix_paced"]["server_errors"] + runs["hostile_mix_closed"]["server_errors"]
+    filled = (rss_hostile_mid - rss_hostile0) / 1024
+    grown = (max(rss["hostile_samples_kib"][len(runs["hostile_mix_paced"]["samples"]):] or [rss_hostile1])
+             - rss_hostile_mid) / 1024
+    targets = {
+        "p50 at 1 client <= 3 ms": (w1["p50_ms"], 3.0, w1["p50_ms"] <= 3.0),
+        "p99 at 8 clients (closed) <= 2x floor": (wc["p99_ms"], 2 * fc["p99_ms"], wc["p99_ms"] <= 2 * fc["p99_ms"]),
+        "p99 at 8 clients (paced) <= 2x floor": (wp["p99_ms"], 2 * fp["p99_ms"], wp["p99_ms"] <= 2 * fp["p99_ms"]),
+        "hostile mix: 0 x 5xx": (hostile_5xx, 0, hostile_5xx == 0),
+        "hostile mix (paced): good p99 <= 3x warm p99": (hp["p99_ms"], 3 * wp["p99_ms"],
+                                                          hp["p99_ms"] <= 3 * wp["p99_ms"]),
+        "hostile mix: RSS flat (2nd pass growth <= 16 MiB)": (grown, 16.0, grown <= 16.0),
+    }
     result = {
-        "bench": "server", "endpoint": "POST /v1/subgoal", "grid": "6x6 cells, 4 px/cell = 24x24 px",
-        "clients": args.clients, "seconds": args.seconds, "server": "hide serve: 1 uvicorn worker, uvloop, httptools",
-        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version(),
-                    # other processes share the 2 cores: the load average says how busy they were
-                    "loadavg_before": load_before, "loadavg_after": __import__("os").getloadavg()},
+        "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
+        "clients": c, "hostile_clients": args.hostile, "seconds": args.seconds, "rate": args.rate,
+        "server": "hide serve: 1 uvicorn worker, uvloop, httptools, 2 worker threads",
+        "floor": "FastAPI POST /floor parsing the same body into dict, same uvicorn settings",
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    # other processes share the cores: the load average says how busy they were
+                    "loadavg_before": load_before, "loadavg_after": os.getloadavg()},
         "registry": "tmp (seeded untrained ball planner)" if args.registry is None else str(args.registry),
-        "in_process_plan": direct, "sequential_1_client": seq, "concurrent_closed_loop": run,
-        "concurrent_paced": paced, "soak": soak,
-        "targets": targets,
-        "ratios": {"paced_p50_over_plan_p50": paced["p50_ms"] / direct["p50_ms"],
-                   "sequential_p50_over_plan_p50": seq["p50_ms"] / direct["p50_ms"]},
-        "meets_targets": {"p50 (paced)": paced["p50_ms"] <= targets["p50_ms"],
-                          "p99 (paced)": paced["p99_ms"] <= targets["p99_ms"],
-                          "rps (closed loop)": run["rps"] >= targets["rps"]},
+        "in_process_plan": direct, "runs": runs, "rss": rss,
+        "targets": {k: {"value": v, "limit": lim, "met": ok} for k, (v, lim, ok) in targets.items()},
         "command": " ".join(["bench/bench_server.py", *sys.argv[1:]]),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 
-    print(f"\nPOST /v1/subgoal, 24x24-pixel grid, {args.clients} concurrent clients, loopback, "
-          f"{__import__('os').cpu_count()} CPUs\n")
-    print(f"{'run':<40}{'requests':>9}{'errors':>7}{'req/s':>9}{'p50 ms':>8}{'p99 ms':>8}{'max ms':>8}"
+    print(f"\nhide serve over loopback, {c} clients (+{args.hostile} hostile in the mix), {os.cpu_count()} CPUs\n")
+    print(f"{'run':<34}{'requests':>9}{'errors':>7}{'5xx':>5}{'good/s':>8}{'p50 ms':>8}{'p99 ms':>8}{'max ms':>8}"
           f"{'srv CPU ms/req':>15}")
-    rows = [("in-process HiDePlanner.plan", direct["calls"], 0, None, direct["p50_ms"], direct["p99_ms"], None,
-             None)]
-    for name, r in (("HTTP 1 client, closed loop", seq), (f"HTTP {args.clients} clients, closed loop", run),
-                    (f"HTTP {args.clients} clients, paced {args.rate:g}/s", paced),
-                    *(((f"soak {args.soak:g} s, {args.clients} cl., {args.rate:g}/s", soak),) if soak else ())):
-        rows.append((name, r["requests"], r["errors"], r["rps"], r["p50_ms"], r["p99_ms"], r["max_ms"],
-                     r["server_cpu_ms_per_request"]))
-    for name, n, e, rps, p50, p99, mx, cpu in rows:
-        f = lambda v, w=8: f"{v:>{w}.2f}" if v is not None else f"{'-':>{w}}"
-        print(f"{name:<40}{n:>9}{e:>7}{f(rps, 9)}{f(p50)}{f(p99)}{f(mx)}{f(cpu, 15)}")
-    print(f"\nratio HTTP p50 (paced) / in-process plan p50: {result['ratios']['paced_p50_over_plan_p50']:.2f}x")
-    if soak:
-        r = soak["rss_kib"]
-        print(f"server RSS (MiB): start {r['start'] / 1024:.1f}, end {r['end'] / 1024:.1f}, max {r['max'] / 1024:.1f}")
-    print(f"targets p50 <= 3 ms / p99 <= 10 ms / >= 300 req/s: {result['meets_targets']}")
-    print(f"load average before/after (other processes on the machine): {load_before[0]:.2f} / "
+    f = lambda v, w=8: f"{v:>{w}.2f}" if v is not None else f"{'-':>{w}}"  # noqa: E731
+    print(f"{'in-process HiDePlanner.plan':<34}{direct['calls']:>9}{0:>7}{0:>5}{f(None)}{f(direct['p50_ms'])}"
+          f"{f(direct['p99_ms'])}{f(None)}{f(None, 15)}")
+    for name, r in runs.items():
+        print(f"{name:<34}{r['requests']:>9}{r['errors']:>7}{r['server_errors']:>5}{f(r['rps'])}{f(r['p50_ms'])}"
+              f"{f(r['p99_ms'])}{f(r['max_ms'])}{f(r['server_cpu_ms_per_request'], 15)}")
+    print(f"\nhostile mix statuses: paced {hp['statuses']}, closed {runs['hostile_mix_closed']['statuses']}")
+    print(f"server RSS (MiB): start {rss_start / 1024:.1f}, before hostile {rss_hostile0 / 1024:.1f}, after the "
+          f"1st hostile pass {rss_hostile_mid / 1024:.1f} (+{filled:.1f}: caches filled for the hostile grids, "
+          f"bounded in bytes), after the 2nd {rss_hostile1 / 1024:.1f}, end {rss_end / 1024:.1f}")
+    print("\ntargets (issue 22):")
+    for k, (v, lim, ok) in targets.items():
+        print(f"  {k:<48} {v:>9.2f}  limit {lim:>8.2f}  {'met' if ok else 'NOT met'}")
+    print(f"\nload average before/after (other processes on the machine): {load_before[0]:.2f} / "
           f"{result['machine']['loadavg_after'][0]:.2f}")
     print(f"wrote {args.out}")
     tmp.cleanup()
