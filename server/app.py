@@ -58,7 +58,6 @@ Health
 
 from __future__ import annotations
 
-import asyncio
 import logging
 
 from fastapi import FastAPI
@@ -68,7 +67,7 @@ from hide_registry.store import Registry
 from server.errors import install_error_handlers
 from server.guard import RequestGuard
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
-from server.pool import WorkPool
+from server.pool import Gate, WorkPool
 from server.routes import acting, health, planning, registry
 from server.sessions import SessionStore
 from server.state import ServerConfig, ServerState
@@ -96,7 +95,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         SessionStore(ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
                      min_idle_s=config.session_min_idle_s),
         WorkPool(config.workers, config.queue_depth, config.request_budget_s),
-        asyncio.Semaphore(config.max_concurrent_uploads),
+        Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
     )
     app = FastAPI(
         title="hide", version="1", docs_url=None, redoc_url=None,  # the Swagger UI needs a CDN

@@ -12,9 +12,10 @@ the thread really finishes, so the admitted work stays bounded).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
 
@@ -99,3 +100,29 @@ class WorkPool:
 
     def shutdown(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+class Gate:
+    """At most ``active`` holders at once (on one event loop) and ``waiting`` more in line; beyond, 503 at once.
+
+    For uploads: each may hold up to ``max_upload_bytes`` while it is read and verified, so only a few run
+    at once; the ones in line have not read their body yet (they cost a socket, no memory)."""
+
+    def __init__(self, active: int, waiting: int, what: str) -> None:
+        if active < 1 or waiting < 0:
+            raise ValueError(f"bad gate limits: active={active}, waiting={waiting}")
+        self._sem = asyncio.Semaphore(active)
+        self.limit, self.what = active + waiting, what
+        self._inside = 0
+
+    @contextlib.asynccontextmanager
+    async def enter(self) -> AsyncIterator[None]:
+        if self._inside >= self.limit:
+            raise ApiError(503, "overloaded", f"{self._inside} {self.what} are in progress or waiting (the limit "
+                           f"is {self.limit}); retry shortly", headers={"Retry-After": "2"})
+        self._inside += 1
+        try:
+            async with self._sem:
+                yield
+        finally:
+            self._inside -= 1

@@ -3,7 +3,6 @@ dependencies through which the routers get at it."""
 
 from __future__ import annotations
 
-import asyncio
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -12,7 +11,7 @@ from fastapi import Depends, Request
 
 from hide_registry.store import Registry
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
-from server.pool import WorkPool
+from server.pool import Gate, WorkPool
 from server.sessions import SessionStore
 
 
@@ -39,7 +38,8 @@ class ServerConfig:
     upload_timeout_s: float = 60.0
     """An upload body must arrive within this (408 otherwise)."""
     max_concurrent_uploads: int = 2
-    """Uploads being read or verified at once (503 beyond: each may hold ``max_upload_bytes``)."""
+    """Uploads being read or verified at once (each may hold ``max_upload_bytes``); 4× as many may wait,
+    503 beyond."""
     workers: int = 2
     """Threads for CPU work (planning, acting, publishing)."""
     queue_depth: int = 32
@@ -74,8 +74,8 @@ class ServerState:
     values: ValueCache
     sessions: SessionStore
     pool: WorkPool
-    upload_slots: asyncio.Semaphore
-    """Uploads being read or verified now (``max_concurrent_uploads``)."""
+    uploads: Gate
+    """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
 
 
 def get_state(request: Request) -> ServerState:

@@ -176,14 +176,13 @@ def test_upload_auth_before_body(server: ServerProcess) -> None:
         assert took < 2.0 and server.rss_kib() - rss0 < 20_000
 
 
-def test_upload_with_token_but_slow_body_times_out(server: ServerProcess) -> None:
+def test_upload_with_token_but_slow_body_gets_408(server: ServerProcess) -> None:
     head = (b"POST /v1/models/planner/slow HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
             b"Authorization: Bearer " + TOKEN.encode() + b"\r\nContent-Length: 4000\r\n\r\n")
-    with ServerProcess(server.registry, token=TOKEN, extra=["--read-timeout", "1"]) as srv:
-        # the upload timeout is its own (60 s default); here the point is only that the socket is answered
-        # once the client goes away, and the server keeps serving
-        with socket.create_connection(("127.0.0.1", srv.port), timeout=5) as s:
-            s.sendall(head + b'{"manifest": ')
+    with ServerProcess(server.registry, token=TOKEN, extra=["--upload-timeout", "1"]) as srv:
+        data, took = _raw(srv, head, b'{"manifest": ')
+        assert data.startswith(b"HTTP/1.1 408"), data[:200]
+        assert took < 8.0
         assert httpx.get(srv.url + "/healthz", timeout=5).status_code == 200
 
 
@@ -292,8 +291,8 @@ def test_parallel_identical_uploads_make_one_version(server: ServerProcess, regi
     with ThreadPoolExecutor(8) as ex:
         results = list(ex.map(one, range(8)))
     codes = sorted(r.status_code for r in results)
-    assert all(code in (200, 201, 503) for code in codes), [r.text for r in results]
-    ok = [r.json() for r in results if r.status_code in (200, 201)]
+    assert codes == [200] * 7 + [201], [r.text for r in results]  # uploads beyond 2 at once wait their turn
+    ok = [r.json() for r in results]
     assert sum(o["created"] for o in ok) == 1 and {o["version"] for o in ok} == {1}
     assert httpx.get(server.url + "/v1/models/planner/twin").json()["versions"][-1]["version"] == 1
 

@@ -220,6 +220,8 @@ def register(app: typer.Typer) -> None:
                                                       "beyond)")] = 10.0,
         read_timeout: Annotated[float, typer.Option(help="seconds a request body may take to arrive (408 "
                                                     "beyond)")] = 10.0,
+        upload_timeout: Annotated[float, typer.Option(help="seconds an upload body may take to arrive (408 "
+                                                      "beyond)")] = 60.0,
         max_plan_work: Annotated[int, typer.Option(help="/v1/plan_path: max_steps x planner pixels at most "
                                                    "(422 beyond)")] = 1 << 22,
         cache_mb: Annotated[float, typer.Option(help="memory for value maps and occupancy images (MiB; 3/4 "
@@ -236,9 +238,10 @@ def register(app: typer.Typer) -> None:
             token = os.environ.get(token_env)
             if not token:
                 _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
-        if threads < 1 or queue < 0 or request_budget <= 0 or read_timeout <= 0 or max_plan_work < 1 or cache_mb < 0:
-            _fail("--threads must be >= 1, --queue >= 0, --request-budget, --read-timeout and --max-plan-work > 0, "
-                  "--cache-mb >= 0", 2)
+        if (threads < 1 or queue < 0 or min(request_budget, read_timeout, upload_timeout) <= 0 or max_plan_work < 1
+                or cache_mb < 0):
+            _fail("--threads must be >= 1, --queue >= 0, --request-budget, --read-timeout, --upload-timeout and "
+                  "--max-plan-work > 0, --cache-mb >= 0", 2)
         if registry is not None and not registry.is_dir():
             _fail(f"--registry {registry}: no such directory", 2)
         app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
@@ -247,7 +250,8 @@ def register(app: typer.Typer) -> None:
                                        max_body_bytes=max_body_kb * 1024,
                                        max_upload_bytes=int(max_upload_mb * (1 << 20)), workers=threads,
                                        queue_depth=queue, request_budget_s=request_budget,
-                                       read_timeout_s=read_timeout, max_plan_work=max_plan_work,
+                                       read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,
+                                       max_plan_work=max_plan_work,
                                        value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
                                        occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20))))
         root = app_.state.hide.registry.root

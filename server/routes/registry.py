@@ -11,7 +11,6 @@ kind and interface checked, an agent's references), and idempotent for identical
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import binascii
 import hmac
@@ -147,11 +146,7 @@ async def publish(kind: str, name: str, request: Request, state: State) -> Respo
     """Publish a new version (bearer token required). Body: ``{"manifest", "weights_b64"}``."""
     _kind(kind)
     _name(name, 422, "invalid_name")
-    slots: asyncio.Semaphore = state.upload_slots
-    if slots.locked():
-        raise ApiError(503, "overloaded", f"{state.config.max_concurrent_uploads} uploads are in progress; retry "
-                       "shortly", headers={"Retry-After": "2"})
-    async with slots:
+    async with state.uploads.enter():
         try:
             body = await read_body(request.scope, request.receive, state.config.max_upload_bytes,
                                    state.config.upload_timeout_s)
