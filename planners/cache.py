@@ -30,6 +30,17 @@ class ByteLRU(Generic[K, V]):
         self._bytes = 0
         self._lock = threading.Lock()
 
+    def __getstate__(self) -> dict[str, object]:
+        # a copy (deepcopy of a planner for its target network, pickling) starts empty: the entries are
+        # derived data, and the lock cannot be copied
+        return {"max_bytes": self.max_bytes, "max_entries": self.max_entries, "_size_of": self._size_of}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._data = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
     @property
     def nbytes(self) -> int:
         """Bytes held now (the sum of ``size_of`` over the entries)."""
