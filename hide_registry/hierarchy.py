@@ -95,6 +95,19 @@ class HierarchicalAgent:
         self._since_plan = 0
         self._steps = 0
 
+    def episode_state(self) -> dict[str, Any]:
+        """The running episode's state as JSON values (current subgoal, steps on it, steps in all), for
+        :meth:`restore_episode` — e.g. a server that keeps no session state between requests."""
+        return {"subgoal": None if self.subgoal is None else [float(v) for v in self.subgoal],
+                "since_plan": int(self._since_plan), "steps": int(self._steps)}
+
+    def restore_episode(self, state: dict[str, Any]) -> None:
+        """Continue an episode from :meth:`episode_state` (after :meth:`reset` on the same layout; the list
+        of past ``plans`` starts empty)."""
+        sub = state.get("subgoal")
+        self.subgoal = None if sub is None else np.asarray(sub, dtype=np.float64).reshape(2)
+        self._since_plan, self._steps = int(state["since_plan"]), int(state["steps"])
+
     def replan(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``."""
         if self._grid is None or self._frame is None:

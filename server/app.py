@@ -58,7 +58,9 @@ Health
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
@@ -69,10 +71,12 @@ from server.guard import RequestGuard
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
 from server.pool import Gate, WorkPool
 from server.routes import acting, health, planning, registry
-from server.sessions import SessionStore
+from server.sessions import SessionStore, SignedSessions
 from server.state import ServerConfig, ServerState
 
-__all__ = ["ServerConfig", "ServerState", "create_app"]
+__all__ = ["CONFIG_ENV", "ServerConfig", "ServerState", "app_from_env", "create_app"]
+CONFIG_ENV = "HIDE_SERVE_CONFIG"
+"""Environment variable through which ``hide serve --workers N`` hands its ServerConfig (JSON) to each worker."""
 log = logging.getLogger("hide.server")
 
 
@@ -94,6 +98,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         ValueCache(config.value_cache_bytes),
         SessionStore(ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
                      min_idle_s=config.session_min_idle_s),
+        (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
+         if config.session_secret else None),
         WorkPool(config.workers, config.queue_depth, config.request_budget_s),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
     )
@@ -111,3 +117,9 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     app.add_middleware(RequestGuard, body_limit=config.max_body_bytes, read_timeout_s=config.read_timeout_s,
                        stream_paths=(registry.UPLOAD_PREFIX,), overloaded=state.pool.full)
     return app
+
+
+def app_from_env() -> FastAPI:
+    """The app for one of several uvicorn worker processes: its :class:`ServerConfig` comes as JSON in
+    ``$HIDE_SERVE_CONFIG`` (``uvicorn.run("server.app:app_from_env", factory=True, workers=N)``)."""
+    return create_app(ServerConfig(**json.loads(os.environ[CONFIG_ENV])))

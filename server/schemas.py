@@ -24,6 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 MAX_GRID_SIDE_HARD = 1024
 MAX_REF_LENGTH = 200
 MAX_OBSERVATION = 4096
+MAX_SESSION_TOKEN = 1 << 16
+"""Session ids are short; signed session tokens (hide serve --workers N) carry the grid, compressed."""
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 XY = Annotated[list[Finite], Field(min_length=2, max_length=2, description="world [x, y] in metres")]
@@ -169,7 +171,8 @@ class SessionResponse(BaseModel):
 class ActRequest(_Strict):
     """``POST /v1/act``: with ``session`` (stateful) or with ``agent`` + ``grid`` (stateless, plans every call)."""
 
-    session: Annotated[str, StringConstraints(min_length=1, max_length=128)] | None = None
+    session: Annotated[str, StringConstraints(min_length=1, max_length=MAX_SESSION_TOKEN)] | None = Field(
+        None, description="a session id; with several workers a signed token: send the one the last act returned")
     agent: Ref | None = None
     grid: Grid | None = None
     cell_size: CellSize = 4.0

@@ -20,9 +20,15 @@ A session that was evicted, expired or deleted answers ``410 Gone`` saying which
 
 from __future__ import annotations
 
+import base64
+import binascii
+import hashlib
+import hmac
+import json
 import secrets
 import threading
 import time
+import zlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,7 +53,6 @@ class Session:
     info: dict[str, Any]
     created: float
     last_used: float
-    steps: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
 
@@ -132,3 +137,56 @@ class SessionStore:
     def expires_in(self, sess: Session) -> float:
         """Seconds until ``sess`` expires if it is not used again."""
         return max(0.0, self.ttl_s - (self._clock() - sess.last_used))
+
+
+class SignedSessions:
+    """Sessions carried by the client (``hide serve --workers N``): the session id is a signed token.
+
+    With several worker processes a request may land on any of them, so no worker can hold the
+    episode. The token holds what the episode needs — the agent's exact version, the grid, the cell
+    size, :meth:`HierarchicalAgent.episode_state` and an expiry — compressed, with an HMAC-SHA256 under a
+    secret that every worker shares. Every ``/v1/act`` answers with the **next** token (the state moves
+    on each step; send the latest one). A token is checked before anything else: a bad signature is
+    404 ``unknown_session``, an old one 410 ``session_expired``. Tokens cannot be revoked:
+    ``DELETE /v1/sessions/{id}`` is accepted and the token simply expires ``ttl_s`` after its last use.
+    """
+
+    PREFIX = "s1."
+
+    def __init__(self, secret: bytes, *, ttl_s: float = 600.0, clock: Callable[[], float] = time.time) -> None:
+        if len(secret) < 16 or ttl_s <= 0:
+            raise ValueError("the session secret needs at least 16 bytes and ttl_s must be > 0")
+        self._secret, self.ttl_s, self._clock = secret, float(ttl_s), clock
+
+    def _sign(self, body: bytes) -> bytes:
+        return hmac.new(self._secret, body, hashlib.sha256).digest()
+
+    def issue(self, payload: dict[str, Any]) -> str:
+        """A token for ``payload`` (JSON values), valid ``ttl_s`` from now."""
+        data = dict(payload, exp=self._clock() + self.ttl_s)
+        body = base64.urlsafe_b64encode(zlib.compress(json.dumps(data, separators=(",", ":")).encode(), 6))
+        sig = base64.urlsafe_b64encode(self._sign(body))
+        return self.PREFIX + body.decode() + "." + sig.decode()
+
+    def read(self, token: str) -> dict[str, Any]:
+        """The payload of a token this server issued; :class:`SessionError` 404 (not ours) or 410 (expired)."""
+        unknown = SessionError(404, "unknown_session", "not a session this server issued (bad or truncated "
+                               "token); create one with POST /v1/sessions")
+        if not token.startswith(self.PREFIX) or token.count(".") != 2:
+            raise unknown
+        body, _, sig = token[len(self.PREFIX):].partition(".")
+        try:
+            given = base64.urlsafe_b64decode(sig.encode("ascii"))
+        except (binascii.Error, ValueError, UnicodeEncodeError):
+            raise unknown from None
+        if not hmac.compare_digest(given, self._sign(body.encode("ascii", "replace"))):
+            raise unknown
+        # signed by us, so well-formed; the size is bounded by the request body limit
+        data = json.loads(zlib.decompress(base64.urlsafe_b64decode(body.encode("ascii"))))
+        if self._clock() > float(data["exp"]):
+            raise SessionError(410, "session_expired", f"the session expired {self.ttl_s:g} s after its last use; "
+                               "create a new one with POST /v1/sessions")
+        return data
+
+    def expires_in(self, payload: dict[str, Any]) -> float:
+        return max(0.0, float(payload["exp"]) - self._clock())

@@ -12,7 +12,7 @@ from fastapi import Depends, Request
 from hide_registry.store import Registry
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
 from server.pool import Gate, WorkPool
-from server.sessions import SessionStore
+from server.sessions import SessionStore, SignedSessions
 
 
 @dataclass
@@ -58,6 +58,9 @@ class ServerConfig:
     session_ttl_s: float = 600.0
     max_sessions: int = 64
     session_min_idle_s: float = 5.0
+    session_secret: str | None = None
+    """Hex secret (>= 16 bytes) for signed session tokens: set, sessions live in the client's token instead of
+    this process (``hide serve --workers N`` sets it, shared by every worker); unset, in memory."""
     torch_threads: int | None = 1
     """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
 
@@ -73,6 +76,8 @@ class ServerState:
     occupancy: OccupancyCache
     values: ValueCache
     sessions: SessionStore
+    signed: SignedSessions | None
+    """Set when sessions are signed tokens (``session_secret``); then ``sessions`` stays empty."""
     pool: WorkPool
     uploads: Gate
     """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""

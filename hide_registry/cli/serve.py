@@ -226,6 +226,12 @@ def register(app: typer.Typer) -> None:
                                                    "(422 beyond)")] = 1 << 22,
         cache_mb: Annotated[float, typer.Option(help="memory for value maps and occupancy images (MiB; 3/4 "
                                                 "and 1/4)")] = 320.0,
+        workers: Annotated[int, typer.Option(help="uvicorn worker processes behind the one port; with more than "
+                                             "one, /v1/act sessions are signed tokens the client carries")] = 1,
+        session_secret_env: Annotated[str | None, typer.Option(
+            "--session-secret-env", help="environment variable holding the hex secret (>= 32 hex digits) that "
+            "signs session tokens; default with --workers > 1: a random one per start (share it across hosts "
+            "behind one load balancer)")] = None,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
@@ -244,16 +250,32 @@ def register(app: typer.Typer) -> None:
                   "--max-plan-work > 0, --cache-mb >= 0", 2)
         if registry is not None and not registry.is_dir():
             _fail(f"--registry {registry}: no such directory", 2)
-        app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
-                                       max_grid_side=max_grid, max_sessions=max_sessions,
-                                       session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
-                                       max_body_bytes=max_body_kb * 1024,
-                                       max_upload_bytes=int(max_upload_mb * (1 << 20)), workers=threads,
-                                       queue_depth=queue, request_budget_s=request_budget,
-                                       read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,
-                                       max_plan_work=max_plan_work,
-                                       value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
-                                       occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20))))
+        if workers < 1:
+            _fail("--workers must be >= 1", 2)
+        secret = None
+        if session_secret_env:
+            secret = os.environ.get(session_secret_env, "")
+            try:
+                if len(bytes.fromhex(secret)) < 16:
+                    raise ValueError
+            except ValueError:
+                _fail(f"--session-secret-env {session_secret_env}: set it to at least 32 hex digits", 2)
+        elif workers > 1:
+            import secrets
+
+            secret = secrets.token_hex(32)
+        config = ServerConfig(registry=registry, token=token, default_planner=default_planner,
+                              max_grid_side=max_grid, max_sessions=max_sessions,
+                              session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
+                              max_body_bytes=max_body_kb * 1024,
+                              max_upload_bytes=int(max_upload_mb * (1 << 20)), workers=threads,
+                              queue_depth=queue, request_budget_s=request_budget,
+                              read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,
+                              max_plan_work=max_plan_work,
+                              value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
+                              occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20)),
+                              session_secret=secret)
+        app_ = create_app(config)  # also checks the config before any worker starts
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)
@@ -262,8 +284,21 @@ def register(app: typer.Typer) -> None:
         gc.collect()
         gc.freeze()
         # One worker: on a small machine the clients share the cores; uvloop + httptools keep each request lean.
-        uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
-                    access_log=access_log, log_level="info" if access_log else "warning")
+        log_level = "info" if access_log else "warning"
+        if workers == 1:
+            uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
+                        access_log=access_log, log_level=log_level)
+            return
+        import dataclasses
+        import json
+
+        from server.app import CONFIG_ENV
+
+        fields = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
+        os.environ[CONFIG_ENV] = json.dumps(fields)  # each worker process builds its app from it
+        typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions are signed tokens", err=True)
+        uvicorn.run("server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
+                    workers=workers, access_log=access_log, log_level=log_level)
 
     @app.command("publish")
     def publish_cmd(

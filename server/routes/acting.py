@@ -6,6 +6,7 @@ the request's time budget, through the one acting code path (``HierarchicalAgent
 
 from __future__ import annotations
 
+import contextlib
 from functools import partial
 from typing import Any
 
@@ -15,10 +16,11 @@ from fastapi.responses import Response
 
 from hide_registry.artifact import ArtifactError
 from server.errors import ApiError, model_error
-from server.models import LoadedAgent
+from server.models import LoadedAgent, ParsedGrid
 from server.pool import Deadline
-from server.respond import dumps, finite_list
+from server.respond import encode, finite_list, json_bytes
 from server.schemas import ERROR_RESPONSES, ActRequest, ActResponse, ErrorBody, SessionRequest, SessionResponse
+from server.sessions import Session, SessionError
 from server.state import ServerState, State
 
 router = APIRouter(tags=["acting"])
@@ -32,42 +34,74 @@ def loaded_agent(state: ServerState, ref: str) -> LoadedAgent:
         raise model_error(exc, "agent") from exc
 
 
-def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> dict[str, Any]:
+def _token_payload(la: LoadedAgent, grid: ParsedGrid, cell_size: float, agent: Any) -> dict[str, Any]:
+    return {"agent": str(la.resolved.ref), "sha256": la.resolved.sha256, "grid": list(grid.rows),
+            "cell_size": cell_size, "episode": agent.episode_state()}
+
+
+def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> bytes:
     la = loaded_agent(state, req.agent)
     la.check_cell_size(req.cell_size)
     grid = state.grids.get(req.grid)
     agent = la.new_agent()
     agent.reset(grid.layout, req.cell_size)
-    sess = state.sessions.create(agent, {"loaded": la, "grid": grid, "cell_size": req.cell_size})
-    return {"session": sess.id, "expires_in": state.sessions.expires_in(sess), "agent": la.info,
-            "horizon": agent.horizon, "observation_dim": la.observation_dim, "action_dim": la.action_dim}
+    if state.signed is not None:
+        sid, expires = state.signed.issue(_token_payload(la, grid, req.cell_size, agent)), state.signed.ttl_s
+    else:
+        sess = state.sessions.create(agent, {"loaded": la, "grid": grid, "cell_size": req.cell_size})
+        sid, expires = sess.id, state.sessions.expires_in(sess)
+    return encode({"session": sid, "expires_in": expires, "agent": la.info, "horizon": agent.horizon,
+                   "observation_dim": la.observation_dim, "action_dim": la.action_dim})
 
 
 @router.post("/v1/sessions", status_code=201, response_model=SessionResponse,
              responses={**ERROR_RESPONSES, 429: {"model": ErrorBody, "description": "too many active sessions"}})
 async def create_session(req: SessionRequest, state: State) -> Response:
     """Open an episode of a composed agent on a grid; use the id with ``/v1/act``."""
-    return dumps(await state.pool.run(partial(_create_session, state, req)), status=201)
+    return json_bytes(await state.pool.run(partial(_create_session, state, req)), status=201)
 
 
 @router.delete("/v1/sessions/{session_id}", status_code=204,
                responses={404: {"model": ErrorBody}, 410: {"model": ErrorBody}})
 async def delete_session(session_id: str, state: State) -> Response:
-    """End a session (its id then answers 410)."""
-    state.sessions.delete(session_id)
+    """End a session (its id then answers 410; a signed token cannot be revoked: it expires)."""
+    if state.signed is not None:
+        state.signed.read(session_id)
+    else:
+        state.sessions.delete(session_id)
     return Response(status_code=204)
 
 
-def _act(state: ServerState, req: ActRequest, _: Deadline) -> dict[str, Any]:
+def _signed_agent(state: ServerState, token: str) -> tuple[LoadedAgent, ParsedGrid, float, Any]:
+    """The agent of a signed session token, its episode restored."""
+    assert state.signed is not None
+    payload = state.signed.read(token)
+    la = loaded_agent(state, payload["agent"])
+    if la.resolved.sha256 != payload["sha256"]:
+        raise SessionError(410, "session_stale", f"{payload['agent']} is no longer the version this session ran; "
+                           "create a new session")
+    grid = state.grids.get(payload["grid"])
+    agent = la.new_agent()
+    agent.reset(grid.layout, payload["cell_size"])
+    agent.restore_episode(payload["episode"])
+    return la, grid, float(payload["cell_size"]), agent
+
+
+def _act(state: ServerState, req: ActRequest, _: Deadline) -> bytes:
     import torch
 
-    sess = None
+    sess: Session | None = None
+    lock: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
     if req.session is not None:
         if req.agent is not None or req.grid is not None:
             raise ApiError(422, "invalid_request", "give either 'session' or 'agent' + 'grid', not both "
                            "(the session already fixes the agent and the grid)", "session")
-        sess = state.sessions.get(req.session)
-        la, grid, cell_size = sess.info["loaded"], sess.info["grid"], sess.info["cell_size"]
+        if state.signed is not None:
+            la, grid, cell_size, agent = _signed_agent(state, req.session)
+        else:
+            sess = state.sessions.get(req.session)
+            la, grid, cell_size, agent = sess.info["loaded"], sess.info["grid"], sess.info["cell_size"], sess.agent
+            lock = sess.lock
         if "cell_size" in req.model_fields_set and req.cell_size != cell_size:
             raise ApiError(422, "invalid_request", f"cell_size {req.cell_size:g} differs from the session's "
                            f"{cell_size:g}; open a new session for another maze", "cell_size")
@@ -80,6 +114,8 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> dict[str, Any]:
         la.check_cell_size(req.cell_size)
         grid = state.grids.get(req.grid)
         cell_size = req.cell_size
+        agent = la.new_agent()
+        agent.reset(grid.layout, cell_size)
     if len(req.observation) != la.observation_dim:
         layout = ", ".join(f"{n} ({s})" for n, s in la.observation_fields) or "nothing"
         raise ApiError(422, "invalid_observation", f"observation has {len(req.observation)} values; "
@@ -89,29 +125,25 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> dict[str, Any]:
     obs = {"observation": np.asarray(req.observation, dtype=np.float64),
            "achieved_goal": np.asarray(req.position, dtype=np.float64),
            "desired_goal": np.asarray(req.goal, dtype=np.float64)}
-    if sess is None:
-        agent = la.new_agent()
-        agent.reset(grid.layout, cell_size)
-        with torch.inference_mode():
-            action = agent.act(obs)
-        replanned, steps = True, 1
-    else:
-        agent = sess.agent
-        with sess.lock, torch.inference_mode():
-            before = len(agent.plans)
-            action = agent.act(obs)
-            sess.steps += 1
-            replanned, steps = len(agent.plans) > before, sess.steps
-    sub = np.asarray(agent.subgoal, dtype=np.float64)
-    return {"action": finite_list(action, "action", "observation"),
-            "subgoal": finite_list(sub, "subgoal", "position"),
-            "subgoal_relative": finite_list(sub - obs["achieved_goal"], "subgoal", "position"),
-            "replanned": bool(replanned), "steps": steps, "session": None if sess is None else sess.id,
-            "expires_in": None if sess is None else state.sessions.expires_in(sess)}
+    with lock, torch.inference_mode():
+        before = len(agent.plans)
+        action = agent.act(obs)
+        replanned = len(agent.plans) > before
+        episode = agent.episode_state()
+    out = {"action": finite_list(action, "action", "observation"),
+           "subgoal": finite_list(agent.subgoal, "subgoal", "position"),
+           "subgoal_relative": finite_list(np.asarray(agent.subgoal) - obs["achieved_goal"], "subgoal", "position"),
+           "replanned": bool(replanned), "steps": episode["steps"], "session": None, "expires_in": None}
+    if sess is not None:
+        out.update(session=sess.id, expires_in=state.sessions.expires_in(sess))
+    elif req.session is not None and state.signed is not None:
+        out.update(session=state.signed.issue(_token_payload(la, grid, cell_size, agent)),
+                   expires_in=state.signed.ttl_s)
+    return encode(out)
 
 
 @router.post("/v1/act", response_model=ActResponse,
              responses={**ERROR_RESPONSES, 410: {"model": ErrorBody, "description": "session gone"}})
 async def act(req: ActRequest, state: State) -> Response:
     """The primitive action for one control step (see the module docstring of server.app for sessions)."""
-    return dumps(await state.pool.run(partial(_act, state, req)))
+    return json_bytes(await state.pool.run(partial(_act, state, req)))
