@@ -26,7 +26,9 @@ Acting (stateful, bounded)
     or until it is reached, exactly like ``hide eval`` (one code path: ``HierarchicalAgent``). Sessions
     expire after ``session_ttl_s`` without use and are capped in number (LRU eviction of idle ones;
     ``429`` when all are busy; ``410`` for an expired/evicted/deleted id). ``/v1/act`` without a
-    session (``agent`` + ``grid`` instead) is stateless: it plans afresh on every call.
+    session (``agent`` + ``grid`` instead) is stateless: it plans afresh on every call. With
+    ``session_secret`` (``hide serve --workers N``) the session id is a signed token carrying the
+    episode (``server.sessions.SignedSessions``): every ``/v1/act`` answers with the next token.
 
 Registry
     ``GET /v1/models[?kind=planner]``, ``GET /v1/models/{kind}/{name}`` (versions, aliases),
@@ -44,7 +46,7 @@ Registry
 
 Bounded cost (``ServerConfig``)
     Bodies: JSON only (415), size-capped (413), read within ``read_timeout_s`` (408). Planning, acting
-    and publishing run in a bounded worker pool (``workers`` threads, ``queue_depth`` waiting; 503
+    and publishing run in a bounded worker pool (``threads`` threads, ``queue_depth`` waiting; 503
     ``overloaded`` beyond) with a per-request time budget (503 ``time_budget_exceeded``);
     ``/v1/plan_path`` is refused (422 ``too_much_work``) when ``max_steps`` × pixels exceeds
     ``max_plan_work``. Caches are bounded in bytes (``server.models``). ``/healthz`` never waits for
@@ -100,7 +102,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                      min_idle_s=config.session_min_idle_s),
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret else None),
-        WorkPool(config.workers, config.queue_depth, config.request_budget_s),
+        WorkPool(config.threads, config.queue_depth, config.request_budget_s),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
     )
     app = FastAPI(

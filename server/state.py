@@ -40,10 +40,10 @@ class ServerConfig:
     max_concurrent_uploads: int = 2
     """Uploads being read or verified at once (each may hold ``max_upload_bytes``); 4× as many may wait,
     503 beyond."""
-    workers: int = 2
-    """Threads for CPU work (planning, acting, publishing)."""
+    threads: int = 2
+    """Threads for CPU work (planning, acting, publishing) in this process (``hide serve --threads``)."""
     queue_depth: int = 32
-    """Jobs that may wait for a worker; beyond ``workers + queue_depth`` a request gets 503 at once."""
+    """Jobs that may wait for a thread; beyond ``threads + queue_depth`` a request gets 503 at once."""
     request_budget_s: float = 10.0
     """Time budget of one request's CPU work (503 ``time_budget_exceeded`` beyond)."""
     planner_cache: int = 8

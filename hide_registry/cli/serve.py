@@ -268,7 +268,7 @@ def register(app: typer.Typer) -> None:
                               max_grid_side=max_grid, max_sessions=max_sessions,
                               session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
                               max_body_bytes=max_body_kb * 1024,
-                              max_upload_bytes=int(max_upload_mb * (1 << 20)), workers=threads,
+                              max_upload_bytes=int(max_upload_mb * (1 << 20)), threads=threads,
                               queue_depth=queue, request_budget_s=request_budget,
                               read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,
                               max_plan_work=max_plan_work,

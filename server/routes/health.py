@@ -39,7 +39,7 @@ def readyz(state: State) -> Response:
         return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
     return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
                   "pid": os.getpid(), "sessions": "signed tokens" if state.signed is not None else "in memory",
-                  "pool": {"workers": state.pool.workers, "admitted": state.pool.admitted,
+                  "pool": {"threads": state.pool.workers, "admitted": state.pool.admitted,
                            "capacity": state.pool.capacity}})
 
 
