@@ -46,8 +46,10 @@ Registry
 
 Bounded cost (``ServerConfig``)
     Bodies: JSON only (415), size-capped (413), read within ``read_timeout_s`` (408). Planning, acting
-    and publishing run in a bounded worker pool (``threads`` threads, ``queue_depth`` waiting; 503
-    ``overloaded`` beyond) with a per-request time budget (503 ``time_budget_exceeded``);
+    and publishing run in bounded worker pools — small grids in the light one (``threads`` threads,
+    ``queue_depth`` waiting), big grids (cells × planner calls above ``light_cells``) and publishing in
+    the heavy one (``heavy_threads``, ``heavy_queue``), so big work cannot delay small; 503
+    ``overloaded`` beyond — with a per-request time budget (503 ``time_budget_exceeded``);
     ``/v1/plan_path`` is refused (422 ``too_much_work``) when ``max_steps`` × pixels exceeds
     ``max_plan_work``. Caches are bounded in bytes (``server.models``). ``/healthz`` never waits for
     the pool. Request numbers are strict (no strings or booleans for numbers) and finite, and so is
@@ -103,6 +105,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
+        WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
     )
     app = FastAPI(
@@ -117,7 +120,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     if health.STATIC.is_dir():
         app.mount("/static", StaticFiles(directory=health.STATIC), name="static")
     app.add_middleware(RequestGuard, body_limit=config.max_body_bytes, read_timeout_s=config.read_timeout_s,
-                       stream_paths=(registry.UPLOAD_PREFIX,), overloaded=state.pool.full)
+                       stream_paths=(registry.UPLOAD_PREFIX,), overloaded=state.overloaded)
     return app
 
 

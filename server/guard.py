@@ -7,8 +7,8 @@ Before any parsing, :class:`RequestGuard`
   soon as it passes the limit;
 * answers ``408`` when the body has not fully arrived within ``read_timeout_s`` (slow senders cannot
   hold a socket and a buffer open for ever);
-* answers ``503 overloaded`` before reading the body when ``overloaded()`` says the worker pool is full
-  (load shedding: a refused request costs no parsing);
+* answers ``503 overloaded`` before reading the body when ``overloaded(content_length)`` says the pool
+  the request would go to is full (load shedding: a refused request costs no parsing);
 * reads and replays the (bounded) body, except for upload paths: those check the publish token first
   and then stream their body themselves with :func:`read_body` (``server.routes.registry``), so an
   unauthenticated caller costs nothing;
@@ -117,7 +117,7 @@ class RequestGuard:
     """See the module docstring. ``stream_paths``: path prefixes whose POST bodies the endpoint reads itself."""
 
     def __init__(self, app: ASGIApp, *, body_limit: int, read_timeout_s: float,
-                 stream_paths: tuple[str, ...] = (), overloaded: Callable[[], bool] | None = None) -> None:
+                 stream_paths: tuple[str, ...] = (), overloaded: Callable[[int | None], bool] | None = None) -> None:
         self.app, self.body_limit, self.read_timeout_s = app, body_limit, read_timeout_s
         self.stream_paths, self.overloaded = stream_paths, overloaded
 
@@ -156,9 +156,9 @@ class RequestGuard:
         if scope.get("path", "").startswith(self.stream_paths):
             await self.app(scope, receive, send)
             return
-        if self.overloaded is not None and self.overloaded():
-            raise BodyError(503, "overloaded", "the server is busy (every worker and queue slot is taken); "
-                            "retry shortly")
+        if self.overloaded is not None and self.overloaded(declared_length(scope, self.body_limit)):
+            raise BodyError(503, "overloaded", "the server is busy (every worker and queue slot for this kind of "
+                            "request is taken); retry shortly")
         payload = await read_body(scope, receive, self.body_limit, self.read_timeout_s)
         sent = False
 

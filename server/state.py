@@ -44,6 +44,13 @@ class ServerConfig:
     """Threads for CPU work (planning, acting, publishing) in this process (``hide serve --threads``)."""
     queue_depth: int = 32
     """Jobs that may wait for a thread; beyond ``threads + queue_depth`` a request gets 503 at once."""
+    heavy_threads: int = 1
+    """Threads for heavy requests (see ``light_cells``): big grids run there, so they cannot delay small ones."""
+    heavy_queue: int = 8
+    """Heavy jobs that may wait for a heavy thread (503 beyond)."""
+    light_cells: int = 4096
+    """A request whose grid cells × planner calls is at most this runs in the light pool (``threads``), else in
+    the heavy one (64×64 cells for one subgoal, 16×16 cells for 16 plan_path steps)."""
     request_budget_s: float = 10.0
     """Time budget of one request's CPU work (503 ``time_budget_exceeded`` beyond)."""
     planner_cache: int = 8
@@ -79,8 +86,24 @@ class ServerState:
     signed: SignedSessions | None
     """Set when sessions are signed tokens (``session_secret``); then ``sessions`` stays empty."""
     pool: WorkPool
+    """Light requests (small grids); see :meth:`pool_for`."""
+    heavy: WorkPool
+    """Heavy requests and publishing."""
     uploads: Gate
     """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
+
+
+    def pool_for(self, cells: int, calls: int = 1) -> WorkPool:
+        """The pool for a request on a grid of ``cells`` cells making ``calls`` planner calls."""
+        return self.pool if cells * calls <= self.config.light_cells else self.heavy
+
+    def overloaded(self, content_length: int | None) -> bool:
+        """Whether the pool a request of this body size would most likely use is full (then it is refused
+        before its body is read). Grids dominate the bodies: above ``light_cells`` + 2 KiB bytes the grid
+        is taken to be heavy; a wrong guess only means the request is parsed before its 503."""
+        if content_length is not None and content_length > self.config.light_cells + 2048:
+            return self.heavy.full()
+        return self.pool.full() and self.heavy.full()
 
 
 def get_state(request: Request) -> ServerState:

@@ -164,12 +164,13 @@ print(json.dumps(codes))
 
 
 def test_healthz_fast_while_pool_saturated_and_503_when_full(registry: Path) -> None:
-    """One worker thread, two queue slots, four clients sending new 128×128 grids from another process."""
+    """One heavy thread, two queue slots, four clients sending new 128×128 grids from another process."""
     import json
     import subprocess
     import sys
 
-    with ServerProcess(registry, extra=["--threads", "1", "--queue", "2"]) as srv, \
+    with ServerProcess(registry, extra=["--heavy-threads", "1", "--heavy-queue", "2", "--threads", "1",
+                                        "--queue", "0"]) as srv, \
             httpx.Client(base_url=srv.url, timeout=60) as c:
         assert c.post("/v1/subgoal", json=big_request(64)).status_code == 200  # warm: numba, planner load
         hammer = subprocess.Popen([sys.executable, "-c", _HAMMER, srv.url, "5", "4"], stdout=subprocess.PIPE,
@@ -225,3 +226,24 @@ def test_rss_bounded_with_many_grids_and_goals(registry: Path) -> None:
         grown = srv.rss_kib() - rss0
         # 144 value maps of 1 MiB each would be 144 MiB without the byte bound
         assert grown < 60_000, grown
+
+
+def test_small_grids_do_not_wait_behind_big_ones(registry: Path) -> None:
+    """Big grids run in the heavy pool: a small subgoal is answered while 128×128 plan_paths occupy it."""
+    with ServerProcess(registry) as srv, httpx.Client(base_url=srv.url, timeout=60) as c:
+        small = {"grid": ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"], "pose": [-6.0, 6.0],
+                 "goal": [2.0, 6.0]}
+        assert c.post("/v1/subgoal", json=small).status_code == 200  # warm
+        with ThreadPoolExecutor(3) as ex:
+            big = [ex.submit(httpx.post, srv.url + "/v1/plan_path", json=big_request(max_steps=16,
+                                                                                    goal=[250.0 - 8 * k, -250.0]),
+                             timeout=60) for k in range(3)]
+            time.sleep(0.5)
+            took = []
+            for _ in range(10):
+                t0 = time.perf_counter()
+                assert c.post("/v1/subgoal", json=small).status_code == 200
+                took.append(time.perf_counter() - t0)
+            assert not all(f.done() for f in big)  # the big ones were still running meanwhile
+            assert {f.result().status_code for f in big} <= {200, 503}
+        assert statistics.median(took) < 0.1, took

@@ -58,7 +58,8 @@ def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> byt
              responses={**ERROR_RESPONSES, 429: {"model": ErrorBody, "description": "too many active sessions"}})
 async def create_session(req: SessionRequest, state: State) -> Response:
     """Open an episode of a composed agent on a grid; use the id with ``/v1/act``."""
-    return json_bytes(await state.pool.run(partial(_create_session, state, req)), status=201)
+    pool = state.pool_for(len(req.grid) * len(req.grid[0]))
+    return json_bytes(await pool.run(partial(_create_session, state, req)), status=201)
 
 
 @router.delete("/v1/sessions/{session_id}", status_code=204,
@@ -146,4 +147,13 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> bytes:
              responses={**ERROR_RESPONSES, 410: {"model": ErrorBody, "description": "session gone"}})
 async def act(req: ActRequest, state: State) -> Response:
     """The primitive action for one control step (see the module docstring of server.app for sessions)."""
-    return json_bytes(await state.pool.run(partial(_act, state, req)))
+    return json_bytes(await state.pool_for(_act_cells(state, req)).run(partial(_act, state, req)))
+
+
+def _act_cells(state: ServerState, req: ActRequest) -> int:
+    """The grid size an act works on, to choose its pool (the session is checked here, on the loop: cheap)."""
+    rows: list[str] | None = req.grid
+    if req.session is not None:
+        rows = state.signed.read(req.session)["grid"] if state.signed is not None else \
+            list(state.sessions.get(req.session).info["grid"].rows)
+    return len(rows) * len(rows[0]) if rows else 0

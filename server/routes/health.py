@@ -39,8 +39,8 @@ def readyz(state: State) -> Response:
         return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
     return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
                   "pid": os.getpid(), "sessions": "signed tokens" if state.signed is not None else "in memory",
-                  "pool": {"threads": state.pool.workers, "admitted": state.pool.admitted,
-                           "capacity": state.pool.capacity}})
+                  "pools": {name: {"threads": p.workers, "admitted": p.admitted, "capacity": p.capacity}
+                            for name, p in (("light", state.pool), ("heavy", state.heavy))}})
 
 
 @router.get("/v1/layouts", tags=["viewer"])

@@ -92,7 +92,8 @@ def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> bytes:
 @router.post("/v1/subgoal", response_model=SubgoalResponse, responses=ERROR_RESPONSES)
 async def subgoal(req: SubgoalRequest, state: State) -> Response:
     """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
-    return json_bytes(await state.pool.run(partial(_subgoal, state, req)))
+    pool = state.pool_for(len(req.grid) * len(req.grid[0]))
+    return json_bytes(await pool.run(partial(_subgoal, state, req)))
 
 
 def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> bytes:
@@ -134,4 +135,5 @@ def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> 
 @router.post("/v1/plan_path", response_model=PlanPathResponse, responses=ERROR_RESPONSES)
 async def plan_path(req: PlanPathRequest, state: State) -> Response:
     """The chain of subgoals from ``pose`` to ``goal``: plan, jump to the absolute subgoal, repeat."""
-    return json_bytes(await state.pool.run(partial(_plan_path, state, req)))
+    pool = state.pool_for(len(req.grid) * len(req.grid[0]), req.max_steps)
+    return json_bytes(await pool.run(partial(_plan_path, state, req)))

@@ -159,7 +159,7 @@ async def publish(kind: str, name: str, request: Request, state: State) -> Respo
         except ValidationError as exc:
             raise validation_error([dict(e, loc=("body", *e["loc"])) for e in exc.errors()]) from exc
         del body
-        out, created = await state.pool.run(lambda d: _publish_upload(state, kind, name, req, d))
+        out, created = await state.heavy.run(lambda d: _publish_upload(state, kind, name, req, d))
     return dumps(out, status=201 if created else 200)
 
 
