@@ -299,7 +299,8 @@ def main() -> None:
     ap.add_argument("--hostile", type=int, default=2, help="extra hostile clients in the hostile mix")
     ap.add_argument("--seconds", type=float, default=10.0, help="duration of each run")
     ap.add_argument("--soak", type=float, default=30.0, help="duration of the soak run (0 to skip)")
-    ap.add_argument("--rate", type=float, default=300.0, help="offered load (req/s) of the paced runs")
+    ap.add_argument("--rate", type=float, default=150.0,
+                    help="offered load (req/s) of the paced runs (below capacity on a busy 2-core machine)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "server.json")
     args = ap.parse_args()
 
@@ -352,6 +353,7 @@ def main() -> None:
            "end_kib": rss_end,
            "hostile_samples_kib": runs["hostile_mix_paced"]["samples"] + runs["hostile_mix_closed"]["samples"],
            "soak_samples_kib": runs["soak"]["samples"] if "soak" in runs else []}
+    second_pass = runs["hostile_mix_closed"]["samples"]
     for r in runs.values():
         r.pop("samples", None)
 
@@ -359,8 +361,7 @@ def main() -> None:
     hp = runs["hostile_mix_paced"]
     hostile_5xx = runs["hostile_mix_paced"]["server_errors"] + runs["hostile_mix_closed"]["server_errors"]
     filled = (rss_hostile_mid - rss_hostile0) / 1024
-    grown = (max(rss["hostile_samples_kib"][len(runs["hostile_mix_paced"]["samples"]):] or [rss_hostile1])
-             - rss_hostile_mid) / 1024
+    grown = (max(second_pass or [rss_hostile1]) - rss_hostile_mid) / 1024
     targets = {
         "p50 at 1 client <= 3 ms": (w1["p50_ms"], 3.0, w1["p50_ms"] <= 3.0),
         "p99 at 8 clients (closed) <= 2x floor": (wc["p99_ms"], 2 * fc["p99_ms"], wc["p99_ms"] <= 2 * fc["p99_ms"]),
@@ -373,7 +374,7 @@ def main() -> None:
     result = {
         "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
         "clients": c, "hostile_clients": args.hostile, "seconds": args.seconds, "rate": args.rate,
-        "server": "hide serve: 1 uvicorn worker, uvloop, httptools, 2 worker threads",
+        "server": "hide serve: 1 uvicorn worker, uvloop, httptools, 2 light + 1 heavy worker threads",
         "floor": "FastAPI POST /floor parsing the same body into dict, same uvicorn settings",
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     # other processes share the cores: the load average says how busy they were
