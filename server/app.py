@@ -105,7 +105,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
-        WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s),
+        WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s, nice=config.heavy_nice),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
     )
     app = FastAPI(

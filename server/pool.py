@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
@@ -53,13 +54,21 @@ def budget_error(budget_s: float) -> ApiError:
 class WorkPool:
     """``workers`` threads, at most ``workers + queue`` admitted jobs, ``budget_s`` per job."""
 
-    def __init__(self, workers: int, queue: int, budget_s: float) -> None:
+    def __init__(self, workers: int, queue: int, budget_s: float, *, nice: int = 0) -> None:
         if workers < 1 or queue < 0 or budget_s <= 0:
             raise ValueError(f"bad pool limits: workers={workers}, queue={queue}, budget_s={budget_s}")
         self.workers, self.capacity, self.budget_s = workers, workers + queue, float(budget_s)
-        self._executor = ThreadPoolExecutor(workers, thread_name_prefix="hide-work")
+        self.nice = nice
+        self._executor = ThreadPoolExecutor(workers, thread_name_prefix="hide-work", initializer=self._lower)
         self._admitted = 0
         self._lock = threading.Lock()
+
+    def _lower(self) -> None:
+        # Linux schedules threads as tasks: a positive nice on this worker thread lets the event loop and the
+        # light pool take the CPU first (the heavy pool's jobs still finish, later)
+        if self.nice > 0 and hasattr(os, "setpriority"):
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.nice)
 
     @property
     def admitted(self) -> int:

@@ -48,6 +48,8 @@ class ServerConfig:
     """Threads for heavy requests (see ``light_cells``): big grids run there, so they cannot delay small ones."""
     heavy_queue: int = 8
     """Heavy jobs that may wait for a heavy thread (503 beyond)."""
+    heavy_nice: int = 10
+    """Scheduling priority (Linux ``nice``) of the heavy threads: the event loop and light requests go first."""
     light_cells: int = 4096
     """A request whose grid cells × planner calls is at most this runs in the light pool (``threads``), else in
     the heavy one (64×64 cells for one subgoal, 16×16 cells for 16 plan_path steps)."""
