@@ -70,6 +70,7 @@ class ControllerConfig:
     goal_threshold: float = 0.5
     """Reach test ``|goal_rel|∞ ≤ threshold`` (goal units)."""
     goal_bounds: tuple[tuple[float, float], ...] = ((-10.0, 10.0), (-10.0, 10.0))
+    """The box of relative subgoals the controller was trained on (goal units, per dim)."""
     goal_dims: tuple[str, ...] = ("x", "y")
     goal_frame: Literal["relative", "absolute"] = "relative"
     goal_units: str = "m"
@@ -80,6 +81,15 @@ class ControllerConfig:
     """Metres the controlled object needs between its centre and an obstacle (the arm's pushed cube:
     its half size). Published in ``extra``; the composer grows a planner's obstacles by it when the
     planner was trained for a point-like body at another scale."""
+    reach: float | None = None
+    """Distance (goal units, Euclidean) up to which the controller was trained to reach subgoals, where
+    that is shorter than ``goal_bounds`` say (a HAC controller sees what its co-trained planner hands it:
+    mostly near subgoals although the planner's window allows far ones). Published in ``extra``; ``None``:
+    the half width of ``goal_bounds``. The composer cuts a planner's farther subgoals to this."""
+    free_margin: float | None = None
+    """Metres of free floor beyond the task's grid on every side (the arm's table: 12.5 cm past its
+    9 × 9 grid); ``None``: the grid is walled or ends the world. Published in ``extra``; the composer
+    lets a planner use the whole cells of it that the body fits in (``Adapter.margin``)."""
     normalize: bool = False
     """Keep running mean/std of the ``[obs, goal]`` input and standardise it (saved in the state_dict)."""
     norm_clip: float = 5.0
@@ -139,6 +149,14 @@ class ControllerConfig:
             if not float(self.cell_size) > 0:
                 raise ValueError(f"ControllerConfig.cell_size must be > 0 metres, got {self.cell_size!r}")
             set_("cell_size", float(self.cell_size))
+        if self.reach is not None:
+            if not float(self.reach) > 0:
+                raise ValueError(f"ControllerConfig.reach must be > 0, got {self.reach!r}")
+            set_("reach", float(self.reach))
+        if self.free_margin is not None:
+            if not float(self.free_margin) >= 0:
+                raise ValueError(f"ControllerConfig.free_margin must be >= 0 metres, got {self.free_margin!r}")
+            set_("free_margin", float(self.free_margin))
 
     @property
     def input_dim(self) -> int:
@@ -431,7 +449,8 @@ class Controller(nn.Module):
             extra={"hidden": list(cfg.hidden), "normalize": cfg.normalize,
                    "policy": "tanh(MLP([obs, goal])) * scale + offset",
                    **({} if cfg.cell_size is None else {"cell_size": cfg.cell_size}),
-                   **({} if cfg.footprint_radius is None else {"footprint_radius": cfg.footprint_radius})},
+                   **{k: getattr(cfg, k) for k in ("footprint_radius", "reach", "free_margin")
+                      if getattr(cfg, k) is not None}},
         )
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from hide_registry.artifact import Artifact, ArtifactError, load_artifact, make_manifest
 from hide_registry.interface import InterfaceSpec
-from hide_registry.refs import Ref, validate_name
+from hide_registry.refs import STABLE, Ref, RefError, validate_name
 from hide_registry.store import Registry, Resolved
 
 AGENT_LAYER_TYPE = "hide.agent.hierarchical"
@@ -126,12 +126,6 @@ class Adapter:
                 and not self.margin)
 
 
-def _controller_cell_size(spec: InterfaceSpec) -> float | None:
-    # Controllers carry the cell size of the task they were trained in as extra metadata (optional).
-    value = spec.extra.get("cell_size")
-    return float(value) if isinstance(value, (int, float)) else None
-
-
 def _widths(bounds: tuple[tuple[float, float], ...]) -> list[float]:
     return [float(hi - lo) for lo, hi in bounds]
 
@@ -200,37 +194,157 @@ def _adapter_hint(planner: InterfaceSpec, controller: InterfaceSpec, adapter: Ad
     if adapter is not None:
         return f" (with adapter scale={adapter.scale:g})"
     proposal = propose_adapter(planner, controller)
-    return f"; --adapter auto would insert scale={proposal.scale:g}" if proposal else ""
+    return f"; the derived adapter (--adapter auto) would insert scale={proposal.scale:g}" if proposal else ""
 
 
-def propose_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> Adapter | None:
-    """The scale adapter that would bridge two layers differing only by scale, or ``None``.
+ADAPTER_FIELDS = ("scale", "clearance", "reach", "margin")
+"""The adapter fields the composer derives from two interfaces (:func:`derive_adapter`)."""
+_ROOT2 = math.sqrt(2.0)
 
-    From the cell sizes when both layers declare one (planner ``grid.cell_size``, controller
-    ``extra["cell_size"]``), else from the ratio of the subgoal ranges. ``None`` when no scale is
-    needed or when something other than scale (dims, frame, units) differs. The controller's declared
-    ``extra["footprint_radius"]`` becomes the adapter's obstacle ``clearance``.
-    """
+
+@dataclass(frozen=True)
+class Derivation:
+    """Why one adapter field has its value: ``source`` is ``derived`` (from the interfaces), ``flag`` (given
+    by the user, overriding what was derived) or ``strict`` (``--strict``: no adapter allowed)."""
+
+    field: str
+    value: float | int
+    why: str
+    source: str = "derived"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"field": self.field, "value": self.value, "source": self.source, "why": self.why}
+
+    def line(self) -> str:
+        """One line for the CLI: ``reach = 0.08 (derived): ...``."""
+        return f"{self.field} = {self.value:g} ({self.source}): {self.why}"
+
+
+def _extra_number(spec: InterfaceSpec, key: str) -> float | None:
+    value = spec.extra.get(key)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _controller_cell_size(spec: InterfaceSpec) -> float | None:
+    # Controllers carry the cell size of the task they were trained in as extra metadata (optional).
+    return _extra_number(spec, "cell_size")
+
+
+def controller_reach(spec: InterfaceSpec) -> float:
+    """The distance (controller units) up to which a controller was trained to reach subgoals: its declared
+    ``extra["reach"]``, else the half width of the narrowest dim of its trained ``subgoal.bounds`` (the
+    largest circle inside the trained box)."""
+    declared = _extra_number(spec, "reach")
+    if declared is not None:
+        return declared
+    return min((hi - lo) / 2 for lo, hi in spec.subgoal.bounds)
+
+
+def learned_facts(planner: InterfaceSpec, controller: InterfaceSpec) -> set[str]:
+    """The facts (``reach``, ``clearance``) the planner declares it learned about the controller's body:
+    ``extra["learned"]`` counts only for a controller of the body the planner was trained with."""
+    learned = planner.extra.get("learned") or []
+    if planner.body != controller.body or not isinstance(learned, (list, tuple)):
+        return set()
+    return {str(v) for v in learned}
+
+
+def _derive_scale(planner: InterfaceSpec, controller: InterfaceSpec) -> Derivation | None:
+    """The scale, or ``None`` when something other than scale (dims, frame, units) differs."""
     ps, cs = planner.subgoal, controller.subgoal
     if tuple(ps.dims) != tuple(cs.dims) or ps.frame != cs.frame or ps.units != cs.units:
         return None
     c_cell = _controller_cell_size(controller)
     if planner.grid is not None and c_cell:
-        scale = planner.grid.cell_size / c_cell
+        scale = float(f"{planner.grid.cell_size / c_cell:.4g}")
+        why = (f"the planner was trained on {planner.grid.cell_size:g} m cells, the controller's task has "
+               f"{c_cell:g} m cells")
     else:
         ratios = [pw / cw for pw, cw in zip(_widths(ps.bounds), _widths(cs.bounds), strict=True)
                   if cw > 0 and pw > 0]
-        if not ratios:
-            return None
-        scale = float(np.exp(np.mean(np.log(ratios))))  # geometric mean: symmetric in both directions
+        scale = float(f"{float(np.exp(np.mean(np.log(ratios)))):.4g}") if ratios else 1.0
+        # geometric mean: symmetric in both directions; within the tolerance the ranges are one scale
         if 1 / SCALE_TOLERANCE <= scale <= SCALE_TOLERANCE:
-            return None
-    scale = float(f"{scale:.4g}")
+            return Derivation("scale", 1.0, "the controller declares no cell size; the subgoal ranges "
+                                            f"differ by less than {SCALE_TOLERANCE:g}x: one scale")
+        why = "the controller declares no cell size; ratio of the subgoal ranges"
     if abs(scale - 1.0) <= 1e-3:
-        return None
-    footprint = controller.extra.get("footprint_radius")
-    clearance = float(footprint) if isinstance(footprint, (int, float)) else 0.0
-    return Adapter(scale, tuple(0.0 for _ in ps.dims), clearance)
+        return Derivation("scale", 1.0, why + ": the same scale")
+    return Derivation("scale", scale, why)
+
+
+def _derive_clearance(planner: InterfaceSpec, controller: InterfaceSpec, scale: float) -> Derivation:
+    footprint = _extra_number(controller, "footprint_radius")
+    if "clearance" in learned_facts(planner, controller):
+        return Derivation("clearance", 0.0, f"the planner declares it learned the {controller.body}'s clearance")
+    if not footprint:
+        return Derivation("clearance", 0.0, "the controller declares no footprint radius")
+    px = footprint * scale / planner.grid.metres_per_pixel if planner.grid else None
+    return Derivation("clearance", footprint,
+                      f"the {controller.body}'s footprint radius ({footprint:g} {controller.subgoal.units}"
+                      + (f", {px:.3g} planner px" if px is not None else "")
+                      + f"); the planner was trained with the {planner.body}"
+                      + ("" if planner.body != controller.body else " and declares no learned clearance"))
+
+
+def _derive_reach(planner: InterfaceSpec, controller: InterfaceSpec, scale: float) -> Derivation:
+    if "reach" in learned_facts(planner, controller):
+        return Derivation("reach", 0.0, f"the planner declares it learned the {controller.body}'s reach")
+    reach = controller_reach(controller)
+    farthest = max(max(abs(lo), abs(hi)) for lo, hi in planner.subgoal.bounds) / scale
+    units = controller.subgoal.units
+    if farthest <= reach * (1 + _REL):
+        return Derivation("reach", 0.0, f"the planner's subgoals (up to {farthest:.3g} {units} per axis) lie "
+                                        f"within the controller's trained reach {reach:g} {units}")
+    source = "declared reach" if _extra_number(controller, "reach") is not None else "trained subgoal bounds"
+    return Derivation("reach", float(f"{reach:.4g}"),
+                      f"the planner emits subgoals up to {farthest:.3g} {units} per axis, the controller was "
+                      f"trained to reach {reach:g} {units} ({source})")
+
+
+def _derive_margin(controller: InterfaceSpec, clearance: float) -> Derivation:
+    free = _extra_number(controller, "free_margin")
+    cell = _controller_cell_size(controller)
+    if not free or not cell:
+        return Derivation("margin", 0, "the controller's task declares no free floor around its grid")
+    footprint = _extra_number(controller, "footprint_radius") or 0.0
+    cells = max(0, min(16, math.floor((free - 2 * footprint) / cell + 1e-9)))
+    return Derivation("margin", cells,
+                      f"the task has {free:g} m of free floor past its grid ({free / cell:g} cells of "
+                      f"{cell:g} m); whole cells that keep the body (radius {footprint:g} m) one radius "
+                      "clear of the floor's edge")
+
+
+def derive_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> tuple[Adapter | None, list[Derivation]]:
+    """The adapter two interfaces call for, and one :class:`Derivation` (value and why) per field.
+
+    - ``scale``: planner cell size / the controller's task cell size (``extra["cell_size"]``), else the
+      ratio of the subgoal ranges when they differ by more than :data:`SCALE_TOLERANCE`;
+    - ``clearance``: the controller's ``extra["footprint_radius"]`` (its body is not a point at the
+      planner's scale), unless the planner declares it learned the clearance of that body;
+    - ``reach``: :func:`controller_reach`, when the planner's subgoal bounds reach farther, unless the
+      planner declares it learned the reach of that body;
+    - ``margin``: the whole cells of the task's ``extra["free_margin"]`` that keep the body one footprint
+      radius clear of the floor's edge: ``floor((free_margin − 2·footprint) / cell_size)``.
+
+    The adapter is ``None`` when every field is neutral, or when something other than scale (dims, frame,
+    units) differs — then no adapter helps and :func:`check_compatibility` says why.
+    """
+    scale = _derive_scale(planner, controller)
+    if scale is None:
+        return None, []
+    clearance = _derive_clearance(planner, controller, scale.value)
+    lines = [scale, clearance, _derive_reach(planner, controller, scale.value),
+             _derive_margin(controller, float(clearance.value))]
+    values = {d.field: d.value for d in lines}
+    adapter = Adapter(float(values["scale"]), tuple(0.0 for _ in planner.subgoal.dims), float(values["clearance"]),
+                      float(values["reach"]), int(values["margin"]))
+    return (None if adapter.is_identity else adapter), lines
+
+
+def propose_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> Adapter | None:
+    """The adapter :func:`derive_adapter` derives (``None``: none needed, or none can help)."""
+    return derive_adapter(planner, controller)[0]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -250,6 +364,10 @@ class Composition:
     horizon: int = 0
     agent: Resolved | None = None
     notes: list[str] = field(default_factory=list)
+    derivation: list[Derivation] = field(default_factory=list)
+    """One line per adapter field: its value, where it came from and why (:func:`derive_adapter`)."""
+    stable: Resolved | None = None
+    """After saving: what the agent name's bare reference (``@stable``) resolves to."""
 
     @property
     def ok(self) -> bool:
@@ -260,8 +378,10 @@ class Composition:
                 "mismatches": [m.to_dict() for m in self.mismatches],
                 "adapter": self.adapter.to_dict() if self.adapter else None,
                 "proposed_adapter": self.proposed_adapter.to_dict() if self.proposed_adapter else None,
+                "derivation": [d.to_dict() for d in self.derivation],
                 "horizon": self.horizon, "notes": list(self.notes),
-                "agent": self.agent.record() if self.agent else None}
+                "agent": self.agent.record() if self.agent else None,
+                "stable": self.stable.record() if self.stable else None}
 
 
 def _interface(resolved: Resolved) -> InterfaceSpec:
@@ -271,34 +391,58 @@ def _interface(resolved: Resolved) -> InterfaceSpec:
         raise ArtifactError(f"{resolved.ref}: manifest interface is unreadable: {exc}") from exc
 
 
-def _adapter_arg(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSpec) -> Adapter | None:
-    if adapter is None or isinstance(adapter, Adapter):
-        return adapter
-    if adapter == "none":
-        return None
-    if adapter == "auto":
-        return propose_adapter(p, c)
-    raise ArtifactError(f"unknown adapter {adapter!r}; use 'auto', 'none' or a scale (--scale X)")
+def _chosen_adapter(adapter: Adapter | str | None, p: InterfaceSpec, c: InterfaceSpec,
+                    overrides: dict[str, float | int], strict: bool) -> tuple[Adapter | None, list[Derivation]]:
+    """The adapter to use and the per-field derivation, from the ``adapter`` argument and the flags."""
+    if adapter not in (None, "none", "auto") and not isinstance(adapter, Adapter):
+        raise ArtifactError(f"unknown adapter {adapter!r}; use 'auto', 'none' or a scale (--scale X)")
+    if strict and (isinstance(adapter, Adapter) or overrides):
+        raise RefError("--strict refuses every adapter; drop --scale/--reach/--margin/--clearance")
+    derived, lines = derive_adapter(p, c)
+    if strict:
+        return None, [replace(d, source="strict") for d in lines]
+    if adapter is None or adapter == "none":
+        chosen, lines = None, []
+    elif adapter == "auto":
+        chosen = derived
+    else:  # an explicit Adapter: every field is the user's
+        chosen = adapter
+        lines = [Derivation(f, getattr(adapter, f), "given explicitly", "flag") for f in ADAPTER_FIELDS]
+    if overrides:
+        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), **overrides)
+        given = {f: Derivation(f, v, "given by the user (overrides the derivation)", "flag")
+                 for f, v in overrides.items()}
+        lines = [given.pop(d.field, d) for d in lines] + list(given.values())
+    if chosen is not None and chosen.is_identity:
+        chosen = None
+    return chosen, lines
 
 
 def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
                adapter: Adapter | str | None = None, horizon: int | None = None,
                reach: float | None = None, margin: int | None = None,
-               clearance: float | None = None) -> Composition:
+               clearance: float | None = None, strict: bool = False, scale: float | None = None) -> Composition:
     """Resolve and verify both layers (sha256, schema) and check that they fit; saves nothing.
-    ``reach`` and ``clearance`` (controller metres) and ``margin`` (cells) set those adapter fields, on
-    top of any scale adapter."""
+
+    ``adapter``: ``None``/``"none"`` (no adapter), ``"auto"`` (the one :func:`derive_adapter` derives from the
+    two interfaces) or an explicit :class:`Adapter`. ``scale`` (planner metres per controller metre), ``reach``
+    and ``clearance`` (controller metres) and ``margin`` (cells) override those fields. ``strict``: refuse any
+    adapter — a pair that needs one gets a mismatch per field the derivation would set."""
     p_res = registry.resolve(planner_ref, "planner")
     c_res = registry.resolve(controller_ref, "controller")
     for res in (p_res, c_res):
         load_artifact(res.path)  # integrity before semantics: a tampered layer is refused here
     p, c = _interface(p_res), _interface(c_res)
-    chosen = _adapter_arg(adapter, p, c)
-    overrides = {k: v for k, v in (("reach", None if reach is None else float(reach)), ("margin", margin),
-                                 ("clearance", None if clearance is None else float(clearance))) if v is not None}
-    if overrides:
-        chosen = replace(chosen or Adapter(offset=tuple(0.0 for _ in p.subgoal.dims)), **overrides)
+    overrides = {k: v for k, v in (("scale", None if scale is None else float(scale)),
+                                   ("reach", None if reach is None else float(reach)), ("margin", margin),
+                                   ("clearance", None if clearance is None else float(clearance))) if v is not None}
+    chosen, lines = _chosen_adapter(adapter, p, c, overrides, strict)
     mismatches = check_compatibility(p, c, chosen)
+    if strict:
+        named = {m.field for m in mismatches}
+        mismatches += [Mismatch(f"adapter.{d.field}", d.value, None, f"--strict refuses an adapter: {d.why}")
+                       for d in lines if d.value != (1.0 if d.field == "scale" else 0)
+                       and not (d.field == "scale" and "grid.cell_size" in named)]
     proposed = propose_adapter(p, c) if chosen is None and mismatches else None
     h = int(horizon) if horizon is not None else int(c.horizon)
     if h < 1:
@@ -312,20 +456,24 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
                      + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else "")
                      + (f"; subgoals cut to {chosen.reach:g} m ahead" if chosen.reach else "")
                      + (f"; plans on {chosen.margin} free cell(s) around the layout" if chosen.margin else ""))
-    return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes)
+    return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes, derivation=lines)
 
 
 def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
             adapter: Adapter | str | None = None, check_only: bool = False,
             horizon: int | None = None, reach: float | None = None, margin: int | None = None,
-            clearance: float | None = None) -> Composition:
+            clearance: float | None = None, strict: bool = False, promote: bool = False,
+            results: dict[str, Any] | None = None, scale: float | None = None) -> Composition:
     """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
 
-    ``name`` defaults to ``<planner name>-<controller name>``; ``adapter`` is ``None``/``"none"``,
-    ``"auto"`` (use :func:`propose_adapter`) or an explicit :class:`Adapter`. A pair that does not fit
-    is returned with ``mismatches`` filled and nothing saved.
+    ``name`` defaults to ``<planner name>-<controller name>``; ``adapter``, the overrides and ``strict`` as
+    in :func:`check_pair` (``"auto"`` derives the adapter from the interfaces). The manifest records the
+    adapter (sealed) and its derivation. Publishing never moves what the name's bare reference resolves
+    to (:meth:`Registry.keep_stable`) unless ``promote``. ``results`` (eval records) go into the manifest.
+    A pair that does not fit is returned with ``mismatches`` filled and nothing saved.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance, strict,
+                        scale)
     agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
     if check_only or not result.ok:
         return result
@@ -335,10 +483,14 @@ def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Re
         interface={"planner": result.planner_interface.to_dict(),
                    "controller": result.controller_interface.to_dict()},
         layers={"planner": result.planner.record(), "controller": result.controller.record()},
-        training={}, results={},
+        training={}, results=results or {}, derivation=[d.to_dict() for d in result.derivation],
     )
-    result.agent = registry.publish("agent", agent_name, {}, manifest,
-                                    metadata=composition_metadata(manifest["layers"], manifest["config"]))
+    with registry.keep_stable("agent", agent_name):
+        result.agent = registry.publish("agent", agent_name, {}, manifest,
+                                        metadata=composition_metadata(manifest["layers"], manifest["config"]))
+    if promote:
+        registry.alias(result.agent.ref, STABLE)
+    result.stable = registry.resolve(Ref("agent", agent_name, STABLE))
     return result
 
 
@@ -440,12 +592,15 @@ def load_agent(registry: Registry, ref: str | Ref) -> Any:
 def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
              adapter: Adapter | str | None = None, horizon: int | None = None,
              reach: float | None = None, margin: int | None = None,
-             clearance: float | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
+             clearance: float | None = None, strict: bool = False,
+             scale: float | None = None) -> tuple[Any, Composition, list[dict[str, Any]]]:
     """An in-memory agent from two layers (``hide eval --planner P --controller C``); nothing is saved.
 
-    Raises :class:`ArtifactError` listing the mismatches when the pair does not fit.
+    Arguments as :func:`check_pair`. Raises :class:`CompositionError` listing the mismatches when the pair
+    does not fit.
     """
-    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance)
+    result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance, strict,
+                        scale)
     if not result.ok:
         raise CompositionError(result)
     agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),

@@ -1,8 +1,10 @@
 """References to registry entries: ``kind/name[@version|@alias]`` (contract).
 
 ``planner/ball@3`` is version 3, ``controller/arm@stable`` follows the alias ``stable``,
-``planner/ball`` and ``planner/ball@latest`` mean the highest published version. Where the context
-fixes the kind (``hide compose --planner ball``) the kind may be left out.
+``planner/ball@latest`` means the highest published version. A **bare** ``planner/ball`` means
+``@stable`` where the name has that alias and the highest version otherwise (``docs/composition.md``:
+publishing never moves ``stable``; only ``hide alias`` and ``--promote`` do). Where the context fixes the
+kind (``hide compose --planner ball``) the kind may be left out.
 
 Names and aliases are single path components by construction (lower-case letters, digits, ``.``,
 ``_``, ``-``; starting with a letter or digit; at most 64 characters), so a reference can never
@@ -12,12 +14,14 @@ escape the registry root.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from hide_registry.artifact import KINDS, ArtifactError
 
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
 LATEST = "latest"
+STABLE = "stable"
+"""The alias a bare reference follows (where the name has it)."""
 
 
 class RefError(ArtifactError):
@@ -49,13 +53,15 @@ class Ref:
     kind: str
     name: str
     selector: int | str = LATEST
+    bare: bool = field(default=False, compare=False)
+    """Written without a selector: resolves to ``@stable`` where that alias exists, else to ``@latest``."""
 
     @property
     def version(self) -> int | None:
         return self.selector if isinstance(self.selector, int) else None
 
     def __str__(self) -> str:
-        return f"{self.kind}/{self.name}@{self.selector}"
+        return self.base if self.bare else f"{self.kind}/{self.name}@{self.selector}"
 
     @property
     def base(self) -> str:
@@ -98,4 +104,4 @@ def parse_ref(text: str, kind: str | None = None) -> Ref:
         else:
             validate_name(selector_text, "alias")
             selector = selector_text
-    return Ref(given_kind, name, selector)
+    return Ref(given_kind, name, selector, bare=not sep)

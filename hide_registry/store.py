@@ -11,7 +11,9 @@ The root is ``$HIDE_REGISTRY`` if set, else the project's ``models/`` (next to t
 
 Versions are integers, immutable once published. ``latest`` always means the highest published
 version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
-through :meth:`Registry.alias`.
+through :meth:`Registry.alias`. A bare reference (``agent/ball-arm``, no ``@``) resolves to ``@stable``
+where the name has that alias, else to the highest version; :meth:`Registry.keep_stable` wraps a publish
+so that it never changes what a bare reference resolves to (``docs/composition.md``).
 
 Publishing is atomic and safe under concurrency without a lock: the artifact is fully written into a
 private staging directory inside the root, then moved into place with one ``os.rename`` onto the next
@@ -51,7 +53,7 @@ from hide_registry.artifact import (
     write_artifact_files,
     write_manifest,
 )
-from hide_registry.refs import LATEST, NAME_RE, Ref, parse_ref, validate_alias, validate_name
+from hide_registry.refs import LATEST, NAME_RE, STABLE, Ref, parse_ref, validate_alias, validate_name
 
 if TYPE_CHECKING:
     import torch
@@ -177,6 +179,8 @@ class Registry:
             hint = f"; {parsed.kind}s here: {', '.join(known)}" if known else f"; no {parsed.kind}s published"
             raise NotFoundError(f"{parsed.base} not found in registry {self.root}{hint}")
         sel = parsed.selector
+        if parsed.bare and sel == LATEST:
+            sel = STABLE if STABLE in self.aliases(parsed.kind, parsed.name) else LATEST
         if sel == LATEST:
             version = versions[-1]
         elif isinstance(sel, int):
@@ -358,14 +362,37 @@ class Registry:
         """Point ``alias`` (e.g. ``stable``) at the version ``ref`` resolves to; returns that version."""
         validate_alias(alias)
         resolved = self.resolve(ref, kind)
-        name_dir = self._name_dir(resolved.kind, resolved.name)
+        self._set_alias(resolved.kind, resolved.name, alias, resolved.version)
+        return resolved
+
+
+    @contextlib.contextmanager
+    def keep_stable(self, kind: str, name: str) -> Iterator[None]:
+        """Publish inside this block without changing what bare ``kind/name`` resolves to.
+
+        Before: a name with versions but no ``stable`` alias gets ``stable`` → its current highest version
+        (what a bare reference meant until now). After: a name created by the block gets ``stable`` → its
+        first version. A name that has ``stable`` keeps it where it is; only :meth:`alias` moves it.
+        """
+        self._pin_stable(kind, name)
+        yield
+        self._pin_stable(kind, name)
+
+    def _pin_stable(self, kind: str, name: str) -> None:
+        versions = self.versions(kind, name)
+        if versions:
+            self._set_alias(kind, name, STABLE, versions[-1], only_if_missing=True)
+
+    def _set_alias(self, kind: str, name: str, alias: str, version: int, only_if_missing: bool = False) -> None:
+        name_dir = self._name_dir(kind, name)
         with _locked(name_dir / ".aliases.lock"):
-            aliases = self.aliases(resolved.kind, resolved.name)
-            aliases[alias] = resolved.version
+            aliases = self.aliases(kind, name)
+            if only_if_missing and alias in aliases:
+                return
+            aliases[alias] = version
             tmp = name_dir / f".{ALIASES}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
             tmp.write_text(json.dumps(dict(sorted(aliases.items())), indent=2) + "\n", encoding="utf-8")
             os.replace(tmp, name_dir / ALIASES)  # atomic: readers see the old or the new file
-        return resolved
 
 
 def _fsync_dir(path: Path) -> None:

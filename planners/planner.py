@@ -26,6 +26,10 @@ from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind,
 SubgoalFrame = Literal["relative", "absolute"]
 
 
+LEARNABLE = ("clearance", "reach")
+"""Facts a planner may declare it learned about its training body (``PlannerConfig.learned``)."""
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Everything needed to rebuild a :class:`HiDePlanner` (JSON via :meth:`to_dict`)."""
@@ -63,8 +67,19 @@ class PlannerConfig:
     absolute_bound: float = 50.0
     """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
     largest grid the planner is meant for (the grid itself is free-sized)."""
+    learned: tuple[str, ...] = ()
+    """Facts about its training body (``body``) this planner has learned to respect, from
+    :data:`LEARNABLE`: ``"reach"`` — it hands that body's controller only subgoals the controller reaches
+    (HAC trains the planner on the controller's failures); ``"clearance"`` — it keeps that body off the
+    walls by itself. Published as the interface's ``extra["learned"]``; the composer then inserts no such
+    adapter for a controller of the same body. Declare a fact only where a measurement shows it."""
 
     def __post_init__(self) -> None:
+        learned = tuple(str(v) for v in self.learned)
+        bad = sorted(set(learned) - set(LEARNABLE))
+        if bad:
+            raise ValueError(f"PlannerConfig.learned: unknown facts {bad}; expected some of {list(LEARNABLE)}")
+        object.__setattr__(self, "learned", tuple(sorted(set(learned))))
         if self.window not in ("learned", "none") and self.window not in FIXED_SIZES:
             raise ValueError(f"window must be learned, fixed3, fixed5, fixed9 or none, got {self.window!r}")
         if self.subgoal_frame not in ("relative", "absolute"):
@@ -81,7 +96,7 @@ class PlannerConfig:
         return self.cell_size / self.pixels_per_cell
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return {**asdict(self), "learned": list(self.learned)}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlannerConfig:
@@ -326,5 +341,6 @@ class HiDePlanner(nn.Module):
             horizon=c.horizon,
             extra={"window": c.window, "mask_shape": c.mask_shape,
                    "reach_px": reach if math.isfinite(reach) else None,
-                   "subgoal_point": "pixel centre"},
+                   "subgoal_point": "pixel centre",
+                   **({"learned": list(c.learned)} if c.learned else {})},
         )

@@ -126,7 +126,7 @@ def test_import_exported_directory(reg, tmp_path):
     export = tmp_path / "run" / "export" / "planner"
     final = save_artifact(export, tensors, manifest)
     out = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball")
-    assert out.exit_code == 0 and out.output.strip() == f"published planner/ball@1 sha256 {final['sha256']}"
+    assert out.exit_code == 0 and out.output.splitlines()[0] == f"published planner/ball@1 sha256 {final['sha256']}"
     assert hide(reg, "import", str(export), "--kind", "planner", "--name", "ball").output.startswith(
         "published planner/ball@2")
     _one_line_error(hide(reg, "import", str(export), "--kind", "controller", "--name", "x"), 1,
@@ -159,13 +159,21 @@ def test_compose_fit_and_misfit(reg):
     assert as_json["mismatches"][0]["planner"] == 0.1 and as_json["mismatches"][0]["controller"] == 0.5
 
 
-def test_compose_adapter_only_when_asked(reg):
+def test_compose_derives_the_adapter_unless_strict(reg):
     publish_layer(reg, "ball", tiny_planner())
     publish_layer(reg, "arm", tiny_controller(**TABLE))
-    refused = hide(reg, "compose", "--planner", "ball", "--controller", "arm")
-    assert refused.exit_code == 1 and "grid.cell_size" in refused.output and "--adapter auto" in refused.output
-    auto = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto")
-    assert auto.exit_code == 0 and "saved agent/ball-arm@1" in auto.output
+    for flags in (["--strict"], ["--adapter", "none"]):
+        refused = hide(reg, "compose", "--planner", "ball", "--controller", "arm", *flags)
+        assert refused.exit_code == 1 and "grid.cell_size" in refused.output and "need an adapter" in " ".join(
+            refused.output.split())
+    assert reg.list("agent") == []
+    auto = hide(reg, "compose", "--planner", "ball", "--controller", "arm")   # no flags: derived
+    text = " ".join(auto.output.split())
+    assert auto.exit_code == 0 and "saved agent/ball-arm@1" in text and "adapter inserted:" in text
+    assert "scale = 80 (derived): the planner was trained on 4 m cells, the controller's task has 0.05 m" in text
+    derivation = json.loads(hide(reg, "show", "agent/ball-arm", "--json").output)["manifest"]["derivation"]
+    assert [d["field"] for d in derivation] == ["scale", "clearance", "reach", "margin"]
+    assert {d["source"] for d in derivation} == {"derived"}
     manual = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--scale", "80", "--name", "manual")
     assert manual.exit_code == 0
     for name in ("ball-arm", "manual"):
@@ -176,6 +184,9 @@ def test_compose_adapter_only_when_asked(reg):
     reached = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
                    "--reach", "0.1", "--name", "short")
     assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in reached.output
+    assert "reach = 0.1 (flag)" in reached.output
+    _one_line_error(hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--strict", "--reach", "0.1"),
+                    2, "--strict refuses every adapter")
     adapter = json.loads(hide(reg, "show", "agent/short", "--json").output)["manifest"]["config"]["adapter"]
     assert adapter["scale"] == 80.0 and adapter["reach"] == 0.1
     grown = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",

@@ -69,7 +69,7 @@ def test_scale_only_difference_proposes_an_explicit_adapter():
     p, c = tiny_planner().interface(), tiny_controller(**TABLE).interface()
     mismatches = check_compatibility(p, c)
     assert _fields(mismatches) == ["grid.cell_size"]
-    assert "--adapter auto would insert scale=80" in mismatches[0].why
+    assert "the derived adapter (--adapter auto) would insert scale=80" in mismatches[0].why
     adapter = propose_adapter(p, c)
     assert adapter == Adapter(80.0, (0.0, 0.0))
     assert check_compatibility(p, c, adapter) == []

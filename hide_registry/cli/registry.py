@@ -18,14 +18,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from hide_registry.artifact import KINDS, ArtifactError
-from hide_registry.refs import RefError, parse_ref
+from hide_registry.artifact import KINDS, ArtifactError, read_manifest
+from hide_registry.refs import STABLE, Ref, RefError, parse_ref
 from hide_registry.store import Registry, Resolved
 
 RegistryOpt = Annotated[Path | None, typer.Option(
     "--registry", envvar="HIDE_REGISTRY", show_envvar=True,
     help="registry root directory (default: the project's models/)")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="print JSON instead of a table")]
+PromoteOpt = Annotated[bool, typer.Option("--promote", help="also point the name's `stable` alias (what a bare "
+                                                            "reference resolves to) at the new version")]
 
 
 def _console() -> Console:
@@ -225,35 +227,52 @@ def import_cmd(
                                                             "(must match the manifest)")] = None,
     name: Annotated[str | None, typer.Option("--name", help="registry name (default: the manifest's)")]
     = None,
+    promote: PromoteOpt = False,
     registry: RegistryOpt = None,
 ) -> None:
-    """Publish an exported artifact directory as the next version of kind/name (weights byte-identical)."""
+    """Publish an exported artifact directory as the next version of kind/name (weights byte-identical).
+
+    The bare kind/name keeps resolving to its stable version unless --promote."""
     with _errors():
         if kind is not None and kind not in KINDS:
             raise RefError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
-        res = Registry(registry).import_artifact(directory, kind, name)
+        reg = Registry(registry)
+        manifest = read_manifest(directory)
+        target = name or manifest.get("name")
+        if not isinstance(target, str):
+            raise RefError(f"{directory}: the manifest has no name; pass --name")
+        with reg.keep_stable(kind or manifest["kind"], target):
+            res = reg.import_artifact(directory, kind, name)
+        if promote:
+            reg.alias(res.ref, STABLE)
+        stable = reg.resolve(Ref(res.kind, res.name, STABLE))
     typer.echo(f"published {res.ref} sha256 {res.sha256}")
+    typer.echo(_stable_line(res, stable))
+
+
+def _stable_line(published: Resolved, stable: Resolved) -> str:
+    if stable.version == published.version:
+        return f"bare {published.ref.base} -> @{published.version} (stable)"
+    return (f"bare {published.ref.base} still -> @{stable.version} (stable); use it as {published.ref} or move "
+            f"stable with --promote / hide alias {published.ref} stable")
 
 
 # ------------------------------------------------------------------------------------------------
 # compose
 # ------------------------------------------------------------------------------------------------
-def _adapter_option(adapter: str, scale: float | None) -> Any:
-    from hide_registry.composer import Adapter
-
-    if scale is not None:
-        if adapter not in ("none", "scale"):
-            raise RefError("give either --adapter auto or --scale X, not both")
-        return Adapter(scale)
+def _adapter_option(adapter: str) -> str:
     if adapter not in ("auto", "none"):
-        raise RefError(f"--adapter must be 'auto' or 'none', got {adapter!r} (or use --scale X)")
+        raise RefError(f"--adapter must be 'auto' or 'none', got {adapter!r} (or override a field: --scale X)")
     return adapter
 
 
-AdapterOpt = Annotated[str, typer.Option("--adapter", help="auto: insert the proposed scale adapter if "
-                                                           "the layers differ only by scale; none: never")]
-ScaleOpt = Annotated[float | None, typer.Option("--scale", help="explicit adapter: planner metres per "
-                                                                "controller metre")]
+AdapterOpt = Annotated[str, typer.Option("--adapter", help="auto (default): derive the adapter (scale, "
+                                                           "clearance, reach, margin) from the two interfaces; "
+                                                           "none: no adapter")]
+StrictOpt = Annotated[bool, typer.Option("--strict", help="refuse any adapter: fail unless the layers fit "
+                                                          "as they are")]
+ScaleOpt = Annotated[float | None, typer.Option("--scale", help="adapter scale: planner metres per controller "
+                                                                "metre (overrides the derived one)")]
 ReachOpt = Annotated[float | None, typer.Option("--reach", min=0.0, help="adapter reach: the longest "
                                                                      "subgoal (controller metres) the "
                                                                      "controller is handed; farther ones "
@@ -304,50 +323,67 @@ def _compat_table(result: Any) -> Table:
 
 
 def compose_cmd(
-    planner: Annotated[str, typer.Option("--planner", help="planner ref: ball = planner/ball@latest")],
+    planner: Annotated[str, typer.Option("--planner", help="planner ref: ball = planner/ball (its stable version)")],
     controller: Annotated[str, typer.Option("--controller",
-                                            help="controller ref: ant = controller/ant@latest")],
+                                            help="controller ref: ant = controller/ant (its stable version)")],
     check: Annotated[bool, typer.Option("--check", help="only check compatibility; save nothing")] = False,
     name: Annotated[str | None, typer.Option("--name", help="agent name (default <planner>-<controller>)")]
     = None,
-    adapter: AdapterOpt = "none",
+    adapter: AdapterOpt = "auto",
+    strict: StrictOpt = False,
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
     margin: MarginOpt = None,
     clearance: ClearanceOpt = None,
+    promote: PromoteOpt = False,
     as_json: JsonFlag = False,
     registry: RegistryOpt = None,
 ) -> None:
     """Check that a planner fits a controller and save the composed agent (agent/<name>).
 
-    Prints a structured diff and exits 1 when they do not fit; --check makes no change.
+    With no flags the adapter is derived from the two interfaces and printed field by field, with why;
+    flags override single fields, --strict refuses any adapter. Saving never changes what the bare
+    agent name resolves to (its stable version) unless --promote. Prints a structured diff and exits 1
+    when the layers do not fit; --check makes no change.
     """
     from hide_registry.composer import compose
 
     with _errors():
         reg = Registry(registry)
         result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
-                         adapter=_adapter_option(adapter, scale), check_only=check, horizon=horizon,
-                         reach=reach, margin=margin, clearance=clearance)
+                         adapter=_adapter_option(adapter), check_only=check, horizon=horizon,
+                         reach=reach, margin=margin, clearance=clearance, strict=strict, promote=promote,
+                         scale=scale)
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
     else:
         console = _console()
         console.print(_compat_table(result))
+        _print_derivation(console, result)
         for note in result.notes:
             console.print(f"note: {note}")
         if result.proposed_adapter is not None:
-            console.print(f"hint: the layers differ by a scale; rerun with --adapter auto "
-                          f"(scale={result.proposed_adapter.scale:g}) or --scale X to insert an explicit "
-                          "adapter")
+            console.print("hint: the layers need an adapter; drop --strict/--adapter none to insert the derived "
+                          "one, or give --scale X")
         if result.agent is not None:
             console.print(f"saved {result.agent.ref} (planner {result.planner.ref}, controller "
                           f"{result.controller.ref})")
+            console.print(_stable_line(result.agent, result.stable))
         elif result.ok:
             console.print("fits (--check: nothing saved)")
     if not result.ok:
         raise typer.Exit(code=1)
+
+
+def _print_derivation(console: Console, result: Any) -> None:
+    """One line per adapter field: inserted (value, source, why) or not."""
+    if not result.derivation:
+        return
+    inserted = result.adapter is not None
+    console.print("adapter " + ("inserted:" if inserted else "— none inserted:"))
+    for d in result.derivation:
+        console.print(f"  {d.line()}")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -367,7 +403,8 @@ def eval_cmd(
     planner: Annotated[str | None, typer.Option("--planner", help="planner ref (instead of REF)")] = None,
     controller: Annotated[str | None, typer.Option("--controller", help="controller ref (instead of REF)")]
     = None,
-    adapter: AdapterOpt = "none",
+    adapter: AdapterOpt = "auto",
+    strict: StrictOpt = False,
     scale: ScaleOpt = None,
     horizon: HorizonOpt = None,
     reach: ReachOpt = None,
@@ -375,7 +412,9 @@ def eval_cmd(
     clearance: ClearanceOpt = None,
     registry: RegistryOpt = None,
 ) -> None:
-    """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
+    """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record.
+
+    With --planner/--controller the adapter is derived from their interfaces as `hide compose` does."""
     from hide_registry.composer import CompositionError, assemble, open_agent
 
     with _errors():
@@ -396,8 +435,8 @@ def eval_cmd(
             try:
                 agent, comp, resolved = assemble(reg, parse_ref(planner, "planner"),
                                                  parse_ref(controller, "controller"),
-                                                 _adapter_option(adapter, scale), horizon, reach, margin,
-                                                 clearance)
+                                                 _adapter_option(adapter), horizon, reach, margin,
+                                                 clearance, strict, scale)
             except CompositionError as exc:
                 _console().print(_compat_table(exc.composition))
                 raise
