@@ -280,9 +280,11 @@ def _derive_clearance(planner: InterfaceSpec, controller: InterfaceSpec, scale: 
     if not footprint:
         return Derivation("clearance", 0.0, "the controller declares no footprint radius")
     px = footprint * scale / planner.grid.metres_per_pixel if planner.grid else None
+    # A free pixel's centre is at least 1 px from a wall pixel's centre: up to half a pixel grows nothing.
     return Derivation("clearance", footprint,
                       f"the {controller.body}'s footprint radius ({footprint:g} {controller.subgoal.units}"
                       + (f", {px:.3g} planner px" if px is not None else "")
+                      + (": at most half a pixel, it closes no free pixel" if px is not None and px <= 0.5 else "")
                       + f"); the planner was trained with the {planner.body}"
                       + ("" if planner.body != controller.body else " and declares no learned clearance"))
 
@@ -615,3 +617,57 @@ class CompositionError(ArtifactError):
         self.composition = composition
         fields = ", ".join(m.field for m in composition.mismatches)
         super().__init__(f"{composition.planner.ref} does not fit {composition.controller.ref}: {fields}")
+
+
+# ------------------------------------------------------------------------------------------------
+# the compatibility matrix (`hide compat`, GET /v1/compat)
+# ------------------------------------------------------------------------------------------------
+def _measured(registry: Registry, planner: Resolved, controller: Resolved) -> list[dict[str, Any]]:
+    """Success rates recorded in manifests for this pair of weights: every agent composed of exactly these
+    two layers' weights (sha256, whatever the version), and the layers' own results when they are one
+    training run's pair. Sets without a ``success_rate`` are skipped."""
+    out: list[dict[str, Any]] = []
+    want = (planner.sha256, controller.sha256)
+
+    def sets(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        return {name: {"success_rate": r["success_rate"], "episodes": r.get("episodes")}
+                for name, r in (results.get("sets") or {}).items()
+                if isinstance(r, dict) and isinstance(r.get("success_rate"), (int, float))}
+
+    for entry in registry.list("agent"):
+        for version in entry.versions:
+            agent = registry.resolve(Ref("agent", entry.name, version))
+            layers = agent.manifest.get("layers") or {}
+            got = ((layers.get("planner") or {}).get("sha256"), (layers.get("controller") or {}).get("sha256"))
+            found = sets(agent.manifest.get("results") or {})
+            if got == want and found:
+                out.append({"source": str(agent.ref), "adapter": (agent.manifest.get("config") or {}).get("adapter"),
+                            "command": (agent.manifest.get("results") or {}).get("command"), "sets": found})
+    p_cmd = (planner.manifest.get("training") or {}).get("command")
+    if p_cmd and p_cmd == (controller.manifest.get("training") or {}).get("command"):
+        found = sets(planner.manifest.get("results") or {})
+        if found:
+            out.append({"source": f"{planner.ref} + {controller.ref} (one training run)", "adapter": None,
+                        "command": (planner.manifest.get("results") or {}).get("command"), "sets": found})
+    return out
+
+
+def compat_matrix(registry: Registry) -> dict[str, Any]:
+    """Every planner × controller of ``registry`` (each name at what its bare reference resolves to): whether
+    they fit as they are, whether they fit through the derived adapter, that adapter with its derivation, and
+    the success rates manifests record for the pair. Plain JSON (``hide compat --json``, ``GET /v1/compat``).
+    Cost: one interface check per pair, one manifest read per agent version per pair."""
+    planners = [registry.resolve(Ref("planner", e.name, bare=True)) for e in registry.list("planner")]
+    controllers = [registry.resolve(Ref("controller", e.name, bare=True)) for e in registry.list("controller")]
+    pairs = []
+    for p in planners:
+        for c in controllers:
+            strict = check_pair(registry, p.ref, c.ref, strict=True)
+            derived = check_pair(registry, p.ref, c.ref, adapter="auto")
+            pairs.append({"planner": p.record(), "controller": c.record(), "fits_as_is": strict.ok,
+                          "fits": derived.ok, "adapter": derived.adapter.to_dict() if derived.adapter else None,
+                          "derivation": [d.to_dict() for d in derived.derivation],
+                          "mismatches": [m.to_dict() for m in derived.mismatches],
+                          "measured": _measured(registry, p, c)})
+    return {"registry": str(registry.root), "planners": [str(p.ref) for p in planners],
+            "controllers": [str(c.ref) for c in controllers], "pairs": pairs}

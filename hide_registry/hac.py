@@ -241,11 +241,14 @@ class Trainer:
         self.grid_id = self.planner_replay.add_grid(self.grid)
 
         obs_dim = sum(size for _, size in spec.observation)
+        # The controller sees the subgoals its co-trained planner proposes: the planner's subgoal box.
+        bounds = self.planner.interface().subgoal.bounds
         self.controller = Controller(ControllerConfig(
             obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
             action_high=spec.action_high, horizon=c.horizon, body=c.body,
             observation=tuple(spec.observation), control_period=spec.control_period,
-            goal_threshold=c.subgoal_threshold))
+            goal_threshold=c.subgoal_threshold, goal_bounds=bounds, cell_size=self.cell_size,
+            footprint_radius=get_body(c.body).footprint_radius))
         augment = None
         if c.controller_symmetry:
             from controllers.symmetry import SymmetryAugmentation

@@ -139,8 +139,8 @@ class PushTrainer:
     """Owns the table env, the controller and its learner, both buffers and the checkpoint."""
 
     def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
-        from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, ArmPushEnv
-        from agents.arm.table import CELL_SIZE
+        from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, TABLE_SIZE, ArmPushEnv
+        from agents.arm.table import CELL_SIZE, GRID_CELLS
         from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
         from controllers.hindsight import controller_replay
 
@@ -152,12 +152,13 @@ class PushTrainer:
         self.rng = np.random.default_rng(c.seed)
         self.env = ArmPushEnv(random_start_goal=True, max_steps=10**9)
         obs_dim = sum(size for _, size in ARM_OBSERVATION)
-        bound = 1.25 * c.max_displacement
+        bound = c.max_displacement  # the box the subgoals are drawn from: what the interface declares
+        free_margin = round((TABLE_SIZE[0] - GRID_CELLS * CELL_SIZE) / 2, 6)  # table floor past the grid: 12.5 cm
         self.controller = Controller(ControllerConfig(
             obs_dim=obs_dim, goal_dim=2, action_dim=3, horizon=c.horizon, body="arm", observation=ARM_OBSERVATION,
             control_period=self.env.control_period, goal_threshold=c.subgoal_threshold, hidden=c.hidden,
             goal_bounds=((-bound, bound), (-bound, bound)), cell_size=CELL_SIZE, footprint_radius=CUBE_HALF_SIZE,
-            normalize=True))
+            free_margin=free_margin, normalize=True))
         self.learner = DDPGLearner(self.controller, DDPGConfig(
             batch_size=c.batch_size, demo_batch_size=c.demo_batch_size, bc_weight=c.bc_weight, seed=c.seed,
             warmup=c.warmup))

@@ -374,14 +374,17 @@ class Registry:
         (what a bare reference meant until now). After: a name created by the block gets ``stable`` → its
         first version. A name that has ``stable`` keeps it where it is; only :meth:`alias` moves it.
         """
-        self._pin_stable(kind, name)
+        self.pin_stable(kind, name)
         yield
-        self._pin_stable(kind, name)
+        self.pin_stable(kind, name)
 
-    def _pin_stable(self, kind: str, name: str) -> None:
+    def pin_stable(self, kind: str, name: str) -> int | None:
+        """Give ``kind/name`` a ``stable`` alias at its highest version if it has none; returns where
+        ``stable`` points (``None``: no versions)."""
         versions = self.versions(kind, name)
         if versions:
             self._set_alias(kind, name, STABLE, versions[-1], only_if_missing=True)
+        return self.aliases(kind, name).get(STABLE)
 
     def _set_alias(self, kind: str, name: str, alias: str, version: int, only_if_missing: bool = False) -> None:
         name_dir = self._name_dir(kind, name)

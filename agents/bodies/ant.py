@@ -21,6 +21,7 @@ velocities`` — ``qpos[2:15]`` and ``qvel[0:14]``; the world xy ``qpos[0:2]`` g
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,13 @@ _LEGS = (
     (4, (1.0, -1.0), (1.0, 1.0), (30.0, 70.0)),
 )
 _ACTUATOR_ORDER = (4, 1, 2, 3)
+_SEGMENTS = (0.2, 0.2, 0.4)
+"""Per-axis extent (m) of each leg's auxiliary segment, thigh and shin, along its diagonal."""
+_CAPSULE_RADIUS = 0.08
+FOOTPRINT_RADIUS = (_SEGMENTS[0] + _SEGMENTS[1] + _SEGMENTS[2] * math.cos(math.radians(30.0))) * math.sqrt(2.0) \
+    + _CAPSULE_RADIUS
+"""1.136 m: a foot's reach from the torso centre, legs on the diagonals with the shins at their flattest
+(30°, the ankle limit a standing ant rests on); ``tests/test_composer.py`` checks it in MuJoCo."""
 JOINT_NAMES = tuple(f"{kind}_{k}" for k, *_ in _LEGS for kind in ("hip", "ankle"))
 """Hinge joints in qpos order."""
 
@@ -47,7 +55,7 @@ JOINT_NAMES = tuple(f"{kind}_{k}" for k, *_ in _LEGS for kind in ("hip", "ankle"
 def _leg_xml(index: int, d: tuple[float, float], axis: tuple[float, float],
              ankle_range: tuple[float, float]) -> str:
     dx, dy = d
-    a, t, s = 0.2, 0.2, 0.4  # per-axis extent of the auxiliary segment, thigh and shin
+    a, t, s = _SEGMENTS
     return f"""
       <body name="leg{index}" pos="0 0 0">
         <geom name="aux{index}" type="capsule" fromto="0 0 0 {a * dx} {a * dy} 0"/>
@@ -108,6 +116,8 @@ class Ant(Body):
     """Gym-style ant (see the module docstring); ``timestep``/``frame_skip``/``integrator`` are
     parameters only so the benchmark can compare integration schemes — environments use the defaults."""
 
+    footprint_radius = FOOTPRINT_RADIUS
+
     def __init__(self, timestep: float = TIMESTEP, frame_skip: int = FRAME_SKIP,
                  integrator: str = INTEGRATOR) -> None:
         if integrator not in ("Euler", "RK4", "implicit", "implicitfast"):
@@ -136,7 +146,7 @@ class Ant(Body):
   {assets_xml(cell_size)}
   <default>
     <joint armature="1" damping="1"/>
-    <geom density="5" friction="1 0.5 0.5" size="0.08" contype="1" conaffinity="0" condim="3"
+    <geom density="5" friction="1 0.5 0.5" size="{_CAPSULE_RADIUS}" contype="1" conaffinity="0" condim="3"
           material="body"/>
   </default>
   <worldbody>

@@ -21,10 +21,13 @@ from agents.maze import Layout
 
 TIMESTEP = 0.02
 FRAME_SKIP = 5
+RADIUS = 0.5
 
 
 class Ball(Body):
     """Point-mass ball (see the module docstring for the model)."""
+
+    footprint_radius = RADIUS
 
     spec = BodySpec(
         name="ball",
@@ -46,7 +49,7 @@ class Ball(Body):
       <joint name="root_x" type="slide" axis="1 0 0" damping="0.1"/>
       <joint name="root_y" type="slide" axis="0 1 0" damping="0.1"/>
       <joint name="rot" type="hinge" axis="0 0 1" damping="0.1"/>
-      <geom name="ball" type="sphere" size="0.5" mass="0.3" material="body" contype="1" conaffinity="0"
+      <geom name="ball" type="sphere" size="{RADIUS}" mass="0.3" material="body" contype="1" conaffinity="0"
             condim="3" friction="1 0.005 0.0001"/>
       <site name="heading" type="box" pos="0.3 0 0.45" size="0.2 0.05 0.05" rgba="0.2 0.2 0.2 1"/>
     </body>

@@ -127,6 +127,9 @@ class Body:
     """Base class; subclasses set :attr:`spec` and implement the three methods."""
 
     spec: BodySpec
+    footprint_radius: float = 0.0
+    """Metres from the body's centre to its farthest point in the horizontal plane, standing: how far
+    from a wall its centre must stay (published by controllers trained on it; the composer's clearance)."""
 
     @property
     def name(self) -> str:

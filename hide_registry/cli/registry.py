@@ -1,4 +1,4 @@
-"""`hide list|show|verify|alias|import|compose|eval`: the registry, the composer and evaluation.
+"""`hide list|show|verify|alias|import|compose|compat|eval`: the registry, the composer and evaluation.
 
 Every command takes ``--registry DIR`` (or ``$HIDE_REGISTRY``; default: the project's ``models/``).
 Exit codes: 0 ok, 1 a check failed or something was not found / is corrupt, 2 a usage error (bad
@@ -386,6 +386,34 @@ def _print_derivation(console: Console, result: Any) -> None:
         console.print(f"  {d.line()}")
 
 
+def compat_cmd(
+    as_json: JsonFlag = False,
+    registry: RegistryOpt = None,
+) -> None:
+    """The matrix of every planner x controller: fits (as is / with the derived adapter), the adapter it
+    would insert, and the success rates manifests record for the pair."""
+    from hide_registry.composer import compat_matrix
+
+    with _errors():
+        matrix = compat_matrix(Registry(registry))
+    if as_json:
+        typer.echo(json.dumps(matrix, indent=2))
+        return
+    table = Table(title=f"compatibility in {matrix['registry']} — {len(matrix['pairs'])} pairs", title_justify="left")
+    for col in ("planner", "controller", "fits", "adapter it would insert", "measured success (manifests)"):
+        table.add_column(col, overflow="fold")
+    for pair in matrix["pairs"]:
+        fits = "as is" if pair["fits_as_is"] else ("with adapter" if pair["fits"] else
+                                                  "[red]no[/red]: " + ", ".join(m["field"] for m in pair["mismatches"]))
+        adapter = ", ".join(f"{d['field']} {d['value']:g}" for d in pair["derivation"]
+                            if d["value"] != (1.0 if d["field"] == "scale" else 0)) or "none"
+        measured = "; ".join(f"{m['source']}: " + ", ".join(f"{k} {100 * v['success_rate']:.1f} %"
+                                                           for k, v in sorted(m["sets"].items()))
+                             for m in pair["measured"]) or "-"
+        table.add_row(pair["planner"]["ref"], pair["controller"]["ref"], fits, adapter, measured)
+    _console().print(table)
+
+
 # ------------------------------------------------------------------------------------------------
 # eval
 # ------------------------------------------------------------------------------------------------
@@ -497,4 +525,5 @@ def register(app: typer.Typer) -> None:
     app.command("alias")(alias_cmd)
     app.command("import")(import_cmd)
     app.command("compose")(compose_cmd)
+    app.command("compat")(compat_cmd)
     app.command("eval")(eval_cmd)
