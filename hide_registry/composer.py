@@ -623,11 +623,11 @@ class CompositionError(ArtifactError):
 # the compatibility matrix (`hide compat`, GET /v1/compat)
 # ------------------------------------------------------------------------------------------------
 def _measured(registry: Registry, planner: Resolved, controller: Resolved) -> list[dict[str, Any]]:
-    """Success rates recorded in manifests for this pair of weights: every agent composed of exactly these
-    two layers' weights (sha256, whatever the version), and the layers' own results when they are one
-    training run's pair. Sets without a ``success_rate`` are skipped."""
+    """Success rates recorded in manifests for this pair: every agent composed of these two layers (same
+    names and weights sha256, whatever the version — a corrected manifest keeps its weights), and the
+    layers' own results when they are one training run's pair. Sets without a ``success_rate`` are skipped."""
     out: list[dict[str, Any]] = []
-    want = (planner.sha256, controller.sha256)
+    want = ((planner.name, planner.sha256), (controller.name, controller.sha256))
 
     def sets(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
         return {name: {"success_rate": r["success_rate"], "episodes": r.get("episodes")}
@@ -638,7 +638,8 @@ def _measured(registry: Registry, planner: Resolved, controller: Resolved) -> li
         for version in entry.versions:
             agent = registry.resolve(Ref("agent", entry.name, version))
             layers = agent.manifest.get("layers") or {}
-            got = ((layers.get("planner") or {}).get("sha256"), (layers.get("controller") or {}).get("sha256"))
+            got = tuple(((layers.get(role) or {}).get("name"), (layers.get(role) or {}).get("sha256"))
+                        for role in ("planner", "controller"))
             found = sets(agent.manifest.get("results") or {})
             if got == want and found:
                 out.append({"source": str(agent.ref), "adapter": (agent.manifest.get("config") or {}).get("adapter"),

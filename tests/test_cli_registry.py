@@ -127,8 +127,11 @@ def test_import_exported_directory(reg, tmp_path):
     final = save_artifact(export, tensors, manifest)
     out = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball")
     assert out.exit_code == 0 and out.output.splitlines()[0] == f"published planner/ball@1 sha256 {final['sha256']}"
-    assert hide(reg, "import", str(export), "--kind", "planner", "--name", "ball").output.startswith(
-        "published planner/ball@2")
+    again = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball").output
+    assert again.startswith("published planner/ball@2") and "bare planner/ball still -> @1 (stable)" in again
+    assert reg.resolve("planner/ball").version == 1, "importing never moves what a bare reference means"
+    promoted = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball", "--promote").output
+    assert "bare planner/ball -> @3 (stable)" in promoted and reg.resolve("planner/ball").version == 3
     _one_line_error(hide(reg, "import", str(export), "--kind", "controller", "--name", "x"), 1,
                     "holds a planner, not a controller")
     pkl = tmp_path / "weights.pkl"
@@ -199,6 +202,34 @@ def test_compose_derives_the_adapter_unless_strict(reg):
     assert negative.exit_code == 2 and len(reg.list("agent")) == before
     negative = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--reach", "-1", "--name", "neg")
     assert negative.exit_code == 2 and len(reg.list("agent")) == before
+
+
+def test_compose_under_the_default_name_keeps_what_others_resolve(reg, tmp_path):
+    """The README's `hide show/eval agent/ball-ant` keep naming the same agent after a user composes."""
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    assert hide(reg, "compose", "--planner", "ball", "--controller", "ant").exit_code == 0
+    before = json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"]
+    out = hide(reg, "compose", "--planner", "ball", "--controller", "ant", "--reach", "2")
+    text = " ".join(out.output.split())
+    assert out.exit_code == 0 and "saved agent/ball-ant@2" in text
+    assert "bare agent/ball-ant still -> @1 (stable)" in text
+    assert json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"] == before
+    assert hide(reg, "alias", "agent/ball-ant@2", "stable").exit_code == 0
+    assert json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"]["version"] == 2
+
+
+def test_compat_table_and_json(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    publish_layer(reg, "arm", tiny_controller(**TABLE))
+    out = hide(reg, "compat")
+    text = " ".join(out.output.split())
+    assert out.exit_code == 0 and "2 pairs" in text and "as is" in text
+    assert "with adapter" in text and "scale 80" in text
+    matrix = json.loads(hide(reg, "compat", "--json").output)
+    assert [(p["controller"]["name"], p["fits_as_is"], p["fits"]) for p in matrix["pairs"]] == [
+        ("ant", True, True), ("arm", False, True)]
 
 
 # ------------------------------------------------------------------------------------ eval

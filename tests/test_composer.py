@@ -268,3 +268,184 @@ def test_agent_sha_identifies_the_composition_and_seals_the_manifest(reg):
         reg.verify("agent/ball-arm")
     with pytest.raises(ArtifactError, match="differ from the composition sealed"):
         load_agent(reg, "agent/ball-arm")
+
+
+# ------------------------------------------------------------------------------------ derived adapters
+def _real(planner_kw=None, controller_kw=None):
+    """Interfaces of real layers built from configs (the truth the composer reads)."""
+    from controllers.ddpg import Controller, ControllerConfig
+    from planners.planner import HiDePlanner, PlannerConfig
+
+    p = HiDePlanner(PlannerConfig(**(planner_kw or {}))).interface()
+    c = Controller(ControllerConfig(obs_dim=4, action_dim=2, **(controller_kw or {})), seed=0).interface()
+    return p, c
+
+
+HAC_BALL = {"body": "ball", "goal_bounds": ((-18.0, 18.0), (-18.0, 18.0)), "cell_size": 4.0, "footprint_radius": 0.5}
+HAC_ANT = {**HAC_BALL, "body": "ant", "footprint_radius": 1.136, "reach": 4.6}
+ARM = {"body": "arm", "goal_bounds": ((-0.08, 0.08), (-0.08, 0.08)), "goal_threshold": 0.00625, "cell_size": 0.05,
+       "footprint_radius": 0.025, "free_margin": 0.125}
+
+
+def _values(lines):
+    return {d.field: d.value for d in lines}
+
+
+def test_derived_adapter_for_the_arm_comes_from_the_interfaces():
+    from hide_registry.composer import derive_adapter
+
+    p, c = _real({"learned": ("clearance", "reach")}, ARM)
+    adapter, lines = derive_adapter(p, c)
+    assert adapter == Adapter(80.0, (0.0, 0.0), clearance=0.025, reach=0.08, margin=1)
+    assert [d.field for d in lines] == ["scale", "clearance", "reach", "margin"]
+    why = {d.field: d.why for d in lines}
+    assert "4 m cells" in why["scale"] and "0.05 m cells" in why["scale"]
+    assert "footprint radius (0.025 m, 2 planner px)" in why["clearance"]  # learned facts count for the ball only
+    assert "0.225 m per axis" in why["reach"] and "0.08 m (trained subgoal bounds)" in why["reach"]
+    assert "2.5 cells" in why["margin"]
+    assert check_compatibility(p, c, adapter) == []
+
+
+@pytest.mark.parametrize(("planner_kw", "controller_kw", "want"), [
+    ({"body": "ball", "learned": ("clearance", "reach")}, HAC_BALL, {"scale": 1.0, "clearance": 0.0, "reach": 0.0}),
+    ({"body": "ball", "learned": ("clearance", "reach")}, HAC_ANT, {"clearance": 1.136, "reach": 4.6}),
+    ({"body": "ant", "learned": ("reach",)}, HAC_ANT, {"clearance": 1.136, "reach": 0.0}),
+    ({"body": "ant", "learned": ("reach",)}, HAC_BALL, {"clearance": 0.5, "reach": 0.0}),
+    ({"body": "ant"}, HAC_ANT, {"clearance": 1.136, "reach": 4.6}),           # nothing learned: both adapters
+    ({"body": "ball"}, {"body": "ball"}, {"clearance": 0.0, "reach": 10.0}),  # no footprint; ±10 box < planner's 18
+])
+def test_derivation_follows_footprint_reach_and_learned_facts(planner_kw, controller_kw, want):
+    from hide_registry.composer import derive_adapter
+
+    adapter, lines = derive_adapter(*_real(planner_kw, controller_kw))
+    got = _values(lines)
+    assert {k: got[k] for k in want} == want
+    assert got["margin"] == 0, "a walled maze has no free floor around it"
+    assert (adapter is None) == all(got[k] == (1.0 if k == "scale" else 0) for k in got)
+
+
+def test_learned_facts_and_new_fields_are_published_only_when_set():
+    from controllers.ddpg import ControllerConfig
+    from planners.planner import PlannerConfig
+
+    p, c = _real()
+    assert "learned" not in p.extra and not {"reach", "free_margin", "footprint_radius"} & set(c.extra), \
+        "configs without the new fields (every manifest before them) declare the interface they always did"
+    p, c = _real({"learned": ["reach", "clearance", "reach"]}, HAC_ANT)
+    assert p.extra["learned"] == ["clearance", "reach"] and c.extra["reach"] == 4.6
+    assert PlannerConfig.from_dict(PlannerConfig(learned=("reach",)).to_dict()).learned == ("reach",)
+    with pytest.raises(ValueError, match=r"unknown facts \['walls'\]"):
+        PlannerConfig(learned=("walls",))
+    for bad in ({"reach": 0.0}, {"free_margin": -0.1}):
+        with pytest.raises(ValueError):
+            ControllerConfig(obs_dim=4, action_dim=2, **bad)
+
+
+def _publish_real(reg, name, planner_kw=None, controller_kw=None):
+    from controllers.ddpg import Controller, ControllerConfig
+    from planners.planner import HiDePlanner, PlannerConfig
+
+    torch.manual_seed(0)
+    if planner_kw is not None:
+        return publish_layer(reg, name, HiDePlanner(PlannerConfig(**planner_kw)))
+    return publish_layer(reg, name, Controller(ControllerConfig(obs_dim=4, action_dim=2, **controller_kw), seed=0))
+
+
+def test_compose_records_the_derivation_flags_override_and_strict_refuses(reg):
+    _publish_real(reg, "ball", {"learned": ("clearance", "reach")})
+    _publish_real(reg, "arm", controller_kw=ARM)
+    result = compose(reg, "ball", "arm", adapter="auto")
+    assert result.ok and result.adapter == Adapter(80.0, clearance=0.025, reach=0.08, margin=1)
+    manifest = result.agent.manifest
+    assert [d["source"] for d in manifest["derivation"]] == ["derived"] * 4
+    assert manifest["config"]["adapter"] == result.adapter.to_dict()
+    flagged = compose(reg, "ball", "arm", adapter="auto", reach=0.05, margin=0, name="flagged")
+    assert flagged.adapter == Adapter(80.0, clearance=0.025, reach=0.05, margin=0)
+    assert {d["field"]: d["source"] for d in flagged.agent.manifest["derivation"]} == {
+        "scale": "derived", "clearance": "derived", "reach": "flag", "margin": "flag"}
+    strict = compose(reg, "ball", "arm", strict=True, name="strict")
+    assert not strict.ok and strict.agent is None
+    assert _fields(strict.mismatches) == ["grid.cell_size", "adapter.clearance", "adapter.reach", "adapter.margin"]
+    assert [e.name for e in reg.list("agent")] == ["ball-arm", "flagged"]
+    with pytest.raises(ArtifactError, match="--strict refuses every adapter"):
+        compose(reg, "ball", "arm", strict=True, reach=0.05)
+
+
+def test_strict_accepts_a_pair_that_needs_nothing(reg):
+    _publish_real(reg, "ball", {"learned": ("clearance", "reach")})
+    _publish_real(reg, "ball", controller_kw=HAC_BALL)
+    result = compose(reg, "ball", "ball", strict=True)
+    assert result.ok and result.adapter is None and result.agent is not None
+
+
+def test_the_ants_declared_footprint_matches_mujoco():
+    """The ant's footprint radius (its clearance in every composition) is its settled standing extent."""
+    import mujoco
+
+    from agents.bodies.ant import FOOTPRINT_RADIUS
+    from agents.maze_env import MazeEnv, arena_layout
+
+    env = MazeEnv(body="ant", layouts=arena_layout(), max_steps=300)
+    env.reset(seed=0)
+    for _ in range(200):  # 40 s of zero action: the legs rest on their ankle limits
+        env.step(np.zeros(8))
+    m, d = env.unwrapped.model, env.unwrapped.data
+    centre = d.xpos[m.body("torso").id][:2]
+    extent = 0.0
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] == 0:
+            continue  # the maze
+        ends = [d.geom_xpos[g]]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g][1]
+            ends = [d.geom_xpos[g] + axis, d.geom_xpos[g] - axis]
+        extent = max(extent, *(float(np.linalg.norm(e[:2] - centre)) + m.geom_size[g][0] for e in ends))
+    assert abs(extent - FOOTPRINT_RADIUS) < 0.01, (extent, FOOTPRINT_RADIUS)
+
+
+# ------------------------------------------------------------------------------------ bare refs and stable
+def test_composing_again_never_moves_a_bare_reference(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    first = compose(reg, "ball", "ant")
+    assert first.agent.version == 1 and first.stable.version == 1 and reg.aliases("agent", "ball-ant") == {"stable": 1}
+    second = compose(reg, "ball", "ant", reach=2.0)                # someone else composes under the default name
+    assert second.agent.version == 2 and second.stable.version == 1
+    assert reg.resolve("agent/ball-ant").version == 1, "a bare reference follows stable"
+    assert reg.resolve("agent/ball-ant@latest").version == 2 and reg.resolve("agent/ball-ant@2").version == 2
+    assert load_agent(reg, "agent/ball-ant").adapter is None       # what others load is unchanged
+    promoted = compose(reg, "ball", "ant", reach=3.0, promote=True)
+    assert promoted.stable.version == 3 and reg.resolve("agent/ball-ant").version == 3
+
+
+def test_a_name_without_stable_is_pinned_before_a_publish(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    layer_tensors, manifest = __import__("hide_registry.layers", fromlist=["export_layer"]).export_layer(
+        tiny_planner(seed=3), name="ball")
+    reg.publish("planner", "ball", layer_tensors, manifest)         # an older registry: two versions, no alias
+    assert reg.resolve("planner/ball").version == 2 and reg.aliases("planner", "ball") == {}
+    with reg.keep_stable("planner", "ball"):
+        reg.publish("planner", "ball", layer_tensors, manifest)
+    assert reg.aliases("planner", "ball") == {"stable": 2} and reg.resolve("planner/ball").version == 2
+
+
+# ------------------------------------------------------------------------------------ compat matrix
+def test_compat_matrix_lists_every_pair_with_fit_adapter_and_measured_success(reg):
+    from hide_registry.composer import compat_matrix
+
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    publish_layer(reg, "arm", tiny_controller(**TABLE))
+    publish_layer(reg, "abs", tiny_controller(frame="absolute"))
+    compose(reg, "ball", "ant", results={"sets": {"validation": {"episodes": 10, "success_rate": 0.9}}})
+    matrix = compat_matrix(reg)
+    assert matrix["planners"] == ["planner/ball@1"]
+    pairs = {p["controller"]["name"]: p for p in matrix["pairs"]}
+    assert sorted(pairs) == ["abs", "ant", "arm"]
+    assert pairs["ant"]["fits_as_is"] and pairs["ant"]["adapter"] is None
+    assert pairs["ant"]["measured"] == [{"source": "agent/ball-ant@1", "adapter": None, "command": None,
+                                         "sets": {"validation": {"success_rate": 0.9, "episodes": 10}}}]
+    assert not pairs["arm"]["fits_as_is"] and pairs["arm"]["fits"] and pairs["arm"]["adapter"]["scale"] == 80.0
+    assert not pairs["abs"]["fits"] and [m["field"] for m in pairs["abs"]["mismatches"]] == ["subgoal.frame"]
+    assert pairs["arm"]["measured"] == [] and json.loads(json.dumps(matrix)) == matrix
