@@ -32,6 +32,70 @@ def test_bundled_artifact_verifies(kind: str, name: str) -> None:
     REGISTRY.verify(f"{kind}/{name}@latest", build=True)
 
 
+LAYER_VERSIONS = [(kind, name, v) for kind, name in ENTRIES if kind != "agent"
+                  for v in REGISTRY.versions(kind, name)]
+
+
+@pytest.mark.parametrize(("kind", "name", "version"), LAYER_VERSIONS)
+def test_manifest_interface_is_what_the_layer_declares(kind: str, name: str, version: int) -> None:
+    """Every published interface is the layer's own interface() from its config, never hand-edited JSON."""
+    from hide_registry.artifact import load_artifact
+    from hide_registry.layers import build_layer
+
+    artifact = load_artifact(REGISTRY.resolve(f"{kind}/{name}@{version}").path)
+    assert build_layer(artifact).interface().to_dict() == artifact.manifest["interface"]
+
+
+def test_corrected_interfaces_keep_the_weights_and_are_stable() -> None:
+    """Versions are immutable: corrections are new versions with the same weights file, promoted to stable."""
+    corrected = {}
+    for kind, name, version in LAYER_VERSIONS:
+        res = REGISTRY.resolve(f"{kind}/{name}@{version}")
+        if "corrects" in res.manifest:
+            source = REGISTRY.resolve(res.manifest["corrects"]["from"])
+            assert res.sha256 == source.sha256 and (res.path / "model.safetensors").read_bytes() == (
+                source.path / "model.safetensors").read_bytes()
+            corrected[f"{kind}/{name}"] = version
+    assert corrected == {"planner/ball": 2, "planner/ant": 4, "controller/ball": 2, "controller/ant": 4,
+                         "controller/arm": 4}
+    for base, version in corrected.items():
+        assert REGISTRY.resolve(base).version == version, f"bare {base} resolves to its corrected version"
+    arm = REGISTRY.resolve("controller/arm").manifest
+    d = arm["training"]["config"]["max_displacement"]
+    assert arm["interface"]["subgoal"]["bounds"] == [[-d, d], [-d, d]], "the arm declares the box it trained on"
+
+
+# The README's commands name these agents by bare reference; composing or importing must not move them.
+PUBLISHED = {"ball-ball": 1, "ant-ball": 3, "ant-ant": 4, "ball-ant": 4, "ball-arm": 3}
+
+
+def test_bare_agent_refs_resolve_to_the_published_agents() -> None:
+    for name, version in PUBLISHED.items():
+        assert REGISTRY.resolve(f"agent/{name}").version == version, name
+
+
+# What `hide compose --planner P --controller C` derives with no flags (docs/composition.md's table).
+DERIVED = {
+    "ball-ball": None,
+    "ant-ball": {"clearance": 0.5},
+    "ant-ant": {"clearance": 1.136},
+    "ball-ant": {"clearance": 1.136, "reach": 4.6},
+    "ball-arm": {"scale": 80.0, "clearance": 0.025, "reach": 0.08, "margin": 1},
+}
+
+
+@pytest.mark.parametrize("pair", sorted(DERIVED))
+def test_no_flag_composition_of_the_published_pairs(pair: str) -> None:
+    from hide_registry.composer import check_pair
+
+    planner, controller = pair.split("-")
+    result = check_pair(REGISTRY, f"planner/{planner}", f"controller/{controller}", adapter="auto")
+    assert result.ok, result.mismatches
+    want = DERIVED[pair]
+    got = result.adapter.to_dict() if result.adapter else None
+    assert got == (None if want is None else {"type": "scale_offset", "scale": 1.0, "offset": [0.0, 0.0], **want})
+
+
 # Each published agent's short check: how many steps an episode may take and the least success rate
 # on the check's layouts. The minimums sit well below the agents' measured rates (README), so evaluation
 # noise passes and a broken artifact (wrong weights, wrong adapter, wrong interface) fails.
