@@ -3,9 +3,11 @@
 Compatibility is semantic, not equality of spaces (``docs/design.md``): the subgoal's dims, frame and
 units must agree, the bounds must overlap, the planner's reach threshold must not be finer than what
 the controller was trained to reach, and both must live at the same scale (maze cell size, subgoal
-range). A scale difference alone — a 4 m-cell maze planner on a 5 cm-cell table — can be bridged by an
-explicit :class:`Adapter` that the user asks for (``--adapter auto`` / ``--scale X``); it is recorded in
-the agent's manifest and never applied silently.
+range). What the two interfaces declare — cell sizes, the controller's trained subgoal range, its body's
+footprint, its task's free floor around the grid, what the planner learned about its own body — is
+enough to derive an :class:`Adapter` (:func:`derive_adapter`: scale, clearance, reach, margin), which
+``hide compose`` inserts by default, prints field by field with the reason, and records in the agent's
+manifest (``docs/composition.md``); it is never applied without being recorded.
 
 A composed agent (``agent/<name>/<version>``) is a normal artifact whose manifest references its two
 layers by kind/name/version **and** sha256 (field ``layers``) and records ``config.adapter`` and
@@ -199,7 +201,6 @@ def _adapter_hint(planner: InterfaceSpec, controller: InterfaceSpec, adapter: Ad
 
 ADAPTER_FIELDS = ("scale", "clearance", "reach", "margin")
 """The adapter fields the composer derives from two interfaces (:func:`derive_adapter`)."""
-_ROOT2 = math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -304,7 +305,7 @@ def _derive_reach(planner: InterfaceSpec, controller: InterfaceSpec, scale: floa
                       f"trained to reach {reach:g} {units} ({source})")
 
 
-def _derive_margin(controller: InterfaceSpec, clearance: float) -> Derivation:
+def _derive_margin(controller: InterfaceSpec) -> Derivation:
     free = _extra_number(controller, "free_margin")
     cell = _controller_cell_size(controller)
     if not free or not cell:
@@ -337,7 +338,7 @@ def derive_adapter(planner: InterfaceSpec, controller: InterfaceSpec) -> tuple[A
         return None, []
     clearance = _derive_clearance(planner, controller, scale.value)
     lines = [scale, clearance, _derive_reach(planner, controller, scale.value),
-             _derive_margin(controller, float(clearance.value))]
+             _derive_margin(controller)]
     values = {d.field: d.value for d in lines}
     adapter = Adapter(float(values["scale"]), tuple(0.0 for _ in planner.subgoal.dims), float(values["clearance"]),
                       float(values["reach"]), int(values["margin"]))

@@ -31,6 +31,7 @@ class SubgoalSpec:
     frame: Frame = "relative"
     units: str = "m"
     bounds: tuple[tuple[float, float], ...] = ((-10.0, 10.0), (-10.0, 10.0))
+    """Planners: how far their subgoals can reach; controllers: the box of subgoals they were trained on."""
     threshold: float = 0.5
     """Reach test |subgoal − position|∞ ≤ threshold, in ``units``."""
 
@@ -85,6 +86,11 @@ class InterfaceSpec:
     horizon: int = 40
     """H: primitive steps per subgoal (controllers) / the Q scale (planners)."""
     extra: dict[str, Any] = field(default_factory=dict)
+    """Further facts, JSON. The composer derives adapters from these keys (``docs/composition.md``):
+    controllers ``cell_size`` (m, the task's cells), ``footprint_radius`` (m, the body's reach from its
+    centre), ``reach`` (distance up to which it was trained to reach subgoals, where shorter than
+    ``subgoal.bounds``), ``free_margin`` (m of free floor past the task's grid); planners ``learned``
+    (facts about their training body they respect: ``"reach"``, ``"clearance"``)."""
 
     @property
     def observation_dim(self) -> int:
