@@ -138,6 +138,10 @@ def _adapter(adapter: dict[str, Any] | None) -> str:
     return ", ".join(parts) or "none"
 
 
+def _causes(causes: dict[str, int]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(causes.items(), key=lambda kv: -kv[1]))
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| pair | adapter derived (no flags) | published agent · its flags | validation episodes | "
              "success, no flags (95 % Wilson) | success, published | at least as good |",
@@ -148,11 +152,14 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                      f"{_adapter(pub['adapter'])} | {nf['total']['episodes']} | {_pct(nf['total'])} | "
                      + ("same agent" if r["identical_agent"] else _pct(pub["total"]))
                      + f" | {'✓' if r['at_least_as_good'] else '✗'} |")
-    lines.append("")
-    lines.append("Per set (no flags / published): " + "; ".join(
-        f"{r['pair']}: " + ", ".join(f"{name} {s['successes']}/{s['episodes']} vs "
-                                     f"{r['published']['sets'][name]['successes']}/{s['episodes']}"
-                                     for name, s in r["no_flags"]["sets"].items()) for r in rows) + ".")
+    lines += ["", "| pair | validation set | no flags | published | outcomes, no flags / published |",
+              "|---|---|---|---|---|"]
+    for r in rows:
+        for name, s in r["no_flags"]["sets"].items():
+            p = r["published"]["sets"][name]
+            lines.append(f"| {r['pair']} | {name} | {s['successes']}/{s['episodes']} | "
+                         + ("same agent" if r["identical_agent"] else f"{p['successes']}/{p['episodes']}")
+                         + f" | {_causes(s['causes'])} / {_causes(p['causes'])} |")
     return "\n".join(lines)
 
 
@@ -161,17 +168,20 @@ def main() -> None:
     ap.add_argument("--pairs", default=",".join(PAIRS), help=f"comma-separated, from {', '.join(PAIRS)}")
     ap.add_argument("--publish", action="store_true", help="save each no-flag agent as a new (unpromoted) version")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--table-only", action="store_true", help="measure nothing: rewrite the table from --out")
     args = ap.parse_args()
-    pairs = [p for p in args.pairs.split(",") if p]
+    pairs = [] if args.table_only else [p for p in args.pairs.split(",") if p]
     unknown = sorted(set(pairs) - set(PAIRS))
     if unknown:
         raise SystemExit(f"unknown pairs {unknown}; choose from {', '.join(PAIRS)}")
     previous = json.loads(args.out.read_text()) if args.out.is_file() else {"rows": []}
     rows = {r["pair"]: r for r in previous["rows"]}
+    ordered = [rows[p] for p in PAIRS if p in rows]
     for pair in pairs:
         rows[pair] = measure(pair, args.publish)
         ordered = [rows[p] for p in PAIRS if p in rows]
-        record = {"command": "python scripts/compose_no_flags.py" + (f" --pairs {args.pairs}" if args.pairs else ""),
+        record = {"command": "python scripts/compose_no_flags.py --pairs " + ",".join(pairs)
+                  + (" --publish" if args.publish else ""),
                   "validation": {"maze": MAZE_VALIDATION, "maze_random_seed": 7007, "table_seeds": TABLE_VALIDATION,
                                  "episode_seed": EPISODE_SEED}, "rows": ordered}
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -186,7 +196,8 @@ def main() -> None:
         tail = rest.split(END, 1)[1]
         DOC.write_text(f"{head}{BEGIN}\n{table}\n{END}{tail}")
         print(f"updated {DOC}")
-    print(f"wrote {args.out}")
+    if pairs:
+        print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
