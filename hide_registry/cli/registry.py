@@ -469,6 +469,7 @@ def eval_cmd(
                 _console().print(_compat_table(exc.composition))
                 raise
             label = f"{comp.planner.ref} + {comp.controller.ref}"
+            _print_derivation(_console(), comp)
         body = agent.controller.interface().body
         n = episodes or len(layouts)
         result = _evaluate_with_progress(agent, body, layouts, n, seed, max_steps, label)
