@@ -113,10 +113,11 @@ def test_ball_planner_composes_on_the_arm_controller_and_runs_an_episode(arm_reg
     agent.reset(layout, 0.05)
     from agents.grid import occupancy
 
-    free = occupancy(layout, 4)
+    assert result.adapter.margin == 1                                  # from the table's declared free floor
+    free = occupancy(layout.padded(agent.margin), 4)
     assert agent._grid.sum() < free.sum() and not (agent._grid > free).any()  # obstacles grown by 2 px
-    off_grid = agent.replan(np.array([0.3, 0.0]), np.array([0.0, 0.0]))      # a cube pushed off the grid
-    assert np.all(np.abs(off_grid) <= 0.225)
+    off_grid = agent.replan(np.array([0.4, 0.0]), np.array([0.0, 0.0]))      # a cube pushed off the grid
+    assert np.all(np.abs(off_grid) <= 0.225 + 0.05 * agent.margin)          # ... is planned for on the grid
     out = evaluate(agent, "arm", [layout], episodes=1, seed=0, max_steps=30, keep_trajectories=True)
     record = out.records[0]
     assert record.steps >= 1 and record.cause in {"success", "timeout", "stuck", "ee_stuck", "cube_off_table"}
