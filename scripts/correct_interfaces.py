@@ -15,7 +15,8 @@ What is corrected, and from what (``docs/composition.md``, "The interfaces, audi
 - ``controller/ball``, ``controller/ant`` (HAC): trained subgoal box = their co-trained planner's
   (its window's reach, ±18 m), the task's 4 m cells, the body's footprint radius
   (``agents.bodies``); the ant also its measured reach: the 90th percentile of the subgoal distances its
-  co-trained planner hands it on its training maze (``results/compose/subgoal-distances-complex.json``);
+  co-trained planner hands it on the complex suite it was trained on (its training layout and the
+  backward/flipped/rotated variants, 40 episodes from seed 2000; ``results/compose/subgoal-distances-complex.json``);
 - ``planner/ball``: learned its body's reach and clearance (99.0 % of the 500 complex random layouts with
   its ball, no adapter); ``planner/ant``: learned its body's reach (it defines it), not its clearance
   (a 1 m clearance cut the ant's flips 14 → 2 in 360 validation episodes,
