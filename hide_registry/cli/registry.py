@@ -172,6 +172,8 @@ def show_cmd(
             table.add_row(role, f"{rec.get('ref')}  sha256 {_short(rec.get('sha256'))}")
         cfg = m.get("config", {})
         table.add_row("adapter", _fmt(cfg.get("adapter")) or "none")
+        for d in m.get("derivation") or []:
+            table.add_row(f"adapter.{d.get('field')}", f"{_fmt(d.get('value'))} ({d.get('source')}): {d.get('why')}")
         table.add_row("horizon H", _fmt(cfg.get("horizon")))
         for role in ("planner", "controller"):
             for k, v in _interface_rows(m.get("interface", {}).get(role, {}), f"{role} "):
