@@ -126,9 +126,12 @@ def test_import_exported_directory(reg, tmp_path):
     export = tmp_path / "run" / "export" / "planner"
     final = save_artifact(export, tensors, manifest)
     out = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball")
-    assert out.exit_code == 0 and out.output.strip() == f"published planner/ball@1 sha256 {final['sha256']}"
-    assert hide(reg, "import", str(export), "--kind", "planner", "--name", "ball").output.startswith(
-        "published planner/ball@2")
+    assert out.exit_code == 0 and out.output.splitlines()[0] == f"published planner/ball@1 sha256 {final['sha256']}"
+    again = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball").output
+    assert again.startswith("published planner/ball@2") and "bare planner/ball still -> @1 (stable)" in again
+    assert reg.resolve("planner/ball").version == 1, "importing never moves what a bare reference means"
+    promoted = hide(reg, "import", str(export), "--kind", "planner", "--name", "ball", "--promote").output
+    assert "bare planner/ball -> @3 (stable)" in promoted and reg.resolve("planner/ball").version == 3
     _one_line_error(hide(reg, "import", str(export), "--kind", "controller", "--name", "x"), 1,
                     "holds a planner, not a controller")
     pkl = tmp_path / "weights.pkl"
@@ -159,13 +162,21 @@ def test_compose_fit_and_misfit(reg):
     assert as_json["mismatches"][0]["planner"] == 0.1 and as_json["mismatches"][0]["controller"] == 0.5
 
 
-def test_compose_adapter_only_when_asked(reg):
+def test_compose_derives_the_adapter_unless_strict(reg):
     publish_layer(reg, "ball", tiny_planner())
     publish_layer(reg, "arm", tiny_controller(**TABLE))
-    refused = hide(reg, "compose", "--planner", "ball", "--controller", "arm")
-    assert refused.exit_code == 1 and "grid.cell_size" in refused.output and "--adapter auto" in refused.output
-    auto = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto")
-    assert auto.exit_code == 0 and "saved agent/ball-arm@1" in auto.output
+    for flags in (["--strict"], ["--adapter", "none"]):
+        refused = hide(reg, "compose", "--planner", "ball", "--controller", "arm", *flags)
+        assert refused.exit_code == 1 and "grid.cell_size" in refused.output and "need an adapter" in " ".join(
+            refused.output.split())
+    assert reg.list("agent") == []
+    auto = hide(reg, "compose", "--planner", "ball", "--controller", "arm")   # no flags: derived
+    text = " ".join(auto.output.split())
+    assert auto.exit_code == 0 and "saved agent/ball-arm@1" in text and "adapter inserted:" in text
+    assert "scale = 80 (derived): the planner was trained on 4 m cells, the controller's task has 0.05 m" in text
+    derivation = json.loads(hide(reg, "show", "agent/ball-arm", "--json").output)["manifest"]["derivation"]
+    assert [d["field"] for d in derivation] == ["scale", "clearance", "reach", "margin"]
+    assert {d["source"] for d in derivation} == {"derived"}
     manual = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--scale", "80", "--name", "manual")
     assert manual.exit_code == 0
     for name in ("ball-arm", "manual"):
@@ -176,6 +187,9 @@ def test_compose_adapter_only_when_asked(reg):
     reached = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
                    "--reach", "0.1", "--name", "short")
     assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in reached.output
+    assert "reach = 0.1 (flag)" in reached.output
+    _one_line_error(hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--strict", "--reach", "0.1"),
+                    2, "--strict refuses every adapter")
     adapter = json.loads(hide(reg, "show", "agent/short", "--json").output)["manifest"]["config"]["adapter"]
     assert adapter["scale"] == 80.0 and adapter["reach"] == 0.1
     grown = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
@@ -188,6 +202,34 @@ def test_compose_adapter_only_when_asked(reg):
     assert negative.exit_code == 2 and len(reg.list("agent")) == before
     negative = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--reach", "-1", "--name", "neg")
     assert negative.exit_code == 2 and len(reg.list("agent")) == before
+
+
+def test_compose_under_the_default_name_keeps_what_others_resolve(reg, tmp_path):
+    """The README's `hide show/eval agent/ball-ant` keep naming the same agent after a user composes."""
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    assert hide(reg, "compose", "--planner", "ball", "--controller", "ant").exit_code == 0
+    before = json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"]
+    out = hide(reg, "compose", "--planner", "ball", "--controller", "ant", "--reach", "2")
+    text = " ".join(out.output.split())
+    assert out.exit_code == 0 and "saved agent/ball-ant@2" in text
+    assert "bare agent/ball-ant still -> @1 (stable)" in text
+    assert json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"] == before
+    assert hide(reg, "alias", "agent/ball-ant@2", "stable").exit_code == 0
+    assert json.loads(hide(reg, "show", "agent/ball-ant", "--json").output)["resolved"]["version"] == 2
+
+
+def test_compat_table_and_json(reg):
+    publish_layer(reg, "ball", tiny_planner())
+    publish_layer(reg, "ant", tiny_controller())
+    publish_layer(reg, "arm", tiny_controller(**TABLE))
+    out = hide(reg, "compat")
+    text = " ".join(out.output.split())
+    assert out.exit_code == 0 and "2 pairs" in text and "as is" in text
+    assert "with adapter" in text and "scale 80" in text
+    matrix = json.loads(hide(reg, "compat", "--json").output)
+    assert [(p["controller"]["name"], p["fits_as_is"], p["fits"]) for p in matrix["pairs"]] == [
+        ("ant", True, True), ("arm", False, True)]
 
 
 # ------------------------------------------------------------------------------------ eval
