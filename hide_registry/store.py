@@ -7,7 +7,7 @@ Layout::
     <root>/planner/ball/aliases.json        {"stable": 1}
     <root>/.staging/<host>-<pid>-<random>/  in-flight publishes (ignored by list/resolve)
 
-The root is ``$HIDE_REGISTRY`` if set, else the project's ``models/`` (next to the installed package).
+The root is ``$HIDE_REGISTRY`` if set, else the bundled registry (:func:`default_root`).
 
 Versions are integers, immutable once published. ``latest`` always means the highest published
 version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
@@ -68,11 +68,12 @@ class NotFoundError(ArtifactError):
 
 
 def default_root() -> Path:
-    """``$HIDE_REGISTRY`` if set, else the project's bundled ``models/`` directory."""
+    """``$HIDE_REGISTRY`` if set, else the bundled registry: ``hide_registry/bundled_models``, which is the
+    repository's ``models/`` (a symbolic link in a checkout, package data in an installed wheel)."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    return Path(hide_registry.__file__).resolve().parents[1] / "models"
+    return (Path(hide_registry.__file__).parent / "bundled_models").resolve()
 
 
 @dataclass(frozen=True)

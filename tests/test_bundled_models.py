@@ -53,7 +53,12 @@ def _check_layouts(body: str) -> list:
     return [*SUITES["complex"].values(), *complex_random()[:6]]
 
 
-@pytest.mark.parametrize("name", [n for k, n in ENTRIES if k == "agent"])
+SLOW_CHECKS = {"ball-arm"}
+"""Agents whose check takes over 10 s (robosuite episodes: ~40 s on 2 cores)."""
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CHECKS else n
+                                  for k, n in ENTRIES if k == "agent"])
 def test_published_agent_reaches_goals(name: str) -> None:
     """A short greedy evaluation of every published agent on its body's check layouts."""
     assert name in CHECKS, f"agent/{name} is published but has no entry in CHECKS"

@@ -53,6 +53,7 @@ def test_tiny_training_run_checkpoints_and_resumes(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "checkpoint.json").read_text())["config"]["episodes"] == 5
 
 
+@pytest.mark.slow
 def test_killed_training_resumes_from_last_checkpoint(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "hide_registry.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),

@@ -374,6 +374,7 @@ def run_hide(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([*hide_executable(), *args], capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_publish_pull_round_trip(registry: Path, tmp_path: Path) -> None:
     """hide publish agent/… --to B, hide pull agent/… --from B into C: same sha256s, agent loads and acts."""
     from hide_registry.store import Registry

@@ -121,11 +121,13 @@ ARM_OBSERVATION_SLICES: dict[str, slice] = _field_slices(ARM_OBSERVATION)
 
 
 def _import_robosuite() -> Any:
-    """robosuite, imported lazily (slow, noisy) with its INFO chatter silenced."""
+    """robosuite, imported lazily (slow, noisy) with its INFO chatter silenced; without the ``arm`` extra, a
+    :class:`~hide_registry.extras.MissingExtraError` that says ``pip install 'hide[arm]'``."""
     import logging
 
-    import robosuite
+    from hide_registry.extras import require
 
+    robosuite = require("robosuite")
     logging.getLogger("robosuite_logs").setLevel(logging.WARNING)
     return robosuite
 

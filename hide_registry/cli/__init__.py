@@ -19,4 +19,19 @@ for module in (demo, maze, train, report, registry, serve, video):
 
 
 def main() -> None:
-    app()
+    """Run the ``hide`` command line; a missing optional extra ends it with a one-line message (exit 2)."""
+    import sys
+
+    from hide_registry.extras import MissingExtraError, missing_extra_message
+
+    try:
+        app()
+    except MissingExtraError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except ModuleNotFoundError as exc:
+        message = missing_extra_message(exc.name or "")
+        if message is None:
+            raise
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(2)
