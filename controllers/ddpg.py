@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from hide_registry.configs import config_from_dict
 from hide_registry.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
 
 __all__ = ["ControllerConfig", "Controller", "Critic", "DDPGConfig", "DDPGLearner", "MLP", "q_offset"]
@@ -155,14 +156,7 @@ class ControllerConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ControllerConfig:
         """Rebuild from :meth:`to_dict`; unknown keys are an error (they would be silently dropped)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"ControllerConfig: unknown keys {unknown}")
-        try:
-            return cls(**dict(data))
-        except TypeError as exc:
-            raise ValueError(f"ControllerConfig: {exc}") from exc
+        return config_from_dict(cls, data)
 
 
 @dataclass(frozen=True)
@@ -230,10 +224,8 @@ class DDPGConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> DDPGConfig:
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"DDPGConfig: unknown keys {unknown}")
-        return cls(**dict(data))
+        """Rebuild from :meth:`to_dict`; unknown keys are an error."""
+        return config_from_dict(cls, data)
 
 
 # ============================================================================ networks

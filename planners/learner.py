@@ -18,13 +18,14 @@ Checkpoints are flat ``dict[str, Tensor]`` (safetensors-ready, nothing pickled).
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from hide_registry.configs import config_from_dict
 from planners.planner import HiDePlanner
 
 WindowLoss = Literal["bellman", "likelihood", "both"]
@@ -54,10 +55,8 @@ class PlannerLearnerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlannerLearnerConfig:
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown PlannerLearnerConfig keys: {unknown}")
-        return cls(**data)
+        """Rebuild from :meth:`to_dict`; unknown keys raise ``ValueError`` naming them."""
+        return config_from_dict(cls, data)
 
 
 _REQUIRED = ("goal_rc", "pos_rc", "action_rc", "reward", "next_pos_rc", "done")

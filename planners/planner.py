@@ -10,7 +10,7 @@ to the agent (HiDe) or absolute (HiDe-A). Everything is fully convolutional, so 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from agents.grid import GridFrame
+from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.mvprop import MVProp
 from planners.visibility import VisibilityCache
@@ -86,11 +87,7 @@ class PlannerConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlannerConfig:
         """Rebuild from :meth:`to_dict`; unknown keys raise ``ValueError`` naming them."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown PlannerConfig keys: {unknown}")
-        return cls(**data)
+        return config_from_dict(cls, data)
 
 
 @dataclass

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
-from hide_registry.hac import TrainConfig, Trainer
+from hide_registry.training.hac import TrainConfig, Trainer
 
 TINY = dict(episodes=4, controller_updates=4, planner_updates=2, controller_batch=64, planner_batch=32,
             warmup_transitions=50, eval_every=2, eval_episodes=1, episode_step_cap=200, horizon=10,
@@ -85,7 +85,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
     from hide_registry.cli import app
-    from hide_registry.training_export import export_run
+    from hide_registry.training.export import export_run
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=5, **TINY), tmp_path / "run")
     trainer.train(progress=False)
@@ -120,7 +120,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
 
 def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     """Controller and planner hindsight copies get reward 0/done exactly when the relabelled goal is met."""
-    from hide_registry.hac import _Segment
+    from hide_registry.training.hac import _Segment
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=0, **TINY), tmp_path)
     obs = [np.zeros(4, np.float32) for _ in range(4)]

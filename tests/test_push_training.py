@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from hide_registry.push_training import TABLE_SCALE_THRESHOLD, PushTrainConfig, PushTrainer
+from hide_registry.training.push_training import TABLE_SCALE_THRESHOLD, PushTrainConfig, PushTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(episodes=3, demo_episodes=2, subgoals_per_episode=2, horizon=8, hidden=(16, 16), batch_size=32,
@@ -47,7 +47,7 @@ def test_arm_training_clones_the_pusher_on_every_stored_state(trained: PushTrain
     own observations and (hindsight) goals; a run recorded before the option existed reads as
     ``"demonstrations"``; an unknown value is refused."""
     from agents.arm.scripted import ScriptedPusher
-    from hide_registry.push_training import _pusher_labels
+    from hide_registry.training.push_training import _pusher_labels
 
     assert trained.config.bc_labels == "pusher" and trained._expert is _pusher_labels
     rows = trained.replay.arrays()
@@ -80,7 +80,7 @@ def test_arm_hindsight_goals_are_relative_to_the_cube(trained: PushTrainer) -> N
 def arm_registry(trained: PushTrainer, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A registry holding the bundled ball planner and the tiny arm controller (nothing composed yet)."""
     from hide_registry.store import Registry
-    from hide_registry.training_export import export_run
+    from hide_registry.training.export import export_run
 
     export = export_run(trained)
     assert set(export) == {"controller"}

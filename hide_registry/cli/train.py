@@ -46,9 +46,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
         for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles)."""
-        from hide_registry.hac import TrainConfig, Trainer
-        from hide_registry.push_training import PushTrainConfig, PushTrainer
-        from hide_registry.training_export import export_run
+        from hide_registry.training.hac import TrainConfig, Trainer
+        from hide_registry.training.push_training import PushTrainConfig, PushTrainer
+        from hide_registry.training.export import export_run
 
         if body not in ("ball", "ant", "arm"):
             raise typer.BadParameter(f"unknown body {body!r}; expected ball, ant or arm")

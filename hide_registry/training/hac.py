@@ -21,8 +21,7 @@ Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpoi
 from __future__ import annotations
 
 import os
-import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,16 +31,12 @@ from safetensors.torch import save_file
 
 from agents.grid import GridFrame, occupancy
 from agents.maze import Layout
-from hide_registry.checkpoint import (
-    check_same_config,
-    load_checkpoint,
-    prefixed,
-    save_checkpoint,
-    write_progress,
-)
+from hide_registry.configs import config_from_dict
 from hide_registry.hierarchy import HierarchicalAgent, evaluate
+from hide_registry.training.checkpoint import load_checkpoint, prefixed
+from hide_registry.training.loop import EpisodeReport, TrainingLoop
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
 
 
 @dataclass(frozen=True)
@@ -127,14 +122,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown training config keys: {sorted(unknown)}")
+        """Rebuild from :meth:`to_dict` (also of runs recorded before later fields existed)."""
         if "physics" not in data and data.get("body") == "ant":
             # Written before the field existed, when the ant integrated with Euler at 0.02 s.
             data = {**data, "physics": LEGACY_ANT_PHYSICS}
-        return cls(**data)
+        return config_from_dict(cls, data)
 
 
 LEGACY_ANT_PHYSICS = "Euler:0.02:10"
@@ -202,8 +194,8 @@ def _training_layout(maze: str) -> Layout:
     return arena_layout() if maze == ARENA else get_layout(maze, "training")
 
 
-class Trainer:
-    """Owns the environment, both layers, their learners and buffers, and the checkpoint."""
+class Trainer(TrainingLoop):
+    """Owns the environment, both layers, their learners and buffers; the loop is :class:`TrainingLoop`'s."""
 
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
         from agents.bodies import get_body
@@ -213,9 +205,8 @@ class Trainer:
         from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
         from planners.planner import HiDePlanner, PlannerConfig
 
+        super().__init__(run_dir)
         self.config = c = config
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         # One intra-op thread: the batches are small, and on 2 shared cores extra threads only spin.
         torch.set_num_threads(c.torch_threads)
         _limit_numba_threads(c.torch_threads)
@@ -256,7 +247,6 @@ class Trainer:
         self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
         self._arena_cache: _Arena | None = None
-        self._last_checkpoint = time.perf_counter()
         if not self.load_checkpoint() and c.controller_init:
             self._init_controller(Path(c.controller_init))
 
@@ -398,88 +388,63 @@ class Trainer:
         return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
                         seed=seed, max_steps=c.episode_step_cap, env=env)
 
-    # --- the loop ----------------------------------------------------------------------------
-    def train(self, progress: bool = True, stop_after_s: float | None = None,
-              until_episode: int | None = None) -> Counters:
-        """Train until the episode/step budget is spent, or pause (checkpointed, resumable) once
-        ``stop_after_s`` of wall-clock passed or the run reached episode ``until_episode``."""
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    # --- the loop's hooks ----------------------------------------------------------------------
+    @property
+    def title(self) -> str:
+        return f"{self.config.body}/{self.config.maze} s{self.config.seed}"
 
-        c, k = self.config, self.counters
-        recent: list[float] = []
-        reach: list[float] = []
-        started = time.perf_counter()
-        wall0 = k.wall_clock_s
-        columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
-                   TextColumn("{task.fields[status]}"), TimeElapsedColumn()]
-        if k.episode == 0:
+    def budget_left(self) -> bool:
+        return self.counters.env_steps < self.config.max_env_steps
+
+    def before_training(self) -> None:
+        if self.counters.episode == 0:
             self._snapshot_planner()  # the untrained window, for the pictures
-        with Progress(*columns, disable=not progress, transient=False) as bar:
-            task = bar.add_task(f"train {c.body}/{c.maze} seed {c.seed}", total=c.episodes,
-                                completed=k.episode, status="")
-            while k.episode < min(c.episodes, until_episode or c.episodes) and k.env_steps < c.max_env_steps:
-                t_ep = time.perf_counter()
-                stats = self.run_episode()
-                losses = self.update()
-                k.episode += 1
-                if c.rehearsal_every and k.episode % c.rehearsal_every == 0:
-                    self.run_episode(rehearsal=True)
-                    self.update(controller_only=True)
-                    k.rehearsal_episodes += 1
-                k.wall_clock_s = wall0 + time.perf_counter() - started
-                recent = (recent + [stats["success"]])[-50:]
-                reach = (reach + [stats["subgoal_reach"]])[-50:]
-                sps = stats["steps"] / max(time.perf_counter() - t_ep, 1e-9)
-                bar.update(task, completed=k.episode, status=(
-                    f"{k.env_steps:,} steps | {sps:,.0f} steps/s | train success {np.mean(recent):.0%} "
-                    f"| subgoals reached {np.mean(reach):.0%}"))
-                if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
-                    self._evaluate_and_log(losses, float(np.mean(recent)), float(np.mean(reach)))
-                    self.save_checkpoint()
-                elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
-                    self.save_checkpoint()
-                if stop_after_s is not None and time.perf_counter() - started >= stop_after_s:
-                    break
-        self.save_checkpoint()
-        return k
+
+    def train_episode(self) -> EpisodeReport:
+        """One maze episode and both layers' updates; every ``rehearsal_every``-th, an arena rehearsal."""
+        c, k = self.config, self.counters
+        stats = self.run_episode()
+        losses = self.update()
+        k.episode += 1
+        if c.rehearsal_every and k.episode % c.rehearsal_every == 0:
+            self.run_episode(rehearsal=True)
+            self.update(controller_only=True)
+            k.rehearsal_episodes += 1
+        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
+                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
+
+    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
+        k = self.counters
+        result = self.greedy_eval()
+        self._snapshot_planner()
+        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
+            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
+                                   "wall_clock_s": round(k.wall_clock_s, 2)}
+        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
+                "eval_success": result.success_rate,
+                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
 
     def _snapshot_planner(self) -> None:
         """Planner weights at each evaluation (small): what the window-over-training pictures read."""
         snapshots = self.run_dir / "snapshots"
-        snapshots.mkdir(exist_ok=True)
+        snapshots.mkdir(parents=True, exist_ok=True)
         name = f"planner-{self.counters.episode:06d}"
         tmp = snapshots / f".{name}.tmp"
         save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
         os.replace(tmp, snapshots / f"{name}.safetensors")
 
-    def _evaluate_and_log(self, losses: dict[str, float], train_success: float, train_reach: float) -> None:
-        k = self.counters
-        result = self.greedy_eval()
-        self._snapshot_planner()
-        row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
-               "train_success": train_success, "train_subgoal_reach": train_reach,
-               "eval_success": result.success_rate,
-               "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
-        k.history.append(row)
-        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
-            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
-                                   "wall_clock_s": round(k.wall_clock_s, 2)}
-        write_progress(self.run_dir, k.history)
-
     # --- checkpoints -------------------------------------------------------------------------
-    def save_checkpoint(self) -> None:
-        """Write everything needed to resume, atomically (:mod:`hide_registry.checkpoint`)."""
-        tensors: dict[str, torch.Tensor] = {}
-        for prefix, part in (("planner_learner", self.planner_learner.checkpoint_tensors()),
-                             ("controller_learner", self.controller_learner.checkpoint_tensors()),
-                             ("planner_replay", self.planner_replay.state_dict()),
-                             ("controller_replay", self.controller_replay.state_tensors())):
-            tensors.update({f"{prefix}/{key}": t for key, t in part.items()})
-        tensors["rng/torch"] = torch.get_rng_state()
-        save_checkpoint(self.run_dir, f"{self.counters.episode:08d}", tensors, {
-            "version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "counters": asdict(self.counters),
-            "numpy_rng": self.rng.bit_generator.state})
-        self._last_checkpoint = time.perf_counter()
+    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
+        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
+                "controller_learner": self.controller_learner.checkpoint_tensors(),
+                "planner_replay": self.planner_replay.state_dict(),
+                "controller_replay": self.controller_replay.state_tensors()}
+
+    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
+        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
+        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
+        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
+        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
 
     def _init_controller(self, run_dir: Path) -> None:
         """Start from another run's checkpointed controller learner (same body and network)."""
@@ -495,25 +460,9 @@ class Trainer:
                              f"H={self.config.horizon} threshold={self.config.subgoal_threshold}")
         self.controller_learner.load_checkpoint_tensors(prefixed(tensors, "controller_learner"))
 
-    def load_checkpoint(self) -> bool:
-        """Resume from ``checkpoint.json`` if present; refuse one made with a different config."""
-        found = load_checkpoint(self.run_dir, CHECKPOINT_VERSION)
-        if found is None:
-            return False
-        state, tensors = found
-        saved = TrainConfig.from_dict(state["config"])
-        check_same_config(saved, self.config, self.run_dir)
-
-        def part(prefix: str) -> dict[str, torch.Tensor]:
-            return prefixed(tensors, prefix)
-
-        self.planner_learner.load_checkpoint_tensors(part("planner_learner"))
-        self.controller_learner.load_checkpoint_tensors(part("controller_learner"))
-        self.planner_replay.load_state_dict(part("planner_replay"))
-        self.controller_replay.load_state_tensors(part("controller_replay"))
-        torch.set_rng_state(tensors["rng/torch"])
-        self.rng.bit_generator.state = state["numpy_rng"]
-        k = self.counters = Counters(**state["counters"])
+    def after_resume(self, saved: TrainConfig) -> None:
+        """Record each schedule change (``physics``, ``rehearsal_every``) a continued run makes."""
+        k = self.counters
         changed = [name for name, same in (("physics", _scheme(saved) == _scheme(self.config)),
                                            ("rehearsal_every", saved.rehearsal_every == self.config.rehearsal_every))
                    if not same]
@@ -522,4 +471,3 @@ class Trainer:
             k.config_changes.append({"episode": k.episode, "env_steps": k.env_steps, "field": name,
                                      "from": was, "to": now})
             print(f"{self.run_dir}: continuing at episode {k.episode} with {name}={now!r} (was {was!r})")
-        return True

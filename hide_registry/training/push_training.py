@@ -25,23 +25,18 @@ Resumable: run the same ``hide train arm`` command again (checkpoint every ``che
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from hide_registry.checkpoint import (
-    check_same_config,
-    load_checkpoint,
-    prefixed,
-    save_checkpoint,
-    write_progress,
-)
+from hide_registry.configs import config_from_dict
+from hide_registry.training.checkpoint import prefixed
+from hide_registry.training.loop import EpisodeReport, TrainingLoop
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
 
 TABLE_SCALE_THRESHOLD = 0.5 * 0.05 / 4.0
 """The ball planner's 0.5 m reach threshold on 4 m cells, at the table's 5 cm cells (6.25 mm): the arm
@@ -115,15 +110,8 @@ class PushTrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PushTrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown push-training config keys: {sorted(unknown)}")
-        data = dict(data)
-        data.setdefault("bc_labels", "demonstrations")  # runs recorded before the field existed
-        if "hidden" in data:
-            data["hidden"] = tuple(int(h) for h in data["hidden"])
-        return cls(**data)
+        """Rebuild from :meth:`to_dict` (runs recorded before ``bc_labels`` existed cloned demonstrations)."""
+        return config_from_dict(cls, {"bc_labels": "demonstrations", **data})
 
 
 @dataclass
@@ -135,8 +123,8 @@ class PushCounters:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
-class PushTrainer:
-    """Owns the table env, the controller and its learner, both buffers and the checkpoint."""
+class PushTrainer(TrainingLoop):
+    """Owns the table env, the controller and its learner, both buffers; the loop is :class:`TrainingLoop`'s."""
 
     def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
         from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, ArmPushEnv
@@ -144,9 +132,8 @@ class PushTrainer:
         from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
         from controllers.hindsight import controller_replay
 
+        super().__init__(run_dir)
         self.config = c = config
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.set_num_threads(c.torch_threads)
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
@@ -165,7 +152,6 @@ class PushTrainer:
         self.demos = controller_replay(obs_dim, 3, c.buffer)
         self.counters = PushCounters()
         self._expert = _pusher_labels if c.bc_labels == "pusher" else None
-        self._last_checkpoint = time.perf_counter()
         self.load_checkpoint()
 
     # --- episodes ------------------------------------------------------------------------------
@@ -228,79 +214,38 @@ class PushTrainer:
                 "eval_final_error_m": float(np.median(errors)),
                 "eval_off_table": float(np.mean([r["off_table"] for r in rows]))}
 
-    # --- the loop ------------------------------------------------------------------------------
-    def train(self, progress: bool = True, stop_after_s: float | None = None,
-              until_episode: int | None = None) -> PushCounters:
-        """Train until ``config.episodes``, or pause (checkpointed, resumable) once ``stop_after_s`` of
-        wall-clock passed or the run reached episode ``until_episode``."""
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    # --- the loop's hooks ------------------------------------------------------------------------
+    @property
+    def title(self) -> str:
+        return f"arm push s{self.config.seed}"
 
+    def train_episode(self) -> EpisodeReport:
+        """Demonstration episodes first (the scripted pusher), then the policy's own with exploration."""
         c, k = self.config, self.counters
-        started, wall0 = time.perf_counter(), k.wall_clock_s
-        recent: list[float] = []
-        columns = [TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} ep"),
-                   TextColumn("{task.fields[status]}"), TimeElapsedColumn()]
-        with Progress(*columns, disable=not progress) as bar:
-            task = bar.add_task(f"train arm push controller seed {c.seed}", total=c.episodes, completed=k.episode,
-                                status="")
-            while k.episode < min(c.episodes, until_episode or c.episodes):
-                mode = "demo" if k.episode < c.demo_episodes else "explore"
-                stats = self.run_episode(int(c.seed * 1_000_003 + k.episode), mode, self.rng)
-                k.env_steps += int(stats["steps"])
-                n_updates = int(round(c.updates_per_step * stats["steps"]))
-                # While only demonstrations were seen, the critic's optimism about unseen actions would make
-                # the Q-filter block all cloning: clone unfiltered until the policy acts itself.
-                losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos,
-                                              q_filter=mode != "demo" and c.q_filter, expert=self._expert)
-                k.controller_updates += int(losses.get("updates", 0))
-                k.episode += 1
-                k.wall_clock_s = wall0 + time.perf_counter() - started
-                if mode == "explore":
-                    recent = (recent + [stats["reach"]])[-50:]
-                bar.update(task, completed=k.episode, status=(
-                    f"{k.env_steps:,} steps | {mode} | subgoals reached {np.mean(recent) if recent else 0:.0%}"))
-                if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
-                    self._log({**losses, "train_reach": float(np.mean(recent)) if recent else float("nan")})
-                    self.save_checkpoint()
-                elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
-                    self.save_checkpoint()
-                if stop_after_s is not None and time.perf_counter() - started >= stop_after_s:
-                    break
-        self.save_checkpoint()
-        return k
+        mode = "demo" if k.episode < c.demo_episodes else "explore"
+        stats = self.run_episode(int(c.seed * 1_000_003 + k.episode), mode, self.rng)
+        k.env_steps += int(stats["steps"])
+        n_updates = int(round(c.updates_per_step * stats["steps"]))
+        # While only demonstrations were seen, the critic's optimism about unseen actions would make
+        # the Q-filter block all cloning: clone unfiltered until the policy acts itself.
+        losses = self.learner.updates(self.replay, n_updates, self.rng, demos=self.demos,
+                                      q_filter=mode != "demo" and c.q_filter, expert=self._expert)
+        k.controller_updates += int(losses.get("updates", 0))
+        k.episode += 1
+        return EpisodeReport(steps=int(stats["steps"]), losses=losses, note=mode,
+                             rolling={"reach": stats["reach"]} if mode == "explore" else {})
 
-    def _log(self, extra: dict[str, float]) -> None:
-        k = self.counters
-        row = {"episode": k.episode, "env_steps": k.env_steps, "wall_clock_s": round(k.wall_clock_s, 2),
-               **self.greedy_eval(), **extra}
-        k.history.append(row)
-        write_progress(self.run_dir, k.history)
+    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
+        return {**self.greedy_eval(), **losses, "train_reach": rolling.get("reach", float("nan"))}
 
-    # --- checkpoints ---------------------------------------------------------------------------
-    def save_checkpoint(self) -> None:
-        tensors: dict[str, torch.Tensor] = {}
-        for prefix, part in (("learner", self.learner.checkpoint_tensors()), ("replay", self.replay.state_tensors()),
-                             ("demos", self.demos.state_tensors())):
-            tensors.update({f"{prefix}/{key}": t for key, t in part.items()})
-        tensors["rng/torch"] = torch.get_rng_state()
-        save_checkpoint(self.run_dir, f"{self.counters.episode:08d}", tensors, {
-            "version": CHECKPOINT_VERSION, "config": self.config.to_dict(), "counters": asdict(self.counters),
-            "numpy_rng": self.rng.bit_generator.state})
-        self._last_checkpoint = time.perf_counter()
+    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
+        return {"learner": self.learner.checkpoint_tensors(), "replay": self.replay.state_tensors(),
+                "demos": self.demos.state_tensors()}
 
-    def load_checkpoint(self) -> bool:
-        found = load_checkpoint(self.run_dir, CHECKPOINT_VERSION)
-        if found is None:
-            return False
-        state, tensors = found
-        check_same_config(PushTrainConfig.from_dict(state["config"]), self.config, self.run_dir)
-        self.learner.load_checkpoint_tensors(prefixed(tensors, "learner"))
-        self.replay.load_state_tensors(prefixed(tensors, "replay"))
-        self.demos.load_state_tensors(prefixed(tensors, "demos"))
-        torch.set_rng_state(tensors["rng/torch"])
-        self.rng.bit_generator.state = state["numpy_rng"]
-        self.counters = PushCounters(**state["counters"])
-        return True
+    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
+        self.learner.load_checkpoint_tensors(prefixed(parts, "learner"))
+        self.replay.load_state_tensors(prefixed(parts, "replay"))
+        self.demos.load_state_tensors(prefixed(parts, "demos"))
 
 
 def _pusher_labels(obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
