@@ -57,6 +57,16 @@ def config_from_dict(cls: type[C], data: Mapping[str, Any]) -> C:
         raise ValueError(f"{cls.__name__}: {exc}") from exc
 
 
+def check_overrides(name: str, overrides: Mapping[str, Any], cls: type, set_here: tuple[str, ...] = ()) -> None:
+    """``overrides`` (a config's ``{field: value}`` for another config ``cls``, e.g. a trainer's learner knobs)
+    may name fields of ``cls`` except ``set_here`` (those the owner sets itself); ``ValueError`` otherwise."""
+    known = set(field_types(cls)) - set(set_here)
+    bad = sorted(set(overrides) - known)
+    if bad:
+        raise ValueError(f"{name}: {bad} cannot be set here; settable fields of {cls.__name__}: "
+                         f"{', '.join(sorted(known))}")
+
+
 def parse_value(tp: Any, raw: str) -> Any:
     """Command-line text → a value of type ``tp`` (bool, int, float, str, Literal, tuples, ``X | None``);
     ``ValueError`` when it does not parse."""

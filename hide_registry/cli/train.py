@@ -3,28 +3,57 @@
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+import signal
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from hide_registry.configs import field_types, parse_field_value
 
-def _parse_overrides(items: list[str], config_cls: type) -> dict[str, object]:
-    """``key=value`` pairs → typed overrides of a training config dataclass (types from its fields)."""
-    types = {f.name: f.type for f in fields(config_cls)}
-    out: dict[str, object] = {}
+BODIES = ("ball", "ant", "arm")
+
+
+def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
+    """``key=value`` texts → typed overrides of a training config dataclass: ``key`` is a field of
+    ``config_cls`` (its declared type parses the value; text that does not parse is rejected) or
+    ``controller.KNOB`` / ``planner.KNOB`` for a field of that layer's learner config. ``ValueError``
+    names the item and what was expected."""
+    from controllers.ddpg import DDPGConfig
+    from hide_registry.training.export import LEARNER_PREFIX
+    from planners.learner import PlannerLearnerConfig
+
+    learners = {prefix: (name, {"controller_learner": DDPGConfig, "planner_learner": PlannerLearnerConfig}[name])
+                for name, prefix in LEARNER_PREFIX.items() if name in field_types(config_cls)}
+    plain = sorted(k for k in field_types(config_cls) if k not in LEARNER_PREFIX)
+    out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
         key = key.strip().replace("-", "_")
-        if not sep or key not in types:
-            raise typer.BadParameter(f"{item!r}: expected key=value with key one of {sorted(types)}")
-        parse = {"int": int, "float": float, "str": str, "bool": lambda r: r.lower() in ("1", "true", "yes"),
-                 "tuple[int, ...]": lambda r: tuple(int(v) for v in r.split(","))}[str(types[key])]
+        prefix, dot, knob = key.partition(".")
         try:
-            out[key] = parse(raw)
+            if not sep:
+                raise ValueError("expected key=value")
+            if dot:
+                if prefix not in learners:
+                    raise ValueError(f"unknown prefix {prefix!r}; learner knobs are "
+                                     f"{', '.join(p + '.KNOB' for p in learners)}")
+                field_name, learner_cls = learners[prefix]
+                value = parse_field_value(learner_cls, knob, raw)
+                out.setdefault(field_name, {})[knob] = list(value) if isinstance(value, tuple) else value
+            elif key in plain:
+                out[key] = parse_field_value(config_cls, key, raw)
+            else:
+                raise ValueError(f"unknown key {key!r}; keys: {', '.join(plain)}, "
+                                 f"{', '.join(p + '.KNOB' for p in learners)}")
         except ValueError as exc:
-            raise typer.BadParameter(f"{item!r}: {exc}") from exc
+            raise ValueError(f"--set {item!r}: {exc}") from None
     return out
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(2)
 
 
 def register(app: typer.Typer) -> None:
@@ -34,43 +63,58 @@ def register(app: typer.Typer) -> None:
     def train(
         body: str = typer.Argument(..., help="Body to train: ball or ant (planner and controller, jointly), "
                                                  "or arm (the push controller, on the empty table)."),
-        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple or complex."),
+        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, or arena "
+                                                 "(controller pre-training)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
         episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
-        set_: list[str] = typer.Option([], "--set", help="Override any TrainConfig field: --set planner_updates=20."),
+        set_: list[str] = typer.Option([], "--set", help="Override a config field, typed by its declaration: "
+                                       "--set planner_updates=20, --set flip_ends_episode=true; learner knobs "
+                                       "as --set controller.lr_actor=3e-4 or --set planner.lr=3e-4."),
         stop_after: float = typer.Option(None, help="Stop (after checkpointing) after this many minutes."),
         until_episode: int = typer.Option(None, min=1, help="Pause (after checkpointing) at this episode; run "
                                                             "again with a larger value, or without, to go on."),
-        progress: bool = typer.Option(True, help="Show a progress bar."),
+        progress: bool = typer.Option(True, help="Show the progress line (episodes, ETA, success)."),
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
-        for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles)."""
-        from hide_registry.training.hac import TrainConfig, Trainer
-        from hide_registry.training.push_training import PushTrainConfig, PushTrainer
-        from hide_registry.training.export import export_run
+        for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles).
 
-        if body not in ("ball", "ant", "arm"):
-            raise typer.BadParameter(f"unknown body {body!r}; expected ball, ant or arm")
-        overrides = _parse_overrides(set_, PushTrainConfig if body == "arm" else TrainConfig)
-        if episodes is not None:
-            overrides["episodes"] = episodes
-        if body == "arm":
-            config = PushTrainConfig(seed=seed, **overrides)
-            run_dir = run_dir or Path("runs") / f"arm-table-s{seed}"
-        else:
-            config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
-            run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
+        Ctrl-C or SIGTERM stops after the current episode and writes a checkpoint first; run the same
+        command again to resume (the elapsed time carries on)."""
+        from hide_registry.extras import MissingExtraError
+        from hide_registry.training.export import export_run
+        from hide_registry.training.hac import TrainConfig, Trainer
+        from hide_registry.training.progress import format_duration
+        from hide_registry.training.push_training import PushTrainConfig, PushTrainer
+
+        if body not in BODIES:
+            raise _fail(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
+        config_cls = PushTrainConfig if body == "arm" else TrainConfig
         try:
-            trainer = PushTrainer(config, run_dir) if body == "arm" else Trainer(config, run_dir)
-        except ValueError as exc:  # e.g. the run folder holds a run with another config
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2) from exc
-        if trainer.counters.episode:
-            typer.echo(f"resuming {run_dir} at episode {trainer.counters.episode} "
-                       f"({trainer.counters.env_steps:,} env steps)")
+            overrides = parse_overrides(set_, config_cls)
+            if episodes is not None:
+                overrides["episodes"] = episodes
+            if body == "arm":
+                config: Any = PushTrainConfig(seed=seed, **overrides)
+                run_dir = run_dir or Path("runs") / f"arm-table-s{seed}"
+            else:
+                config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
+                run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
+            # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
+            trainer: Any = PushTrainer(config, run_dir) if body == "arm" else Trainer(config, run_dir)
+        except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
+            raise _fail(str(exc).strip('"')) from None
+        k = trainer.counters
+        if k.episode:
+            typer.echo(f"resuming {run_dir} at episode {k.episode} ({k.env_steps:,} env steps, "
+                       f"{format_duration(k.wall_clock_s)} trained so far)")
         counters = trainer.train(progress=progress, stop_after_s=None if stop_after is None else stop_after * 60,
                                  until_episode=until_episode)
+        if trainer.interrupted is not None:
+            name = signal.Signals(trainer.interrupted).name
+            typer.echo(f"{name}: checkpoint written at episode {counters.episode} in {run_dir}; run the same "
+                       "command again to resume", err=True)
+            raise typer.Exit(128 + trainer.interrupted)
         export = export_run(trainer)
         typer.echo(json.dumps({"run_dir": str(run_dir), "episode": counters.episode,
                                "env_steps": counters.env_steps, "wall_clock_s": round(counters.wall_clock_s, 1),

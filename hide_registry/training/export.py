@@ -21,9 +21,22 @@ def train_command(config: Any) -> str:
         parts = [f"hide train arm --seed {c['seed']}"]
     if c["episodes"] != default["episodes"]:
         parts.append(f"--episodes {c['episodes']}")
-    parts += [f"--set {k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in c.items()
-              if k not in ("body", "maze", "seed", "episodes") and v != default[k]]
+    for key, value in c.items():
+        if key in ("body", "maze", "seed", "episodes") or value == default[key]:
+            continue
+        if key in LEARNER_PREFIX:  # learner knobs: --set controller.lr_actor=...
+            parts += [f"--set {LEARNER_PREFIX[key]}.{k}={_text(v)}" for k, v in value.items()]
+        else:
+            parts.append(f"--set {key}={_text(value)}")
     return " ".join(parts)
+
+
+LEARNER_PREFIX = {"controller_learner": "controller", "planner_learner": "planner"}
+"""Config fields holding a learner's overrides → their ``--set PREFIX.knob=value`` prefix."""
+
+
+def _text(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, list | tuple) else str(value)
 
 
 def training_record(trainer: Any) -> dict[str, Any]:

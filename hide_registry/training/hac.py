@@ -31,10 +31,12 @@ from safetensors.torch import save_file
 
 from agents.grid import GridFrame, occupancy
 from agents.maze import Layout
-from hide_registry.configs import config_from_dict
+from controllers.ddpg import DDPGConfig
+from hide_registry.configs import check_overrides, config_from_dict
 from hide_registry.hierarchy import HierarchicalAgent, evaluate
 from hide_registry.training.checkpoint import load_checkpoint, prefixed
 from hide_registry.training.loop import EpisodeReport, TrainingLoop
+from planners.learner import PlannerLearnerConfig
 
 CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
 
@@ -116,6 +118,33 @@ class TrainConfig:
     """Intra-op threads for torch (1 is fastest for these small networks on a 2-core machine)."""
     target_success: float = 0.9
     """Success rate whose first crossing (env steps, wall-clock) is reported."""
+    controller_learner: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~controllers.ddpg.DDPGConfig` field for the controller's learner (``--set
+    controller.lr_actor=3e-4``); ``batch_size`` is ``controller_batch``. Empty: the learner's defaults."""
+    planner_learner: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
+    ``batch_size``, ``window_loss`` and ``min_buffer`` come from the fields above."""
+
+    def __post_init__(self) -> None:
+        from agents.layouts import SUITES
+
+        if self.body not in BODIES:
+            raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
+        mazes = (*SUITES, ARENA)
+        if self.maze not in mazes:
+            raise ValueError(f"unknown maze {self.maze!r}; expected one of {', '.join(mazes)}")
+        check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=CONTROLLER_SET_HERE)
+        check_overrides("planner_learner", self.planner_learner, PlannerLearnerConfig, set_here=PLANNER_SET_HERE)
+
+    def controller_learner_config(self) -> DDPGConfig:
+        """The controller learner's :class:`~controllers.ddpg.DDPGConfig`."""
+        return DDPGConfig.from_dict({**self.controller_learner, "batch_size": self.controller_batch})
+
+    def planner_learner_config(self) -> PlannerLearnerConfig:
+        """The planner learner's :class:`~planners.learner.PlannerLearnerConfig`."""
+        return PlannerLearnerConfig.from_dict({
+            **self.planner_learner, "batch_size": self.planner_batch, "window_loss": self.window_loss,
+            "min_buffer": self.warmup_transitions})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -127,6 +156,15 @@ class TrainConfig:
             # Written before the field existed, when the ant integrated with Euler at 0.02 s.
             data = {**data, "physics": LEGACY_ANT_PHYSICS}
         return config_from_dict(cls, data)
+
+
+BODIES = ("ball", "ant")
+ARENA = "arena"
+CONTROLLER_SET_HERE = ("batch_size",)
+"""DDPGConfig fields that TrainConfig sets itself (``controller_batch``)."""
+PLANNER_SET_HERE = ("batch_size", "window_loss", "min_buffer")
+"""PlannerLearnerConfig fields that TrainConfig sets itself (``planner_batch``, ``window_loss``,
+``warmup_transitions``)."""
 
 
 LEGACY_ANT_PHYSICS = "Euler:0.02:10"
@@ -182,9 +220,6 @@ def _limit_numba_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
-ARENA = "arena"
-
-
 def _training_layout(maze: str) -> Layout:
     """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol) — or the
     open arena for controller pre-training."""
@@ -200,9 +235,9 @@ class Trainer(TrainingLoop):
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
         from agents.bodies import get_body
         from agents.maze_env import MazeEnv
-        from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
+        from controllers.ddpg import Controller, ControllerConfig, DDPGLearner
         from controllers.hindsight import controller_replay
-        from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+        from planners.learner import PlannerLearner, PlannerReplay
         from planners.planner import HiDePlanner, PlannerConfig
 
         super().__init__(run_dir)
@@ -222,8 +257,7 @@ class Trainer(TrainingLoop):
         self.planner = HiDePlanner(PlannerConfig(body=c.body, horizon=c.horizon, window=c.window,
                                                  cell_size=self.cell_size,
                                                  subgoal_threshold=c.subgoal_threshold))
-        self.planner_learner = PlannerLearner(self.planner, PlannerLearnerConfig(
-            batch_size=c.planner_batch, window_loss=c.window_loss, min_buffer=c.warmup_transitions))
+        self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
         self.ppc = self.planner.config.pixels_per_cell
         self.grid = occupancy(self.layout, self.ppc)
         self.grid_t = torch.from_numpy(self.grid)[None]
@@ -242,8 +276,7 @@ class Trainer(TrainingLoop):
             from controllers.symmetry import SymmetryAugmentation
 
             augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
-        self.controller_learner = DDPGLearner(self.controller, DDPGConfig(batch_size=c.controller_batch),
-                                              augment=augment)
+        self.controller_learner = DDPGLearner(self.controller, c.controller_learner_config(), augment=augment)
         self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
         self._arena_cache: _Arena | None = None

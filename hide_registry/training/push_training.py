@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from hide_registry.configs import config_from_dict
+from controllers.ddpg import DDPGConfig
+from hide_registry.configs import check_overrides, config_from_dict
 from hide_registry.training.checkpoint import prefixed
 from hide_registry.training.loop import EpisodeReport, TrainingLoop
 
@@ -44,6 +45,8 @@ controller is trained to this precision so that the composer's threshold check p
 
 
 BC_LABELS = ("demonstrations", "pusher")
+LEARNER_SET_HERE = ("batch_size", "demo_batch_size", "bc_weight", "seed", "warmup")
+"""DDPGConfig fields that PushTrainConfig sets itself."""
 
 
 @dataclass(frozen=True)
@@ -98,10 +101,20 @@ class PushTrainConfig:
     """Greedy evaluation: this many episodes × ``subgoals_per_episode`` subgoals, fixed seeds."""
     checkpoint_every_s: float = 120.0
     torch_threads: int = 1
+    controller_learner: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~controllers.ddpg.DDPGConfig` field (``--set controller.lr_actor=3e-4``); the
+    fields above set ``batch_size``, ``demo_batch_size``, ``bc_weight``, ``seed`` and ``warmup``."""
 
     def __post_init__(self) -> None:
         if self.bc_labels not in BC_LABELS:
             raise ValueError(f"PushTrainConfig.bc_labels must be one of {BC_LABELS}, got {self.bc_labels!r}")
+        check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=LEARNER_SET_HERE)
+
+    def learner_config(self) -> DDPGConfig:
+        """The controller learner's config."""
+        return DDPGConfig.from_dict({**self.controller_learner, "batch_size": self.batch_size,
+                                     "demo_batch_size": self.demo_batch_size, "bc_weight": self.bc_weight,
+                                     "seed": self.seed, "warmup": self.warmup})
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -129,7 +142,7 @@ class PushTrainer(TrainingLoop):
     def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
         from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, ArmPushEnv
         from agents.arm.table import CELL_SIZE
-        from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
+        from controllers.ddpg import Controller, ControllerConfig, DDPGLearner
         from controllers.hindsight import controller_replay
 
         super().__init__(run_dir)
@@ -145,9 +158,7 @@ class PushTrainer(TrainingLoop):
             control_period=self.env.control_period, goal_threshold=c.subgoal_threshold, hidden=c.hidden,
             goal_bounds=((-bound, bound), (-bound, bound)), cell_size=CELL_SIZE, footprint_radius=CUBE_HALF_SIZE,
             normalize=True))
-        self.learner = DDPGLearner(self.controller, DDPGConfig(
-            batch_size=c.batch_size, demo_batch_size=c.demo_batch_size, bc_weight=c.bc_weight, seed=c.seed,
-            warmup=c.warmup))
+        self.learner = DDPGLearner(self.controller, c.learner_config())
         self.replay = controller_replay(obs_dim, 3, c.buffer)
         self.demos = controller_replay(obs_dim, 3, c.buffer)
         self.counters = PushCounters()
