@@ -83,7 +83,7 @@ class PushTrainConfig:
     demonstration throughout. On the empty table the filtered policy learns to sweep round the cube low, a
     shortcut that runs into obstacles once the table is cluttered; the pusher it was shown lifts over the
     cube, and unfiltered cloning keeps that lift (``scripts/arm_travel_height.py``; both variants'
-    results are in the README's arm section)."""
+    results are in docs/results/arm.md)."""
     bc_labels: str = "pusher"
     """What the behaviour-cloning term clones. ``"pusher"`` (default): the scripted pusher's action for
     every row of every batch — the states the policy itself visited and the hindsight goals included (the
@@ -91,7 +91,7 @@ class PushTrainConfig:
     aggregation, Ross et al. 2011), so the policy learns what the pusher would do where the policy
     actually goes, not only along the pusher's own paths. ``"demonstrations"``: the (noisy) actions of
     the demonstration episodes, on the demonstration rows of each batch (the recipe before; runs recorded
-    before this field existed read as that). Both variants' results are in the README's arm section."""
+    before this field existed read as that). Both variants' results are in docs/results/arm.md."""
     warmup: int = 250
     """No gradient step until the buffer holds this many transitions."""
     hidden: tuple[int, ...] = (128, 128, 128)
