@@ -51,6 +51,7 @@ from hide_registry.artifact import (
     write_artifact_files,
     write_manifest,
 )
+from hide_registry.cards import write_card
 from hide_registry.refs import LATEST, NAME_RE, Ref, parse_ref, validate_alias, validate_name
 
 if TYPE_CHECKING:
@@ -311,6 +312,7 @@ class Registry:
                 version = max(existing, default=0) + 1
                 final["version"] = version
                 write_manifest(stage, final)
+                write_card(stage, final)  # the model card (README.md), generated from the manifest
                 try:
                     os.rename(stage, name_dir / str(version))
                 except OSError as exc:

@@ -145,12 +145,19 @@ def show_cmd(
     ref: Annotated[str, typer.Argument(help="kind/name[@version|@alias], e.g. planner/ball@3")],
     as_json: JsonFlag = False,
     registry: RegistryOpt = None,
+    card: Annotated[bool, typer.Option("--card", help="print the model card (README.md) instead")] = False,
 ) -> None:
-    """Show one version's manifest: interface, training, results, weights hash."""
+    """Show one version's manifest: interface, training, results, weights hash (--card: its model card)."""
     with _errors():
         reg = Registry(registry)
         res = _resolve_any(reg, ref)
     m = res.manifest
+    if card:
+        from hide_registry.cards import CARD, render_card
+
+        stored = res.path / CARD
+        typer.echo(stored.read_text() if stored.is_file() else render_card(m))
+        return
     if as_json:
         typer.echo(json.dumps({"resolved": res.record(), "path": str(res.path), "manifest": m}, indent=2))
         return
