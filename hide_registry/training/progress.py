@@ -53,6 +53,7 @@ class ProgressLine:
         self.every_s = every_s_without_tty
         self._last_print = -float("inf")
         self._drawn = False
+        self._last_line = ""
 
     def render(self, episode: int, total: int, elapsed_s: float, eta_s: float | None,
                metrics: list[str], width: int | None = None) -> str:
@@ -73,9 +74,10 @@ class ProgressLine:
         if self.tty:
             self.stream.write("\r" + line + "\x1b[K")
             self._drawn = True
-        elif force or time.monotonic() - self._last_print >= self.every_s:
+        elif line != self._last_line and (force or time.monotonic() - self._last_print >= self.every_s):
             self.stream.write(line + "\n")
             self._last_print = time.monotonic()
+            self._last_line = line
         self.stream.flush()
 
     def message(self, text: str) -> None:
