@@ -69,6 +69,7 @@ def test_published_agent_reaches_goals(name: str) -> None:
     assert result.success_rate >= minimum, (resolved.ref, result.success_rate, result.causes)
 
 
+@pytest.mark.slow
 def test_demo_runs_on_the_bundled_models(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "demo", "--out", str(out)],

@@ -230,6 +230,7 @@ def test_eval_usage_errors(reg, tmp_path):
 
 
 # ------------------------------------------------------------------------------------ real subprocesses
+@pytest.mark.slow
 def test_installed_hide_script(reg):
     """The console script end to end, with the real controller class (built-in layer type)."""
     from controllers.ddpg import Controller, ControllerConfig
@@ -248,6 +249,7 @@ def test_installed_hide_script(reg):
     assert usage.returncode == 2 and "invalid name 'Bad'" in usage.stderr and "Traceback" not in usage.stderr
 
 
+@pytest.mark.slow
 def test_installed_hide_eval_with_real_layers(reg, tmp_path):
     """`hide eval --planner P --controller C` through the console script with the real HiDe classes."""
     from controllers.ddpg import Controller, ControllerConfig

@@ -125,6 +125,7 @@ def test_ball_planner_composes_on_the_arm_controller_and_runs_an_episode(arm_reg
     assert np.max(np.abs(subgoal - np.array(record.trajectory[0]))) < 0.25  # table-scale metres, not maze metres
 
 
+@pytest.mark.slow
 def test_arm_agent_served_over_http_drives_the_robosuite_task(arm_registry: Path, tmp_path: Path) -> None:
     """A real ``hide serve`` on loopback: a /v1/sessions + /v1/act loop drives the arm in the table task
     and returns exactly the in-process agent's actions."""

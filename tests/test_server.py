@@ -257,6 +257,7 @@ def test_act_bad_input_and_stateless(client: httpx.Client) -> None:
     client.delete(f"/v1/sessions/{sid}")
 
 
+@pytest.mark.slow
 def test_session_limits_over_http(registry: Path, tmp_path: Path) -> None:
     """--max-sessions / --session-ttl: 429 when all sessions are busy, 410 after expiry. No token: 403."""
     with ServerProcess(registry, extra=["--max-sessions", "2", "--session-ttl", "1.5"]) as srv, \
@@ -413,6 +414,7 @@ def test_publish_pull_round_trip(registry: Path, tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ fuzz
+@pytest.mark.slow
 def test_fuzz_openapi_no_server_errors(server: ServerProcess) -> None:
     """Schemathesis cases from /openapi.json for every operation: never a 5xx, always the error shape."""
     import schemathesis

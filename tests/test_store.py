@@ -170,6 +170,7 @@ def _env():
     return {**os.environ, "PYTHONPATH": str(REPO / "tests")}
 
 
+@pytest.mark.slow
 def test_concurrent_publishes_get_distinct_versions(reg):
     procs, per = 4, 3
     start_at = time.time() + 4.0  # after every interpreter has imported torch

@@ -16,6 +16,7 @@ pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium
                                 "(apt-get install chromium) — the viewer test needs a real browser")
 
 
+@pytest.mark.slow
 def test_viewer_draws_subgoal_path(tmp_path: Path) -> None:
     from playwright.sync_api import sync_playwright
 
