@@ -7,7 +7,7 @@ Layout::
     <root>/planner/ball/aliases.json        {"stable": 1}
     <root>/.staging/<host>-<pid>-<random>/  in-flight publishes (ignored by list/resolve)
 
-The root is ``$HIDE_REGISTRY`` if set, else the project's ``models/`` (next to the installed package).
+The root is ``$HIDE_REGISTRY`` if set, else the bundled registry (:func:`default_root`).
 
 Versions are integers, immutable once published. ``latest`` always means the highest published
 version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
@@ -53,6 +53,7 @@ from hide_registry.artifact import (
     write_artifact_files,
     write_manifest,
 )
+from hide_registry.cards import write_card
 from hide_registry.refs import LATEST, NAME_RE, STABLE, Ref, parse_ref, validate_alias, validate_name
 
 if TYPE_CHECKING:
@@ -70,11 +71,12 @@ class NotFoundError(ArtifactError):
 
 
 def default_root() -> Path:
-    """``$HIDE_REGISTRY`` if set, else the project's bundled ``models/`` directory."""
+    """``$HIDE_REGISTRY`` if set, else the bundled registry: ``hide_registry/bundled_models``, which is the
+    repository's ``models/`` (a symbolic link in a checkout, package data in an installed wheel)."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    return Path(hide_registry.__file__).resolve().parents[1] / "models"
+    return (Path(hide_registry.__file__).parent / "bundled_models").resolve()
 
 
 @dataclass(frozen=True)
@@ -314,6 +316,7 @@ class Registry:
                 version = max(existing, default=0) + 1
                 final["version"] = version
                 write_manifest(stage, final)
+                write_card(stage, final)  # the model card (README.md), generated from the manifest
                 try:
                     os.rename(stage, name_dir / str(version))
                 except OSError as exc:

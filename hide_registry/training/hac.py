@@ -1,0 +1,509 @@
+"""Joint HiDe training of a planner and a controller with HAC machinery — how an episode runs.
+
+Read top to bottom: :class:`TrainConfig` (every knob, documented), then :class:`Trainer`, whose
+``run_episode`` is one training episode of the two-level hierarchy:
+
+1. the **planner** sees the occupancy grid, the body's world xy and the end goal, and proposes a
+   subgoal pixel (explored in training); the controller gets it *relative* to its position;
+2. the **controller** sees only proprioception + the relative subgoal and acts for at most ``H``
+   steps, until the subgoal or the end goal is reached;
+3. after each controller attempt we store, for the controller, every primitive transition plus two
+   **hindsight goal** copies (future, final); for the planner, the **hindsight action** transition
+   (the subgoal if reached, else where the body actually got), two hindsight goal copies, and the
+   **penalty** transition when the controller failed a subgoal it believed reachable
+   (the reference's ``Q_penalize`` rule, which stands in for subgoal testing at the top level);
+4. after the episode both layers are updated (jointly, every episode).
+
+Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpointed atomically to
+``<run_dir>/checkpoint.safetensors`` + ``checkpoint.json``; running the same command again resumes.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import save_file
+
+from agents.grid import GridFrame, occupancy
+from agents.maze import Layout
+from controllers.ddpg import DDPGConfig
+from hide_registry.configs import check_overrides, config_from_dict
+from hide_registry.hierarchy import HierarchicalAgent, evaluate
+from hide_registry.training.checkpoint import load_checkpoint, prefixed
+from hide_registry.training.loop import EpisodeReport, TrainingLoop
+from planners.learner import PlannerLearnerConfig
+
+CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (recorded in checkpoints and published manifests)."""
+
+    body: str = "ball"
+    """Body to train: ``ball`` or ``ant``."""
+    maze: str = "complex"
+    """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
+    10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
+    with ``planner_random_prob=1`` so subgoals are random, and ``planner_updates=0``)."""
+    seed: int = 0
+    """Seeds numpy, torch, the environment resets and exploration."""
+    episodes: int = 300
+    """Training episodes in total (the run stops at this many, or at ``max_env_steps``)."""
+    max_env_steps: int = 2_000_000
+    """Hard budget on primitive environment steps."""
+    horizon: int = 40
+    """H: primitive steps per subgoal, and planner attempts per training episode."""
+    episode_step_cap: int = 1000
+    """Primitive steps per episode (reference: 1000 for the complex maze)."""
+    subgoal_threshold: float = 0.5
+    """Controller reach test |subgoal − xy|∞ ≤ this (metres)."""
+    goal_threshold: float = 1.0
+    """End-goal test |goal − xy|∞ ≤ this (metres) — the paper's success test."""
+    controller_updates: int = 40
+    """Controller gradient steps after each episode."""
+    planner_updates: int = 40
+    """Planner gradient steps after each episode."""
+    controller_batch: int = 1024
+    planner_batch: int = 256
+    warmup_transitions: int = 250
+    """No gradient step until a buffer holds this many transitions."""
+    controller_buffer: int = 1_000_000
+    planner_buffer: int = 66_500
+    planner_random_prob: float = 0.2
+    """Probability of a uniformly random subgoal (a free pixel inside the window's support)."""
+    planner_noise: float = 0.5
+    """Std (metres) of the Gaussian noise added to the greedy subgoal in training."""
+    penalty_margin: float = 2.0
+    """Penalise a failed subgoal when the controller's Q at issue time was ≥ −H + this."""
+    window: str = "learned"
+    """Attention window: ``learned`` or a fixed variant (``fixed3``, ``fixed5``, ``fixed9``, ``none``)."""
+    window_loss: str = "both"
+    """How the learned window is trained: ``bellman`` (the Bellman error through the soft mask),
+    ``likelihood`` (Σ fitted to the displacements the controller achieved) or ``both`` — which the
+    ablation in docs/results/ball.md found robust across seeds."""
+    eval_every: int = 100
+    """Episodes between greedy evaluations on the training layout."""
+    eval_episodes: int = 10
+    checkpoint_every_s: float = 120.0
+    """Seconds of wall-clock between checkpoints (also written at every evaluation and at the end)."""
+    flip_ends_episode: bool = False
+    """Training only (evaluation keeps the paper's rule: flipping never ends an episode): a body that
+    flips (``info["flipped"]``, the ant on its back) ends its training episode, and the step into the
+    flip is stored as a −H failure for every goal, so hindsight never rewards reaching a point upside
+    down and no steps are spent flailing on its back."""
+    physics: str = ""
+    """The body's integration scheme, ``INTEGRATOR:TIMESTEP:SUBSTEPS`` (the ant only; ``""`` = the body's
+    own, for the ant the reference's ``RK4:0.02:10``). A continued run may change it (cheap physics
+    first, then the reference's); each change is recorded in the checkpoint's ``config_changes``."""
+    rehearsal_every: int = 0
+    """Controller rehearsal during joint training: after every ``k``-th maze episode, one extra episode
+    in the open arena (random start, goal and subgoals, as in arena pre-training) that trains the
+    controller only — so it keeps walking in every direction instead of only along the training
+    maze's route. The planner learns from maze episodes only. 0 = off (the paper's protocol). A
+    continued run may change it (recorded in ``config_changes``)."""
+    controller_symmetry: bool = False
+    """Augment every controller batch with the body's symmetries (the ant: rotations by 90° and
+    reflections, :mod:`controllers.symmetry`): each row is replaced by its image under a random one, so
+    maze transitions teach every heading, not only the training route's. Off = the paper's protocol."""
+    controller_init: str = ""
+    """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
+    starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
+    torch_threads: int = 1
+    """Intra-op threads for torch (1 is fastest for these small networks on a 2-core machine)."""
+    target_success: float = 0.9
+    """Success rate whose first crossing (env steps, wall-clock) is reported."""
+    controller_learner: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~controllers.ddpg.DDPGConfig` field for the controller's learner (``--set
+    controller.lr_actor=3e-4``); ``batch_size`` is ``controller_batch``. Empty: the learner's defaults."""
+    planner_learner: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
+    ``batch_size``, ``window_loss`` and ``min_buffer`` come from the fields above."""
+
+    def __post_init__(self) -> None:
+        from agents.layouts import SUITES
+
+        if self.body not in BODIES:
+            raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
+        mazes = (*SUITES, ARENA)
+        if self.maze not in mazes:
+            raise ValueError(f"unknown maze {self.maze!r}; expected one of {', '.join(mazes)}")
+        check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=CONTROLLER_SET_HERE)
+        check_overrides("planner_learner", self.planner_learner, PlannerLearnerConfig, set_here=PLANNER_SET_HERE)
+
+    def controller_learner_config(self) -> DDPGConfig:
+        """The controller learner's :class:`~controllers.ddpg.DDPGConfig`."""
+        return DDPGConfig.from_dict({**self.controller_learner, "batch_size": self.controller_batch})
+
+    def planner_learner_config(self) -> PlannerLearnerConfig:
+        """The planner learner's :class:`~planners.learner.PlannerLearnerConfig`."""
+        return PlannerLearnerConfig.from_dict({
+            **self.planner_learner, "batch_size": self.planner_batch, "window_loss": self.window_loss,
+            "min_buffer": self.warmup_transitions})
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Rebuild from :meth:`to_dict` (also of runs recorded before later fields existed)."""
+        if "physics" not in data and data.get("body") == "ant":
+            # Written before the field existed, when the ant integrated with Euler at 0.02 s.
+            data = {**data, "physics": LEGACY_ANT_PHYSICS}
+        return config_from_dict(cls, data)
+
+
+BODIES = ("ball", "ant")
+ARENA = "arena"
+CONTROLLER_SET_HERE = ("batch_size",)
+"""DDPGConfig fields that TrainConfig sets itself (``controller_batch``)."""
+PLANNER_SET_HERE = ("batch_size", "window_loss", "min_buffer")
+"""PlannerLearnerConfig fields that TrainConfig sets itself (``planner_batch``, ``window_loss``,
+``warmup_transitions``)."""
+
+
+LEGACY_ANT_PHYSICS = "Euler:0.02:10"
+"""The ant's integration scheme before 2026-12-14 (runs checkpointed then carry no ``physics`` field)."""
+
+
+@dataclass
+class Counters:
+    episode: int = 0
+    env_steps: int = 0
+    wall_clock_s: float = 0.0
+    controller_updates: int = 0
+    planner_updates: int = 0
+    reached_target_at: dict[str, float] | None = None
+    history: list[dict[str, float]] = field(default_factory=list)
+    rehearsal_episodes: int = 0
+    """Arena rehearsal episodes run (``rehearsal_every``); not counted in ``episode``."""
+    config_changes: list[dict[str, Any]] = field(default_factory=list)
+    """``{"episode", "env_steps", "field", "from", "to"}`` for each resume under another ``physics`` or
+    ``rehearsal_every``."""
+
+
+@dataclass
+class _Arena:
+    """The open arena of rehearsal episodes: its env, occupancy grid and grid frame."""
+
+    env: Any
+    grid_t: torch.Tensor
+    frame: GridFrame
+
+
+@dataclass
+class _Segment:
+    """One controller attempt toward one subgoal (the unit of the controller's hindsight)."""
+
+    obs: list[np.ndarray] = field(default_factory=list)
+    xy: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+
+
+def _scheme(config: TrainConfig) -> tuple[str, float, int]:
+    """The integration scheme a config's body runs under (``physics=""`` resolved to the body's own)."""
+    from agents.bodies import get_body
+
+    spec = get_body(config.body, config.physics).spec
+    return spec.integrator, spec.timestep, spec.frame_skip
+
+
+def _limit_numba_threads(n: int) -> None:
+    """Keep numba's parallel MVProp kernels from spinning threads that starve torch's updates."""
+    import numba
+
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
+def _training_layout(maze: str) -> Layout:
+    """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol) — or the
+    open arena for controller pre-training."""
+    from agents.layouts import get_layout
+    from agents.maze_env import arena_layout
+
+    return arena_layout() if maze == ARENA else get_layout(maze, "training")
+
+
+class Trainer(TrainingLoop):
+    """Owns the environment, both layers, their learners and buffers; the loop is :class:`TrainingLoop`'s."""
+
+    def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
+        from agents.bodies import get_body
+        from agents.maze_env import MazeEnv
+        from controllers.ddpg import Controller, ControllerConfig, DDPGLearner
+        from controllers.hindsight import controller_replay
+        from planners.learner import PlannerLearner, PlannerReplay
+        from planners.planner import HiDePlanner, PlannerConfig
+
+        super().__init__(run_dir)
+        self.config = c = config
+        # One intra-op thread: the batches are small, and on 2 shared cores extra threads only spin.
+        torch.set_num_threads(c.torch_threads)
+        _limit_numba_threads(c.torch_threads)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+
+        self.layout = _training_layout(c.maze)
+        self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
+                           random_start_goal=c.maze == ARENA)
+        spec = self.env.unwrapped.body_spec
+        self.cell_size = self.env.unwrapped.cell_size
+
+        self.planner = HiDePlanner(PlannerConfig(body=c.body, horizon=c.horizon, window=c.window,
+                                                 cell_size=self.cell_size,
+                                                 subgoal_threshold=c.subgoal_threshold))
+        self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
+        self.ppc = self.planner.config.pixels_per_cell
+        self.grid = occupancy(self.layout, self.ppc)
+        self.grid_t = torch.from_numpy(self.grid)[None]
+        self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.ppc)
+        self.planner_replay = PlannerReplay(c.planner_buffer)
+        self.grid_id = self.planner_replay.add_grid(self.grid)
+
+        obs_dim = sum(size for _, size in spec.observation)
+        # The controller sees the subgoals its co-trained planner proposes: the planner's subgoal box.
+        bounds = self.planner.interface().subgoal.bounds
+        self.controller = Controller(ControllerConfig(
+            obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
+            action_high=spec.action_high, horizon=c.horizon, body=c.body,
+            observation=tuple(spec.observation), control_period=spec.control_period,
+            goal_threshold=c.subgoal_threshold, goal_bounds=bounds, cell_size=self.cell_size,
+            footprint_radius=get_body(c.body).footprint_radius))
+        augment = None
+        if c.controller_symmetry:
+            from controllers.symmetry import SymmetryAugmentation
+
+            augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
+        self.controller_learner = DDPGLearner(self.controller, c.controller_learner_config(), augment=augment)
+        self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
+        self.counters = Counters()
+        self._arena_cache: _Arena | None = None
+        if not self.load_checkpoint() and c.controller_init:
+            self._init_controller(Path(c.controller_init))
+
+    # --- the planner's view ------------------------------------------------------------------
+    def _pixel(self, xy: np.ndarray, frame: GridFrame | None = None) -> np.ndarray:
+        frame = frame or self.frame
+        rc = frame.pixel_index(xy)
+        return np.clip(rc, 0, [frame.height - 1, frame.width - 1])
+
+    def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray, rehearsal: bool = False) -> np.ndarray:
+        """Explored planner decision: an absolute subgoal (world metres) at a pixel centre; in a
+        rehearsal episode a uniformly random free pixel of the arena inside the planner's window."""
+        c = self.config
+        grid_t, frame = (self._arena.grid_t, self._arena.frame) if rehearsal else (self.grid_t, self.frame)
+        pixel = self.planner.explore(
+            grid_t, torch.from_numpy(self._pixel(goal, frame))[None],
+            torch.from_numpy(frame.world_to_pixel(xy)).float()[None], self.rng,
+            random_prob=1.0 if rehearsal else c.planner_random_prob,
+            noise_px=c.planner_noise / frame.metres_per_pixel)
+        return frame.pixel_center(pixel[0].numpy())
+
+    @property
+    def _arena(self) -> _Arena:
+        """The open arena of rehearsal episodes (built on first use)."""
+        if self._arena_cache is None:
+            from agents.bodies import get_body
+            from agents.maze_env import MazeEnv, arena_layout
+
+            layout = arena_layout()
+            grid = occupancy(layout, self.ppc)
+            self._arena_cache = _Arena(
+                MazeEnv(body=get_body(self.config.body, self.config.physics), layouts=layout,
+                        max_steps=self.config.episode_step_cap, random_start_goal=True),
+                torch.from_numpy(grid)[None], GridFrame.for_layout(layout, self.cell_size, self.ppc))
+        return self._arena_cache
+
+    # --- one training episode ----------------------------------------------------------------
+    def run_episode(self, rehearsal: bool = False) -> dict[str, float]:
+        """One explored training episode on the training maze; ``rehearsal``: in the open arena with
+        random subgoals, storing controller transitions only (see ``TrainConfig.rehearsal_every``)."""
+        c = self.config
+        env = self._arena.env if rehearsal else self.env
+        H = c.horizon
+        k = self.counters
+        episode_seed = int(c.seed * 1_000_003 + (2_000_000_000 + k.rehearsal_episodes if rehearsal else k.episode))
+        obs, _ = env.reset(seed=episode_seed)
+        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+        attempts: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []  # (xy0, subgoal, xy1, reached)
+        steps, success = 0, False
+
+        for _attempt in range(H):
+            subgoal = self.propose_subgoal(xy, goal, rehearsal)
+            xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
+            believed = self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
+            seg = _Segment(obs=[obs0], xy=[xy0])
+            reached = flipped = False
+            for _ in range(H):
+                rel = (subgoal - xy).astype(np.float32)
+                action = self.controller_learner.explore(self.controller.act(seg.obs[-1], rel), self.rng)
+                obs, _, terminated, truncated, info = env.step(action)
+                steps += 1
+                xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+                seg.actions.append(np.asarray(action, dtype=np.float32))
+                seg.obs.append(np.asarray(obs["observation"], dtype=np.float32))
+                seg.xy.append(xy)
+                flipped = c.flip_ends_episode and bool(info.get("flipped", False))
+                reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
+                success = not flipped and bool(info.get("is_success", False))
+                if reached or success or flipped or truncated or steps >= c.episode_step_cap:
+                    break
+            self._store_controller_segment(seg, subgoal, fell=flipped)
+            attempts.append((xy0, subgoal, xy.copy(), reached))
+            failed_all_steps = not reached and len(seg.actions) >= H
+            if not rehearsal and failed_all_steps and believed >= -H + c.penalty_margin:
+                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True)
+            if success or flipped or steps >= c.episode_step_cap:
+                break
+        if not rehearsal:
+            self._store_planner_attempts(attempts, goal)
+        self.counters.env_steps += steps
+        reach = float(np.mean([a[3] for a in attempts]))
+        return {"success": float(success), "steps": float(steps), "subgoal_reach": reach}
+
+    # --- transitions -------------------------------------------------------------------------
+    def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray, fell: bool = False) -> None:
+        """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals);
+        ``fell``: the segment ended with the body flipping over (a −H failure)."""
+        from controllers.hindsight import add_hindsight_segment
+
+        add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
+                              subgoal, self.config.subgoal_threshold, self.rng,
+                              fell=float(self.config.horizon) if fell else None)
+
+    def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
+                       reward: float, done: bool) -> None:
+        to_rc = self.frame.world_to_pixel
+        self.planner_replay.add(self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
+                                action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
+                                done=done, achieved_disp=to_rc(xy1) - to_rc(xy0))
+
+    def _store_planner_attempts(self, attempts: list, goal: np.ndarray) -> None:
+        """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
+        c, n = self.config, len(attempts)
+        for k, (xy0, subgoal, xy1, reached) in enumerate(attempts):
+            action = subgoal if reached else xy1
+            goals = [goal, attempts[int(self.rng.integers(k, n))][2]]
+            if n > 1:
+                goals.append(attempts[-1][2])
+            for g in goals:
+                hit = bool(np.max(np.abs(g - xy1)) <= c.goal_threshold)
+                self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit)
+
+    # --- learning ----------------------------------------------------------------------------
+    def update(self, controller_only: bool = False) -> dict[str, float]:
+        c, out = self.config, {}
+        if len(self.controller_replay) >= c.warmup_transitions:
+            stats = self.controller_learner.updates(self.controller_replay, c.controller_updates, self.rng)
+            self.counters.controller_updates += c.controller_updates
+            out.update({f"controller/{k}": v for k, v in stats.items()})
+        if not controller_only and len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0:
+            for _ in range(c.planner_updates):
+                stats = self.planner_learner.update(self.planner_replay.sample(c.planner_batch, self.rng))
+            self.counters.planner_updates += c.planner_updates
+            out.update({f"planner/{k}": v for k, v in stats.items()})
+        return out
+
+    def greedy_eval(self, layouts: list[Layout] | None = None, episodes: int | None = None,
+                    seed: int = 10_000) -> Any:
+        """Greedy episodes on the training layout (the arena: random starts and goals), under the
+        run's physics."""
+        from agents.bodies import get_body
+        from agents.maze_env import MazeEnv
+
+        c = self.config
+        agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)
+        env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
+                      random_start_goal=layouts is None and c.maze == ARENA)
+        return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
+                        seed=seed, max_steps=c.episode_step_cap, env=env)
+
+    # --- the loop's hooks ----------------------------------------------------------------------
+    @property
+    def title(self) -> str:
+        return f"{self.config.body}/{self.config.maze} s{self.config.seed}"
+
+    def budget_left(self) -> bool:
+        return self.counters.env_steps < self.config.max_env_steps
+
+    def before_training(self) -> None:
+        if self.counters.episode == 0:
+            self._snapshot_planner()  # the untrained window, for the pictures
+
+    def train_episode(self) -> EpisodeReport:
+        """One maze episode and both layers' updates; every ``rehearsal_every``-th, an arena rehearsal."""
+        c, k = self.config, self.counters
+        stats = self.run_episode()
+        losses = self.update()
+        k.episode += 1
+        if c.rehearsal_every and k.episode % c.rehearsal_every == 0:
+            self.run_episode(rehearsal=True)
+            self.update(controller_only=True)
+            k.rehearsal_episodes += 1
+        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
+                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
+
+    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
+        k = self.counters
+        result = self.greedy_eval()
+        self._snapshot_planner()
+        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
+            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
+                                   "wall_clock_s": round(k.wall_clock_s, 2)}
+        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
+                "eval_success": result.success_rate,
+                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
+
+    def _snapshot_planner(self) -> None:
+        """Planner weights at each evaluation (small): what the window-over-training pictures read."""
+        snapshots = self.run_dir / "snapshots"
+        snapshots.mkdir(parents=True, exist_ok=True)
+        name = f"planner-{self.counters.episode:06d}"
+        tmp = snapshots / f".{name}.tmp"
+        save_file({n: t.detach().contiguous() for n, t in self.planner.state_dict().items()}, str(tmp))
+        os.replace(tmp, snapshots / f"{name}.safetensors")
+
+    # --- checkpoints -------------------------------------------------------------------------
+    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
+        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
+                "controller_learner": self.controller_learner.checkpoint_tensors(),
+                "planner_replay": self.planner_replay.state_dict(),
+                "controller_replay": self.controller_replay.state_tensors()}
+
+    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
+        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
+        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
+        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
+        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
+
+    def _init_controller(self, run_dir: Path) -> None:
+        """Start from another run's checkpointed controller learner (same body and network)."""
+        found = load_checkpoint(run_dir, CHECKPOINT_VERSION)
+        if found is None:
+            raise ValueError(f"controller_init: {run_dir} holds no checkpoint.json")
+        state, tensors = found
+        other = TrainConfig.from_dict(state["config"])
+        if (other.body, other.horizon, other.subgoal_threshold) != (self.config.body, self.config.horizon,
+                                                                    self.config.subgoal_threshold):
+            raise ValueError(f"controller_init: {run_dir} trained body={other.body} H={other.horizon} "
+                             f"threshold={other.subgoal_threshold}, this run needs body={self.config.body} "
+                             f"H={self.config.horizon} threshold={self.config.subgoal_threshold}")
+        self.controller_learner.load_checkpoint_tensors(prefixed(tensors, "controller_learner"))
+
+    def after_resume(self, saved: TrainConfig) -> None:
+        """Record each schedule change (``physics``, ``rehearsal_every``) a continued run makes."""
+        k = self.counters
+        changed = [name for name, same in (("physics", _scheme(saved) == _scheme(self.config)),
+                                           ("rehearsal_every", saved.rehearsal_every == self.config.rehearsal_every))
+                   if not same]
+        for name in changed:
+            was, now = getattr(saved, name), getattr(self.config, name)
+            k.config_changes.append({"episode": k.episode, "env_steps": k.env_steps, "field": name,
+                                     "from": was, "to": now})
+            print(f"{self.run_dir}: continuing at episode {k.episode} with {name}={now!r} (was {was!r})")
