@@ -51,17 +51,33 @@ def _tiny_run(run_dir: Path, pause_at: int | None) -> Trainer:
     return trainer
 
 
+_BIT_RUNS = """
+import json, sys
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_training_loop import _digest, _tiny_run
+out = Path({out!r})
+paused, straight = _tiny_run(out / "paused", pause_at=2), _tiny_run(out / "straight", pause_at=None)
+print(json.dumps({{"episodes": [paused.counters.episode, straight.counters.episode],
+                  "rehearsals": paused.counters.rehearsal_episodes,
+                  "digests": [_digest(out / "paused"), _digest(out / "straight")]}}))
+"""
+
+
 def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> None:
     """Paused and resumed at episode 2 or run straight through: the same bits, and (same torch build)
-    the bits the pre-refactor loop wrote."""
-    paused = _tiny_run(tmp_path / "paused", pause_at=2)
-    straight = _tiny_run(tmp_path / "straight", pause_at=None)
-    assert paused.counters.episode == straight.counters.episode == 6
-    assert paused.counters.rehearsal_episodes == 1
-    assert _digest(tmp_path / "paused") == _digest(tmp_path / "straight")
+    the bits the pre-refactor loop wrote. In a fresh interpreter: MKL's float reductions depend on how
+    memory happens to be aligned, so bits also depend on what earlier tests in this process allocated."""
+    script = _BIT_RUNS.format(tests=str(Path(__file__).resolve().parent), out=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["episodes"] == [6, 6] and result["rehearsals"] == 1
+    assert result["digests"][0] == result["digests"][1]
     if torch.__version__.split("+")[0] != "2.13.0":
         pytest.skip(f"the pinned digest was computed with torch 2.13.0, this is {torch.__version__}")
-    assert _digest(tmp_path / "paused") == PINNED
+    assert result["digests"][0] == PINNED
 
 
 def test_resume_keeps_the_elapsed_time(tmp_path: Path) -> None:
