@@ -8,8 +8,11 @@ module load when an env is made):
   ``hide/BallMaze-{suite}-v0`` / ``hide/AntMaze-{suite}-v0`` alias the training variant;
 * ``hide/BallArena-v0``, ``hide/AntArena-v0``: an open 10×10-cell room with random start and goal.
 
-Episode length is the env's own ``max_steps`` (1000 by default; pass ``max_steps=`` to
-``gymnasium.make``), so no ``TimeLimit`` wrapper is added.
+Each id is registered with ``max_episode_steps=1000``: gymnasium adds a ``TimeLimit`` (change it with
+``gymnasium.make(id, max_episode_steps=N)``) and the env itself sets no limit unless ``max_steps=`` is
+given. The envs follow Gymnasium-Robotics' goal-env conventions (``compute_reward``,
+``compute_terminated``, ``compute_truncated``, vectorised), so Stable-Baselines3's ``HerReplayBuffer``
+works on them.
 """
 
 import os
@@ -21,6 +24,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 SUITES = ("simple", "complex")
 VARIANTS = ("training", "backward", "flipped", "rotated")
 _BODIES = {"ball": "Ball", "ant": "Ant"}
+EPISODE_STEPS = 1000
+"""``max_episode_steps`` of the maze and arena ids (``MazeEnv``'s own ``max_steps`` default is the same)."""
 
 
 def _register_envs() -> None:
@@ -28,7 +33,8 @@ def _register_envs() -> None:
 
     def add(env_id: str, entry_point: str, **kwargs: object) -> None:
         if env_id not in registry:  # re-imports (e.g. importlib.reload) must not fail
-            register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True)
+            register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True,
+                     max_episode_steps=EPISODE_STEPS)
 
     for body, title in _BODIES.items():
         for suite in SUITES:

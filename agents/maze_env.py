@@ -13,6 +13,13 @@ paper's test ``|goal − xy|∞ ≤ 1 m``; an episode terminates on success and 
 ``max_steps`` actions. The ant reports ``info["flipped"]`` (torso up-axis below the horizon) but,
 as in the paper, flipping does not end the episode.
 
+Goal-env conventions (Gymnasium-Robotics' ``GoalEnv``): :meth:`MazeEnv.compute_reward`,
+:meth:`MazeEnv.compute_terminated` and :meth:`MazeEnv.compute_truncated` take batches of
+``achieved_goal``/``desired_goal`` (any leading shape) and give what :meth:`MazeEnv.step` would, so
+hindsight relabelling (Stable-Baselines3's ``HerReplayBuffer``) recomputes rewards from stored goals.
+Every reset starts from ``mujoco.mj_resetData``: no solver state (warm starts) carries over from the
+previous episode, so a seed fixes the episode exactly.
+
 Layouts can change per episode (``reset(options={"layout": ...})`` or a list of layouts sampled
 uniformly); compiled MuJoCo models are cached per layout, so switching back is free.
 """
@@ -62,7 +69,8 @@ class MazeEnv(gym.Env):
         body: ``"ball"`` or ``"ant"``, or a :class:`~agents.bodies.base.Body` instance.
         layouts: one layout or several (one is drawn uniformly per episode unless ``reset`` names one).
         cell_size: metres per maze cell (4 m in the paper).
-        max_steps: actions per episode before ``truncated``.
+        max_steps: actions per episode before ``truncated``; ``None``: no limit of its own (the
+            gymnasium ids leave truncation to the ``TimeLimit`` that ``max_episode_steps`` adds).
         render_mode: ``None`` or ``"rgb_array"`` (top-down frames, :mod:`agents.render`).
         random_start_goal: draw the start uniformly among free cells (at the cell centre) and the goal
             in a different free cell, uniformly within ±0.4·S of its centre (the open-arena task for
@@ -74,7 +82,7 @@ class MazeEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, body: str | Body = "ball", layouts: Layout | Sequence[Layout] | None = None,
-                 cell_size: float = 4.0, max_steps: int = 1000, render_mode: str | None = None,
+                 cell_size: float = 4.0, max_steps: int | None = 1000, render_mode: str | None = None,
                  random_start_goal: bool = False, render_size: tuple[int, int] = (480, 480),
                  cache_size: int = 64) -> None:
         if isinstance(body, str):
@@ -88,15 +96,16 @@ class MazeEnv(gym.Env):
             raise ValueError(f"layouts must be a Layout or a non-empty sequence of Layouts, got {layouts!r}")
         if not cell_size > 0:
             raise ValueError(f"cell_size must be > 0 metres, got {cell_size}")
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if max_steps is not None and max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1 (or None: no limit), got {max_steps}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r} (expected None or 'rgb_array')")
         self.body = body
         self.body_spec = body.spec
         self.layouts = [validate(lay) for lay in layouts]
         self.cell_size = float(cell_size)
-        self.max_steps = int(max_steps)
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self._step_limit = self.max_steps or 0  # 0: never truncate here
         self.render_mode = render_mode
         self.random_start_goal = bool(random_start_goal)
         self.render_size = render_size
@@ -176,8 +185,10 @@ class MazeEnv(gym.Env):
         if "goal" in options:
             goal = as_xy(options["goal"], "options['goal']")
 
+        # From MuJoCo's reset state (time 0, no warm start, no contacts of the last episode): with
+        # only the body's noise on top, the same seed gives the same episode whatever ran before.
+        mujoco.mj_resetData(self.model, self.data)
         self.body.reset(self.model, self.data, rng, (float(start[0]), float(start[1])))
-        self.data.time = 0.0
         self.set_goal(goal)
         mujoco.mj_forward(self.model, self.data)
         self._steps = 0
@@ -199,7 +210,37 @@ class MazeEnv(gym.Env):
         info = {"is_success": success}
         if self._extra is not None:
             info.update(self._extra())
-        return obs, (0.0 if success else -1.0), success, self._steps >= self.max_steps, info
+        truncated = self._step_limit > 0 and self._steps >= self._step_limit
+        return obs, (0.0 if success else -1.0), success, truncated, info
+
+    # --- goal-env conventions (vectorised; what step() computes, from goals alone) -------------
+    @staticmethod
+    def goal_reached(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
+        """``|desired − achieved|∞ ≤ 1 m`` per goal pair; any leading batch shape, last axis (x, y)."""
+        achieved = np.asarray(achieved_goal, dtype=np.float64)
+        desired = np.asarray(desired_goal, dtype=np.float64)
+        return np.max(np.abs(desired - achieved), axis=-1) <= SUCCESS_THRESHOLD
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                       info: Any = None) -> np.ndarray | float:
+        """The sparse reward of :meth:`step` (0 at the goal, −1 otherwise) for goal pairs; ``info`` unused.
+
+        Batched inputs ``(..., 2)`` give a float64 array of shape ``(...)``, a single pair a float.
+        """
+        reward = self.goal_reached(achieved_goal, desired_goal).astype(np.float64) - 1.0
+        return float(reward) if reward.ndim == 0 else reward
+
+    def compute_terminated(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                           info: Any = None) -> np.ndarray | bool:
+        """Whether :meth:`step` would end the episode as a success, for goal pairs (batched like the reward)."""
+        done = self.goal_reached(achieved_goal, desired_goal)
+        return bool(done) if done.ndim == 0 else done
+
+    def compute_truncated(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                          info: Any = None) -> np.ndarray | bool:
+        """Always false: truncation depends on the step count (``max_steps``/``TimeLimit``), never on goals."""
+        shape = np.broadcast_shapes(np.shape(achieved_goal), np.shape(desired_goal))[:-1]
+        return False if not shape else np.zeros(shape, dtype=bool)
 
     def render(self) -> np.ndarray | None:
         """A top-down RGB frame ``(H, W, 3) uint8`` of the whole maze (``render_mode="rgb_array"``)."""
@@ -230,7 +271,7 @@ class MazeEnv(gym.Env):
                 "desired_goal": self._goal.copy()}
 
     def _info(self, xy: np.ndarray) -> dict[str, Any]:
-        info: dict[str, Any] = {"is_success": bool(np.max(np.abs(self._goal - xy)) <= SUCCESS_THRESHOLD)}
+        info: dict[str, Any] = {"is_success": bool(self.goal_reached(xy, self._goal))}
         if self._extra is not None:
             info.update(self._extra())
         return info
@@ -314,13 +355,20 @@ def arena_layout(size: int = ARENA_ROWS) -> Layout:
 
 
 def make_maze_env(body: str, suite: str, variant: str = "training", **kwargs: Any) -> MazeEnv:
-    """The paper's maze ``suite`` ("simple"/"complex") in ``variant`` for ``body`` (gymnasium factory)."""
+    """The paper's maze ``suite`` ("simple"/"complex") in ``variant`` for ``body`` (gymnasium factory).
+
+    Without ``max_steps`` the env sets no limit of its own: the registration's ``TimeLimit``
+    (``max_episode_steps``, :data:`agents.EPISODE_STEPS` unless ``gymnasium.make`` is given another) truncates.
+    """
     from agents.layouts import get_layout  # lazy: only when an env is actually made
 
+    kwargs.setdefault("max_steps", None)
     return MazeEnv(body=body, layouts=get_layout(suite, variant), **kwargs)
 
 
 def make_arena_env(body: str, size: int = ARENA_ROWS, **kwargs: Any) -> MazeEnv:
-    """Open arena with random start and goal each episode (controller pre-training)."""
+    """Open arena with random start and goal each episode (controller pre-training); episode length as
+    :func:`make_maze_env`."""
     kwargs.setdefault("random_start_goal", True)
+    kwargs.setdefault("max_steps", None)
     return MazeEnv(body=body, layouts=arena_layout(size), **kwargs)
