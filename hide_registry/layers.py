@@ -1,8 +1,22 @@
 """Known layer types and how to turn a layer into an artifact and back.
 
 A manifest names its ``layer_type`` (``"hide.planner.mvprop"``, ``"hide.controller.ddpg"``); only the
-types listed here (or added with :func:`register_layer_type`) can be built. A class path written in a
-manifest is never imported — a manifest is data, not code.
+types listed here, those added with :func:`register_layer_type`, and those that an *installed package*
+declares in the entry-point group :data:`ENTRY_POINT_GROUP` (``hide.layers``) can be built. A class
+path written in a manifest is never imported — a manifest is data, not code: the entry point's name
+must equal the layer type, and its target is taken from the installed package's metadata.
+
+Plugins (bring-your-own layers, ``docs/bring-your-own.md``): a package declares
+
+.. code-block:: toml
+
+    [project.entry-points."hide.layers"]
+    "mypkg.controller.mlp" = "mypkg.layers:MyController"
+
+Entry points are read lazily, the first time an unknown layer type is asked for. A layer of a plugin
+type is exported with a ``plugin`` record in its manifest (``package``, ``version``, ``entry_point``);
+loading it refuses with the ``pip install`` line when that package is missing and warns
+(:class:`PluginVersionWarning`) when the installed version differs. Weights stay safetensors.
 
 The layer protocol (``docs/architecture.md``): an ``nn.Module`` with a ``LAYER_TYPE`` class attribute,
 a frozen ``config`` dataclass with ``to_dict()``/``from_dict()``, ``interface() -> InterfaceSpec`` and a
@@ -16,6 +30,8 @@ from __future__ import annotations
 import importlib
 import inspect
 import typing
+import warnings
+from importlib import metadata
 from typing import Any
 
 import torch
@@ -31,30 +47,79 @@ _BUILTIN: dict[str, str] = {
     "hide.controller.ddpg": "controllers.ddpg:Controller",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}
+ENTRY_POINT_GROUP = "hide.layers"
+"""Entry-point group of plugin layer types: name = the layer type, value = ``module:Class``."""
+
+
+class PluginVersionWarning(UserWarning):
+    """A layer was exported with another version of its plugin package than the one installed."""
 
 
 def register_layer_type(layer_type: str, cls: type[nn.Module]) -> None:
-    """Make ``layer_type`` buildable as ``cls`` (plugins and tests; the built-ins are known already)."""
+    """Make ``layer_type`` buildable as ``cls`` (scripts and tests; the built-ins and installed plugins are
+    found without it). A layer of a type registered here, whose class no installed package provides,
+    loads only where the same registration runs."""
     if not isinstance(layer_type, str) or not layer_type:
         raise ValueError(f"layer_type must be a non-empty string, got {layer_type!r}")
     LAYER_TYPES[layer_type] = cls
 
 
+def plugin_entry_points() -> dict[str, metadata.EntryPoint]:
+    """The installed packages' ``hide.layers`` entry points by layer type (read anew on every call)."""
+    found: dict[str, metadata.EntryPoint] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep)  # first on sys.path wins, as for imports
+    return found
+
+
 def known_layer_types() -> list[str]:
-    """Every layer type this installation can build."""
-    return sorted(set(_BUILTIN) | set(LAYER_TYPES))
+    """Every layer type this installation can build (built-in, registered, and installed plugins)."""
+    return sorted(set(_BUILTIN) | set(LAYER_TYPES) | set(plugin_entry_points()))
+
+
+PLUGIN_SOURCES: dict[type, dict[str, str | None]] = {}
+"""Classes loaded from entry points → their package, version and entry point (for manifests)."""
+
+
+def _entry_point_package(ep: metadata.EntryPoint) -> tuple[str | None, str | None]:
+    dist = getattr(ep, "dist", None)
+    return (dist.metadata["Name"], dist.version) if dist is not None else (None, None)
+
+
+def _load_plugin(layer_type: str, ep: metadata.EntryPoint) -> type[nn.Module]:
+    package, version = _entry_point_package(ep)
+    origin = f"entry point {ep.name!r} = {ep.value!r} of package {package or '?'} {version or ''}".rstrip()
+    try:
+        cls = ep.load()
+    except Exception as exc:  # a broken plugin must not take the CLI or the server down
+        raise ArtifactError(f"layer type {layer_type!r}: {origin} failed to import: "
+                            f"{type(exc).__name__}: {exc}") from exc
+    if not (isinstance(cls, type) and issubclass(cls, nn.Module)):
+        raise ArtifactError(f"layer type {layer_type!r}: {origin} is {cls!r}, not an nn.Module subclass")
+    if getattr(cls, "LAYER_TYPE", None) != layer_type:
+        raise ArtifactError(f"layer type {layer_type!r}: {origin} names {cls.__name__}, whose LAYER_TYPE is "
+                            f"{getattr(cls, 'LAYER_TYPE', None)!r}; the entry point's name must equal it")
+    PLUGIN_SOURCES[cls] = {"package": package, "version": version, "entry_point": ep.value}
+    return cls
 
 
 def layer_class(layer_type: str) -> type[nn.Module]:
     """The class for a known ``layer_type``; :class:`ArtifactError` for unknown ones.
 
-    Never imports a name taken from a manifest: only the built-in table and registered types count.
+    Never imports a name taken from a manifest: only the built-in table, registered types and the
+    entry points of installed packages (looked up only when the first two do not know the type) count.
     """
     if layer_type in LAYER_TYPES:
         return LAYER_TYPES[layer_type]
     if layer_type not in _BUILTIN:
-        raise ArtifactError(f"unknown layer type {layer_type!r}; this hide can build: "
-                            f"{', '.join(known_layer_types())}")
+        ep = plugin_entry_points().get(layer_type)
+        if ep is None:
+            raise ArtifactError(f"unknown layer type {layer_type!r}; this hide can build: "
+                                f"{', '.join(known_layer_types())} (a plugin package declares more in the "
+                                f"{ENTRY_POINT_GROUP!r} entry-point group; is it installed?)")
+        cls = _load_plugin(layer_type, ep)
+        LAYER_TYPES[layer_type] = cls
+        return cls
     module_name, attr = _BUILTIN[layer_type].split(":")
     try:
         cls = getattr(importlib.import_module(module_name), attr)
@@ -93,6 +158,48 @@ def construct(cls: type[nn.Module], config: dict[str, Any]) -> nn.Module:
     return cls(config_cls.from_dict(config))
 
 
+def plugin_record(cls: type) -> dict[str, str] | None:
+    """The manifest's ``plugin`` record for a layer class: the installed package that provides it, its
+    version and the entry point; ``None`` for built-in types and classes no installed package declares."""
+    layer_type = getattr(cls, "LAYER_TYPE", None)
+    if layer_type in _BUILTIN:
+        return None
+    source = PLUGIN_SOURCES.get(cls)
+    if source is None:
+        ep = plugin_entry_points().get(layer_type)
+        if ep is None or ep.value != f"{cls.__module__}:{cls.__qualname__}":
+            return None
+        package, version = _entry_point_package(ep)
+        source = {"package": package, "version": version, "entry_point": ep.value}
+    if not source.get("package") or not source.get("version"):
+        return None
+    return {k: str(v) for k, v in source.items()}
+
+
+def check_plugin(manifest: dict[str, Any], source: str) -> None:
+    """Refuse a plugin layer whose package is not installed (naming the ``pip install``), warn with
+    :class:`PluginVersionWarning` when the installed version differs from the exporting one."""
+    plugin = manifest.get("plugin")
+    if not plugin:
+        return
+    if not isinstance(plugin, dict) or not isinstance(plugin.get("package"), str) \
+            or not isinstance(plugin.get("version"), str):
+        raise ArtifactError(f"{source}: manifest field 'plugin' must be an object with string 'package' and "
+                            f"'version', got {plugin!r}")
+    package, wanted = plugin["package"], plugin["version"]
+    try:
+        installed = metadata.version(package)
+    except metadata.PackageNotFoundError:
+        raise ArtifactError(f"{source}: layer type {manifest.get('layer_type')!r} comes from the package "
+                            f"{package} {wanted}, which is not installed; install it with "
+                            f"pip install '{package}=={wanted}' (weights load as safetensors; the code "
+                            "comes from the package)") from None
+    if installed != wanted:
+        warnings.warn(f"{source}: exported with {package} {wanted}, but {package} {installed} is installed; "
+                      f"the layer may behave differently (pip install '{package}=={wanted}' to match)",
+                      PluginVersionWarning, stacklevel=3)
+
+
 def layer_interface(layer: nn.Module) -> InterfaceSpec:
     """The layer's :class:`InterfaceSpec`, checked to be one."""
     spec = layer.interface()
@@ -108,15 +215,17 @@ def export_layer(layer: nn.Module, *, name: str = "", training: dict[str, Any] |
     :meth:`~hide_registry.store.Registry.publish` writes for ``layer``.
 
     ``training`` should hold the training config, seed, env steps and wall-clock; ``results`` the eval.
+    A plugin layer's manifest also names its package and version (:func:`plugin_record`).
     """
     layer_type = getattr(type(layer), "LAYER_TYPE", None)
     if not isinstance(layer_type, str):
         raise ArtifactError(f"{type(layer).__name__} has no LAYER_TYPE class attribute")
     spec = layer_interface(layer)
     tensors = {k: v.detach().cpu() for k, v in layer.state_dict().items()}
+    plugin = plugin_record(type(layer))
     manifest = make_manifest(kind=spec.kind, name=name, layer_type=layer_type,
                              config=layer.config.to_dict(), interface=spec.to_dict(),
-                             training=training, results=results)
+                             training=training, results=results, **({"plugin": plugin} if plugin else {}))
     return tensors, manifest
 
 
@@ -142,8 +251,9 @@ def build_layer(artifact: Artifact) -> nn.Module:
     if manifest["kind"] not in ("planner", "controller"):
         raise ArtifactError(f"{manifest['kind']} artifacts are not layers; load agents with "
                             "hide_registry.composer.load_agent")
-    cls = layer_class(manifest["layer_type"])
     source = str(artifact.path or f"{manifest['kind']}/{manifest['name']}")
+    check_plugin(manifest, source)
+    cls = layer_class(manifest["layer_type"])
     try:
         layer = construct(cls, manifest["config"])
     except ArtifactError:
