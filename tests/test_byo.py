@@ -85,7 +85,8 @@ def test_entry_point_layer_publishes_with_its_package_and_rebuilds(plugin_path: 
     res = publish_layer(Registry(tmp_path / "reg"), controller, "mlp")
     manifest = res.manifest
     assert manifest["layer_type"] == "byo_test.mlp"
-    assert manifest["plugin"] == {"package": "byo-test", "version": "1.2.0", "entry_point": "byo_test_mod:MlpController"}
+    assert manifest["plugin"] == {"package": "byo-test", "version": "1.2.0",
+                                  "entry_point": "byo_test_mod:MlpController"}
     assert manifest["config"]["options"] == {"hidden": 8}
     assert sorted(manifest["tensors"]) == ["policy.net.0.bias", "policy.net.0.weight", "policy.net.2.bias",
                                            "policy.net.2.weight"]

@@ -93,8 +93,8 @@ def train(steps: int, seed: int, goal_range: float, threshold: float, episode_st
     env = make_env(goal_range, threshold, episode_steps)
     model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-                learning_starts=min(500, steps // 4), batch_size=128, train_freq=train_freq, gamma=0.95, learning_rate=1e-3,
-                seed=seed, device="cpu",
+                learning_starts=min(500, steps // 4), batch_size=128, train_freq=train_freq,
+                gamma=0.95, learning_rate=1e-3, seed=seed, device="cpu",
                 policy_kwargs={"net_arch": net_arch, "features_extractor_class": RelativeGoalExtractor})
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
