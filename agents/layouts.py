@@ -35,8 +35,8 @@ from agents.maze import (
     START,
     Layout,
     MazeError,
-    from_maze_map,
     load_maze_file,
+    maze_map_layouts,
     parse_maze_text,
     validate,
     write_maze_file,
@@ -212,9 +212,17 @@ def read_layouts(path: str | Path) -> list[Layout]:
     """Read a ``.maze`` file, or a Gymnasium-Robotics ``maze_map`` JSON file (``.json``).
 
     The JSON may hold one map (a list of rows), a list of maps, or an object with a ``"maze_map"``
-    key (one map) or ``"maze_maps"`` (several). Raises :class:`MazeError` on any bad content.
+    key (one map) or ``"maze_maps"`` (several); a map with several goal candidates (the
+    ``*_DIVERSE_G``/``_GR`` maps) gives one layout per goal (:func:`agents.maze.maze_map_layouts`).
+    Outside maps (:mod:`agents.external_maps`): a ROS ``map_server`` YAML (``.yaml``/``.yml``) or an
+    ``OccupancyGrid`` JSON (an object with ``data`` and ``info``) becomes one layout of 1 m map cells.
+    Raises :class:`MazeError` on any bad content.
     """
+    from agents.external_maps import is_occupancy_grid, map_layout, occupancy_grid_from_dict, read_map_layouts
+
     path = Path(path)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return read_map_layouts(path)
     if path.suffix.lower() != ".json":
         return load_maze_file(path)
     text = path.read_text(encoding="utf-8")
@@ -223,6 +231,8 @@ def read_layouts(path: str | Path) -> list[Layout]:
     except json.JSONDecodeError as exc:
         raise MazeError(f"invalid JSON: {exc.msg}", source=str(path), line=exc.lineno,
                         column=exc.colno) from exc
+    if is_occupancy_grid(data):
+        return [map_layout(occupancy_grid_from_dict(data, path.stem, str(path)))]
     if isinstance(data, dict):
         if "maze_map" in data:
             maps = [data["maze_map"]]
@@ -242,9 +252,9 @@ def read_layouts(path: str | Path) -> list[Layout]:
     for k, m in enumerate(maps):
         name = path.stem if len(maps) == 1 else f"{path.stem}[{k}]"
         try:
-            out.append(from_maze_map(m, name=name))
+            out.extend(maze_map_layouts(m, name=name))
         except MazeError as exc:
-            # Re-raise with the file and map index in front (from_maze_map only knows the name).
+            # Re-raise with the file and map index in front (maze_map_layouts only knows the name).
             raise MazeError(exc.message, source=str(path), layout=k,
                             line=exc.line, column=exc.column) from exc
     return out

@@ -248,14 +248,9 @@ def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "
         raise
 
 
-def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") -> Layout:
-    """Convert a Gymnasium-Robotics ``maze_map`` (1 wall, 0 free, "r" reset, "g" goal, "c" either).
-
-    Gymnasium-Robotics lists its rows north first, like our text format. Errors name the map row as
-    ``line`` and the entry as ``column`` (both from 1). A combined ``"c"`` cell is read as free; if
-    the map has no ``"r"``/``"g"``, the first and last free cells become S and G.
-    """
-    symbols = {1: WALL, 0: FREE, "r": START, "g": GOAL, "c": FREE, "1": WALL, "0": FREE}
+def _maze_map_rows(maze_map: Sequence[Sequence[object]], name: str) -> list[str]:
+    """A Gymnasium-Robotics ``maze_map`` as rows of ``#``, ``.``, ``S`` (``"r"``), ``G`` (``"g"``), ``c``."""
+    symbols = {1: WALL, 0: FREE, "r": START, "g": GOAL, "c": "c", "1": WALL, "0": FREE}
     if hasattr(maze_map, "tolist"):  # a numpy array
         maze_map = maze_map.tolist()
     if isinstance(maze_map, str | bytes) or not isinstance(maze_map, Sequence) or not maze_map:
@@ -271,17 +266,47 @@ def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") 
                                 source=name, line=i + 1, column=j + 1)
             out.append(symbols[cell])
         rows.append("".join(out))
-    text = "".join(rows)
-    if START not in text or GOAL not in text:
-        free = [(i, j) for i, r in enumerate(rows) for j, c in enumerate(r) if c != WALL]
-        if len(free) < 2:
-            raise MazeError("maze_map has fewer than two free cells", source=name)
-        grid = [list(r) for r in rows]
-        if START not in text:
-            i, j = next(c for c in free if grid[c[0]][c[1]] == FREE)
-            grid[i][j] = START
-        if GOAL not in text:
-            i, j = next(c for c in reversed(free) if grid[c[0]][c[1]] == FREE)
-            grid[i][j] = GOAL
-        rows = ["".join(r) for r in grid]
-    return validate(Layout(tuple(rows), name), source=name)
+    return rows
+
+
+def from_maze_map(maze_map: Sequence[Sequence[object]], name: str = "maze_map") -> Layout:
+    """Convert a Gymnasium-Robotics ``maze_map`` (1 wall, 0 free, "r" reset, "g" goal, "c" either).
+
+    Gymnasium-Robotics lists its rows north first, like our text format. Errors name the map row as
+    ``line`` and the entry as ``column`` (both from 1). This gives the map's *first* episode (a layout has
+    one start and one goal): the first reset candidate (``"r"``, else ``"c"``, else the first free cell) and
+    the first goal candidate other than it (``"g"``, else ``"c"``, else the last free cell).
+    :func:`maze_map_layouts` gives one layout per goal candidate (the ``*_DIVERSE_G``/``_GR`` maps).
+    """
+    return maze_map_layouts(maze_map, name, limit=1)[0]
+
+
+def maze_map_layouts(maze_map: Sequence[Sequence[object]], name: str = "maze_map",
+                     limit: int | None = None) -> list[Layout]:
+    """Every goal of a Gymnasium-Robotics ``maze_map``: one layout per goal candidate (``"g"`` cells, or
+    ``"c"`` cells when there are none), in row-major order, each starting from the first reset candidate
+    (``"r"``, else ``"c"``) that is not that goal. Maps without candidates take the first free cell as the
+    start and the last as the goal. Names: ``name`` for a single layout, ``name[k]`` for several."""
+    rows = _maze_map_rows(maze_map, name)
+    cells = [(i, j, c) for i, r in enumerate(rows) for j, c in enumerate(r)]
+    free = [(i, j) for i, j, c in cells if c != WALL]
+    if len(free) < 2:
+        raise MazeError("maze_map has fewer than two free cells", source=name)
+    resets = [(i, j) for i, j, c in cells if c == START] or [(i, j) for i, j, c in cells if c == "c"] or free[:1]
+    goals = [(i, j) for i, j, c in cells if c == GOAL] or [(i, j) for i, j, c in cells if c == "c"] or free[-1:]
+    walls = [[WALL if c == WALL else FREE for c in r] for r in rows]
+    pairs = []
+    for goal in goals:
+        start = next((s for s in resets if s != goal), None)
+        if start is not None:
+            pairs.append((start, goal))
+    if not pairs:
+        raise MazeError("maze_map has no reset cell apart from its goal cell", source=name)
+    pairs = pairs[:limit] if limit is not None else pairs
+    out = []
+    for k, ((si, sj), (gi, gj)) in enumerate(pairs):
+        grid = [list(r) for r in walls]
+        grid[si][sj], grid[gi][gj] = START, GOAL
+        label = name if len(pairs) == 1 else f"{name}[{k}]"
+        out.append(validate(Layout(tuple("".join(r) for r in grid), label), source=label))
+    return out
