@@ -208,21 +208,22 @@ def scaling_series() -> list[Layout]:
 
 
 # --- reading any layout file ---------------------------------------------------------------------
-def read_layouts(path: str | Path) -> list[Layout]:
+def read_layouts(path: str | Path, map_cell: float = 1.0) -> list[Layout]:
     """Read a ``.maze`` file, or a Gymnasium-Robotics ``maze_map`` JSON file (``.json``).
 
     The JSON may hold one map (a list of rows), a list of maps, or an object with a ``"maze_map"``
     key (one map) or ``"maze_maps"`` (several); a map with several goal candidates (the
     ``*_DIVERSE_G``/``_GR`` maps) gives one layout per goal (:func:`agents.maze.maze_map_layouts`).
     Outside maps (:mod:`agents.external_maps`): a ROS ``map_server`` YAML (``.yaml``/``.yml``) or an
-    ``OccupancyGrid`` JSON (an object with ``data`` and ``info``) becomes one layout of 1 m map cells.
+    ``OccupancyGrid`` JSON (an object with ``data`` and ``info``) becomes one layout of ``map_cell``
+    map metres per cell (:func:`agents.external_maps.map_layout`).
     Raises :class:`MazeError` on any bad content.
     """
     from agents.external_maps import is_occupancy_grid, map_layout, occupancy_grid_from_dict, read_map_layouts
 
     path = Path(path)
     if path.suffix.lower() in (".yaml", ".yml"):
-        return read_map_layouts(path)
+        return read_map_layouts(path, map_cell)
     if path.suffix.lower() != ".json":
         return load_maze_file(path)
     text = path.read_text(encoding="utf-8")
@@ -232,7 +233,7 @@ def read_layouts(path: str | Path) -> list[Layout]:
         raise MazeError(f"invalid JSON: {exc.msg}", source=str(path), line=exc.lineno,
                         column=exc.colno) from exc
     if is_occupancy_grid(data):
-        return [map_layout(occupancy_grid_from_dict(data, path.stem, str(path)))]
+        return [map_layout(occupancy_grid_from_dict(data, path.stem, str(path)), map_cell)]
     if isinstance(data, dict):
         if "maze_map" in data:
             maps = [data["maze_map"]]

@@ -198,11 +198,11 @@ def test_hide_eval_on_ros_and_occupancy_grid_maps(tmp_path: Path) -> None:
         out = tmp_path / f"{maps.stem}.json"
         proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "eval", "--planner", "ball",
                                "--controller", "ball", "--mazes", str(maps), "--episodes", "1", "--max-steps", "5",
-                               "--json", str(out), "--registry", str(REPO / "models")],
+                               "--json", str(out), "--registry", str(REPO / "models"), "--map-cell", "0.5"],
                               capture_output=True, text=True, timeout=120, cwd=REPO)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         record = json.loads(out.read_text())
-        assert record["layouts"] == 1 and record["episodes"] == 1
+        assert record["layouts"] == 1 and record["episodes"] == 1 and record["mazes"] == str(maps)
     bad = tmp_path / "bad.yaml"
     bad.write_text("image: nope.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
     proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "eval", "--planner", "ball", "--controller",

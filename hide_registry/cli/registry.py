@@ -354,7 +354,8 @@ def compose_cmd(
 # eval
 # ------------------------------------------------------------------------------------------------
 def eval_cmd(
-    mazes: Annotated[Path, typer.Option("--mazes", help=".maze file (or maze_map JSON) to evaluate on")],
+    mazes: Annotated[Path, typer.Option("--mazes", help=".maze file, maze_map JSON, ROS map_server YAML or "
+                                                        "OccupancyGrid JSON to evaluate on")],
     ref: Annotated[str | None, typer.Argument(help="a composed agent, e.g. agent/ball-ant "
                                                    "(or give --planner and --controller)")] = None,
     episodes: Annotated[int | None, typer.Option("--episodes", min=1,
@@ -373,6 +374,8 @@ def eval_cmd(
     reach: ReachOpt = None,
     margin: MarginOpt = None,
     clearance: ClearanceOpt = None,
+    map_cell: Annotated[float, typer.Option("--map-cell", min=0.001, help="ROS/OccupancyGrid maps: map metres "
+                                            "per maze cell (a cell is a wall if any map cell in it is)")] = 1.0,
     registry: RegistryOpt = None,
 ) -> None:
     """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record."""
@@ -387,7 +390,7 @@ def eval_cmd(
             raise RefError(f"--mazes {mazes}: no such file")
         from agents.layouts import read_layouts
 
-        layouts = read_layouts(mazes)
+        layouts = read_layouts(mazes, map_cell)
         reg = Registry(registry)
         if ref is not None:
             agent, res, resolved = open_agent(reg, parse_ref(ref, "agent"))
