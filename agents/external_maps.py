@@ -322,7 +322,7 @@ def map_layout(occmap: OccupancyMap, cell_metres: float = 1.0, *, start: Sequenc
                max_side: int = 128) -> Layout:
     """A maze layout of ``occmap``: cells of ``cell_metres`` map metres (a wall if any map cell in it is an
     obstacle) inside a ring of walls. ``start``/``goal`` are map-frame xy; without them the start and goal
-    are the two free cells farthest apart (by path) in the largest connected region."""
+    are the two free cells farthest apart by path (in the region where that path is longest)."""
     k = cell_metres / occmap.resolution
     kk = round(k)
     if kk < 1 or abs(k - kk) > 0.01 * kk:
