@@ -35,7 +35,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     source = tmp / "src"
     shutil.copytree(REPO / "examples", source, ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
     site = tmp / "site"
-    pip = run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--target",
+    pip = run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target",
                str(site), str(source)], dict(os.environ))
     assert pip.returncode == 0, pip.stderr
     assert (next(site.glob("hide_sb3_example-*.dist-info")) / "entry_points.txt").read_text().count("hide.layers")
