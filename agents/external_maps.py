@@ -121,6 +121,8 @@ def read_pgm(data: bytes, source: str = "<pgm>") -> tuple[np.ndarray, int]:
         values = data[pos:].split()
         if len(values) < width * height:
             raise MazeError(f"PGM pixel data truncated: {len(values)} of {width * height} values", source=source)
+        if not all(v.isdigit() for v in values[:width * height]):
+            raise MazeError("ASCII PGM pixel values must be whole numbers >= 0", source=source)
         pixels = np.array([int(v) for v in values[:width * height]], dtype=np.int64)
         if pixels.max(initial=0) > maxval:
             raise MazeError(f"PGM value above maxval {maxval}", source=source)

@@ -209,7 +209,8 @@ class PolicyController(nn.Module):
         o = np.asarray(obs, dtype=np.float32)
         g = np.asarray(goal, dtype=np.float32)
         single = g.ndim == 1
-        o2, g2 = o.reshape(-1, spec.observation_dim), g.reshape(-1, len(spec.subgoal.dims))
+        g2 = g.reshape(-1, len(spec.subgoal.dims))
+        o2 = o.reshape(-1, spec.observation_dim) if spec.observation_dim else np.zeros((len(g2), 0), np.float32)
         if o2.shape[0] != g2.shape[0]:
             raise ValueError(f"{type(self).__name__}.act: {o2.shape[0]} observations but {g2.shape[0]} goals")
         with torch.inference_mode():

@@ -210,3 +210,38 @@ def test_hide_eval_on_ros_and_occupancy_grid_maps(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 1 and "nope.pgm not found" in proc.stdout + proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
+
+
+# --- fuzz: past the header checks, every input is a MazeError or a well-formed map ---------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=150, deadline=None)
+@given(magic=st.sampled_from([b"P5", b"P2"]), width=st.integers(0, 6), height=st.integers(0, 6),
+       maxval=st.sampled_from([0, 1, 255, 256, 65535, 70000]), payload=st.binary(max_size=80),
+       comment=st.booleans())
+def test_fuzz_pgm(magic: bytes, width: int, height: int, maxval: int, payload: bytes, comment: bool) -> None:
+    header = magic + (b"\n# x\n" if comment else b" ") + f"{width} {height}\n{maxval}\n".encode()
+    try:
+        pixels, got_max = read_pgm(header + payload)
+    except MazeError:
+        return
+    assert pixels.shape == (height, width) and got_max == maxval and int(pixels.max(initial=0)) <= 65535
+    values = ros_occupancy(pixels, got_max)
+    assert set(np.unique(values).tolist()) <= {-1, 0, 100}
+
+
+@settings(max_examples=150, deadline=None)
+@given(width=st.integers(-1, 5), height=st.integers(-1, 5), resolution=st.sampled_from([0.5, 0.0, -1.0, "x", None]),
+       data=st.lists(st.one_of(st.integers(-3, 103), st.booleans(), st.floats(), st.text(max_size=2)), max_size=30),
+       origin=st.sampled_from([[0, 0, 0], {"position": {"x": 1.0, "y": 2.0}}, [0], "o", [0, 0, 1.0]]))
+def test_fuzz_occupancy_grid(width, height, resolution, data, origin) -> None:
+    msg = {"info": {"width": width, "height": height, "resolution": resolution, "origin": origin}, "data": data}
+    try:
+        occ = occupancy_grid_from_dict(msg)
+    except MazeError:
+        return
+    assert occ.shape == (height, width) and occ.values.dtype == np.int8
+    pg = planner_grid(occ, occ.resolution)
+    assert pg.occupancy.shape == occ.shape
