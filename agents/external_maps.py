@@ -262,40 +262,54 @@ def _block_any(mask: np.ndarray, k: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PlannerGrid:
-    """The planner's view of a map: ``occupancy`` (1 free, 0 wall, row 0 north), its ``frame`` (world origin
-    at the grid centre) and ``centre``, the map-frame point of the grid centre: ``grid_xy = map_xy − centre``."""
+    """The planner's view of a map: ``occupancy`` (1 free, 0 wall, row 0 north), its ``frame`` (planner world,
+    origin at the grid centre), ``centre`` (the map-frame point of the grid centre) and ``scale`` (planner
+    metres per map metre): ``planner_xy = scale · (map_xy − centre)``."""
 
     occupancy: np.ndarray
     frame: GridFrame
     centre: tuple[float, float]
+    scale: float = 1.0
 
     def to_grid(self, map_xy: Sequence[float]) -> np.ndarray:
-        return np.asarray(map_xy, dtype=np.float64) - np.asarray(self.centre)
+        """Map-frame xy → the planner world of :attr:`frame`."""
+        return (np.asarray(map_xy, dtype=np.float64) - np.asarray(self.centre)) * self.scale
 
     def to_map(self, grid_xy: Sequence[float]) -> np.ndarray:
-        return np.asarray(grid_xy, dtype=np.float64) + np.asarray(self.centre)
+        """Planner-world xy (e.g. ``PlanResult.absolute``) → map-frame xy."""
+        return np.asarray(grid_xy, dtype=np.float64) / self.scale + np.asarray(self.centre)
 
 
-def planner_grid(occmap: OccupancyMap, metres_per_pixel: float, *, occupied_at: int = 65,
-                 unknown: Unknown = "wall", max_side: int = 1024) -> PlannerGrid:
-    """The planner's occupancy image of ``occmap`` at ``metres_per_pixel`` (the planner's
-    ``GridSpec.metres_per_pixel``): each planner pixel covers ``k = round(mpp / resolution)`` map cells and
-    is a wall if any of them is an obstacle. The map's resolution must divide the planner's pixel (±1 %);
-    ``max_side`` bounds the cost (:class:`MazeError` beyond it)."""
-    k = metres_per_pixel / occmap.resolution
+def planner_grid(occmap: OccupancyMap, metres_per_pixel: float, *, map_metres_per_pixel: float | None = None,
+                 occupied_at: int = 65, unknown: Unknown = "wall", max_side: int = 1024) -> PlannerGrid:
+    """The planner's occupancy image of ``occmap``, for a planner that reads ``metres_per_pixel`` (its
+    ``GridSpec.metres_per_pixel``).
+
+    Each planner pixel covers ``map_metres_per_pixel`` map metres (default: the same ``metres_per_pixel``,
+    i.e. no change of scale; a smaller value shows the planner a 1 m corridor as wide as its own training
+    corridors, an explicit scale recorded in :attr:`PlannerGrid.scale`), i.e. ``k`` map cells per side, and is
+    a wall if any of them is an obstacle. ``k`` must be a whole number (±1 %); ``max_side`` bounds the cost
+    (:class:`MazeError` beyond it).
+    """
+    map_mpp = float(metres_per_pixel if map_metres_per_pixel is None else map_metres_per_pixel)
+    if not (math.isfinite(map_mpp) and map_mpp > 0 and math.isfinite(metres_per_pixel) and metres_per_pixel > 0):
+        raise MazeError(f"metres per pixel must be > 0, got {metres_per_pixel!r}, {map_metres_per_pixel!r}",
+                        source=occmap.name)
+    k = map_mpp / occmap.resolution
     kk = round(k)
     if kk < 1 or abs(k - kk) > 0.01 * kk:
-        raise MazeError(f"the planner's {metres_per_pixel:g} m pixels are not a whole number of the map's "
-                        f"{occmap.resolution:g} m cells; resample the map or use a scale adapter", source=occmap.name)
-    grid = ~_block_any(occmap.obstacles(occupied_at, unknown), kk)
-    h, w = grid.shape
+        raise MazeError(f"{map_mpp:g} map metres per planner pixel is not a whole number of the map's "
+                        f"{occmap.resolution:g} m cells; resample the map or choose another scale", source=occmap.name)
+    h, w = -(-occmap.shape[0] // kk), -(-occmap.shape[1] // kk)
     if max(h, w) > max_side:
         raise MazeError(f"the map is {h}x{w} planner pixels; at most {max_side} per side", source=occmap.name)
+    grid = ~_block_any(occmap.obstacles(occupied_at, unknown), kk)
     # The block grid starts at the map's north-west corner; its centre is the map-frame point below.
     ox, oy = occmap.origin
     top = oy + occmap.shape[0] * occmap.resolution
-    centre = (ox + w * metres_per_pixel / 2, top - h * metres_per_pixel / 2)
-    return PlannerGrid(grid.astype(np.float32), GridFrame(h, w, float(metres_per_pixel)), centre)
+    centre = (ox + w * kk * occmap.resolution / 2, top - h * kk * occmap.resolution / 2)
+    return PlannerGrid(grid.astype(np.float32), GridFrame(h, w, float(metres_per_pixel)), centre,
+                       float(metres_per_pixel) / (kk * occmap.resolution))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -164,6 +164,11 @@ def test_planner_grid_of_a_ros_map() -> None:
     assert np.allclose(pg.to_map(pg.to_grid((0.3, 3.1))), (0.3, 3.1))
     with pytest.raises(MazeError, match="not a whole number"):
         planner_grid(occ, 0.07)
+    # an explicit change of scale: 0.25 map metres per pixel for a planner trained at 1 m per pixel
+    scaled = planner_grid(occ, 1.0, map_metres_per_pixel=0.25)
+    assert scaled.occupancy.shape == (16, 20) and scaled.frame.metres_per_pixel == 1.0 and scaled.scale == 4.0
+    assert np.allclose(scaled.frame.world_to_pixel(scaled.to_grid((-1.0, 6.0))), (0.0, 0.0))  # NW corner
+    assert np.allclose(scaled.to_map(scaled.to_grid((0.3, 3.1))), (0.3, 3.1))
     with pytest.raises(MazeError, match="at most 4 per side"):
         planner_grid(occ, 0.5, max_side=4)
 
