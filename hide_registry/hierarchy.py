@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.grid import GridFrame, grow_obstacles, occupancy
 from agents.maze import Layout
+from hide_registry.stats import wilson_interval
 
 
 class SubgoalAdapter(Protocol):
@@ -172,8 +173,15 @@ class EvalResult:
                          "mean_steps_success": float(np.mean(wins)) if wins else None, "causes": causes}
         return out
 
+    @property
+    def success_ci95(self) -> tuple[float, float]:
+        """The 95 % Wilson interval of :attr:`success_rate`."""
+        return wilson_interval(self.successes, self.episodes)
+
     def to_dict(self, with_records: bool = False) -> dict[str, Any]:
         out = {k: v for k, v in asdict(self).items() if k != "records"}
+        if self.episodes:
+            out["success_ci95"] = [round(v, 4) for v in self.success_ci95]
         if 1 < len({r.layout for r in self.records}) <= 16:
             out["by_layout"] = self.by_layout()
         if with_records:

@@ -14,6 +14,7 @@ or the annotation of the constructor's first parameter.
 from __future__ import annotations
 
 import importlib
+import json
 import inspect
 import typing
 from typing import Any
@@ -29,8 +30,13 @@ from hide_registry.interface import InterfaceSpec
 _BUILTIN: dict[str, str] = {
     "hide.planner.mvprop": "planners.planner:HiDePlanner",
     "hide.controller.ddpg": "controllers.ddpg:Controller",
+    "hide.planner.classical": "planners.classical:ClassicalPlanner",
+    "hide.controller.scripted_pusher": "agents.arm.scripted:PusherController",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}
+CONFIG_KEY = "hide.config"
+"""``__metadata__`` key sealing a weightless layer's config (JSON) into its weights file, so that the file's
+sha256 identifies the layer (a classical planner or the scripted pusher: the config is the whole layer)."""
 
 
 def register_layer_type(layer_type: str, cls: type[nn.Module]) -> None:
@@ -150,6 +156,18 @@ def build_layer(artifact: Artifact) -> nn.Module:
         raise
     except Exception as exc:  # a config the class rejects: say which artifact and why
         raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
+    sealed = artifact.metadata.get(CONFIG_KEY)
+    if sealed is not None and json.loads(sealed) != manifest["config"]:
+        raise ArtifactError(f"{source}: the manifest's config differs from the one sealed in its weights file "
+                            f"({CONFIG_KEY}); the manifest was edited")
     load_state_strict(layer, artifact.tensors, source)
     layer.eval()
     return layer
+
+
+def sealed_config(layer: nn.Module) -> dict[str, str]:
+    """The weights-file metadata that seals a **weightless** layer's config (empty for layers with weights,
+    whose tensors identify them)."""
+    if layer.state_dict():
+        return {}
+    return {CONFIG_KEY: json.dumps(layer.config.to_dict(), sort_keys=True)}

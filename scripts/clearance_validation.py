@@ -24,7 +24,7 @@ VALIDATION = {"simple": dict(size=5, p_free=0.7, min_distance=5, max_steps=500),
 def main() -> None:
     from agents.generator import random_layouts
     from agents.layouts import get_layout
-    from hide_registry.cli.report import load_run_agent
+    from hide_registry.comparison import load_run_agent
     from hide_registry.hierarchy import evaluate
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

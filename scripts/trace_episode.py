@@ -14,7 +14,7 @@ import numpy as np
 
 def main() -> None:
     from agents.layouts import get_layout
-    from hide_registry.cli.report import load_run_agent
+    from hide_registry.comparison import load_run_agent
     from hide_registry.hierarchy import make_env
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -97,18 +97,22 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
                                  "--sets", "complex/training,simple/training"])
     assert result.exit_code == 0, result.output
     record = json.loads(out.with_suffix(".json").read_text())
-    assert set(record["summary"]) == {"complex/training", "simple/training"}
-    assert record["runs"][0]["sets"]["complex/training"]["episodes"] == 1
+    summary = record["rows"][0]["summary"]
+    assert set(summary) == {"complex/training", "simple/training"}
+    assert summary["complex/training"]["episodes"] == 1 and len(summary["complex/training"]["ci95"]) == 2
+    assert record["rows"][0]["members"][0]["results"]["complex/training"]["episodes"] == 1
+    assert "| HiDe (runs) |" in out.with_suffix(".md").read_text()
     assert out.with_name("tiny-curve.png").stat().st_size > 1000
     grown = tmp_path / "res" / "grown"
     result = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--episodes", "1",
                                  "--sets", "complex/training", "--clearance", "1"])
     assert result.exit_code == 0, result.output
     record = json.loads(grown.with_suffix(".json").read_text())
-    assert record["command"].endswith("--clearance 1") and record["runs"][0]["adapter"] == {"clearance": 1.0}
+    assert "--clearance 1" in record["command"]
+    assert record["rows"][0]["members"][0]["spec"].endswith("?clearance=1")
     refused = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--clearance", "1",
                                   "--write-manifests"])
-    assert refused.exit_code == 2 and "records the layers' own results" in refused.output
+    assert refused.exit_code == 2 and "records the runs' own results" in refused.output
     result = runner.invoke(app, ["window-figures", str(tmp_path / "run"), "--out", str(tmp_path / "res" / "w")])
     assert result.exit_code == 0, result.output
     figures = json.loads((tmp_path / "res" / "w.json").read_text())

@@ -29,11 +29,14 @@ push command of 1 advances the cube ~1 cm per step.)
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
+from torch import nn
 
-from agents.arm.push_env import ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, OSC_DELTA
+from agents.arm.push_env import ARM_OBSERVATION, ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, OSC_DELTA
+from hide_registry.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
 
 BEHIND = CUBE_HALF_SIZE + 0.025
 """Approach point: this far behind the cube centre (the fingers are ~1 cm wide)."""
@@ -143,3 +146,73 @@ class ScriptedPusher:
             ((ramp > 0) & (h < aim - 0.01), lift),
         ]
         return np.select([cond[:, None] for cond, _ in rules], [action for _, action in rules], default=travel)
+
+
+# --- the pusher as a controller layer ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PusherConfig:
+    """The hand-written pusher as a controller layer (``controller/arm-pusher``): its gains and its interface.
+
+    It has no weights; its inputs are the arm controller's (:data:`~agents.arm.push_env.ARM_OBSERVATION` and a
+    subgoal relative to the cube), so it takes the learned arm controller's seat unchanged."""
+
+    gain: float = 1.5
+    push_speed: float = 1.0
+    slow_at: float = 0.03
+    lateral_gain: float = 3.0
+    horizon: int = 40
+    goal_threshold: float = 0.00625
+    """Reach test of a subgoal (m), as the learned arm controller."""
+    goal_bound: float = 0.35
+    """Subgoals it can handle (± m): the pusher is not trained, it pushes toward any point on the table."""
+    control_period: float = 0.05
+    cell_size: float = 0.05
+    footprint_radius: float = 0.025
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PusherConfig:
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown PusherConfig keys: {unknown}")
+        return cls(**data)
+
+
+class PusherController(nn.Module):
+    """:class:`ScriptedPusher` behind the controller-layer protocol (``act(obs, goal)``, ``interface()``)."""
+
+    LAYER_TYPE = "hide.controller.scripted_pusher"
+
+    def __init__(self, config: PusherConfig | None = None) -> None:
+        super().__init__()
+        self.config = c = config or PusherConfig()
+        self._pusher = ScriptedPusher(gain=c.gain, push_speed=c.push_speed, slow_at=c.slow_at,
+                                      lateral_gain=c.lateral_gain)
+
+    def act(self, obs: Any, goal: Any) -> np.ndarray:
+        """The action for an observation (40,) and a subgoal relative to the cube (2,); batched ``(B, ·)`` too."""
+        o, g = np.asarray(obs, np.float64), np.asarray(goal, np.float64)
+        if o.ndim == 1:
+            return self._pusher.act_observation(o, g).astype(np.float32)
+        return self._pusher.act_observations(o, g).astype(np.float32)
+
+    def interface(self) -> InterfaceSpec:
+        c = self.config
+        obs_dim = sum(size for _, size in ARM_OBSERVATION)
+        bound = float(c.goal_bound)
+        return InterfaceSpec(
+            kind="controller", body="arm",
+            subgoal=SubgoalSpec(dims=("x", "y"), frame="relative", units="m", bounds=((-bound, bound), (-bound, bound)),
+                                threshold=c.goal_threshold),
+            inputs=(TensorSpec("observation", (obs_dim,), "float32", "proprioceptive observation, laid out as "
+                               "`observation`"),
+                    TensorSpec("goal", (2,), "float32", "subgoal (relative to the cube, m)")),
+            outputs=(TensorSpec("action", (3,), "float32", "end-effector position delta in [-1, 1]"),),
+            observation=tuple(ObservationField(n, s) for n, s in ARM_OBSERVATION),
+            action=ActionSpec(dim=3, low=-1.0, high=1.0), control_period=c.control_period, horizon=c.horizon,
+            extra={"policy": "scripted pusher (agents/arm/scripted.py)", "learned": False, "cell_size": c.cell_size,
+                   "footprint_radius": c.footprint_radius},
+        )

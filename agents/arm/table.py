@@ -61,6 +61,9 @@ RANDOM_SETS = {
     # "simple": few obstacles (~10 % of the interior); "complex": cluttered (~25 %).
     "simple": RandomSet("simple", "table-simple-random.maze", 500, 3031, 0.9, 3),
     "complex": RandomSet("complex", "table-complex-random.maze", 500, 3032, 0.75, 3),
+    # validation twins (same recipes, other seeds): choices are made on these, never on the test sets above
+    "simple-validation": RandomSet("simple-validation", "validation/table-simple-random.maze", 200, 7031, 0.9, 3),
+    "complex-validation": RandomSet("complex-validation", "validation/table-complex-random.maze", 200, 7032, 0.75, 3),
 }
 
 

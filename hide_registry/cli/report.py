@@ -12,60 +12,13 @@ from typing import Any
 import numpy as np
 import typer
 
-# The paper's test sets with the reference's step caps (simple/random mazes 500, complex 1000).
-TEST_SETS: dict[str, tuple[str, str | None, int]] = {
-    "complex/training": ("complex", "training", 1000),
-    "complex/backward": ("complex", "backward", 1000),
-    "complex/flipped": ("complex", "flipped", 1000),
-    "complex/rotated": ("complex", "rotated", 1000),
-    "complex/random": ("complex-random", None, 500),
-    "simple/training": ("simple", "training", 500),
-    "simple/backward": ("simple", "backward", 500),
-    "simple/flipped": ("simple", "flipped", 500),
-    "simple/rotated": ("simple", "rotated", 500),
-}
+from hide_registry.cli.registry import RegistryOpt
 
 
-def _layouts(name: str) -> tuple[list[Any], int]:
-    from agents.layouts import SUITES, complex_random
-
-    suite, variant, cap = TEST_SETS[name]
-    return ([SUITES[suite][variant]] if variant else complex_random()), cap
-
-
-def load_run_agent(run_dir: Path, clearance: float = 0.0) -> tuple[Any, dict[str, Any]]:
-    """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``);
-    ``clearance`` (metres): the planner plans on the maze with its obstacles grown by that much (the
-    composer's adapter field of that name)."""
-    from hide_registry.artifact import load_artifact
-    from hide_registry.composer import Adapter
-    from hide_registry.hierarchy import HierarchicalAgent
-    from hide_registry.layers import build_layer
-
-    layers, manifests = {}, {}
-    for kind in ("planner", "controller"):
-        artifact = load_artifact(run_dir / "export" / kind)
-        layers[kind], manifests[kind] = build_layer(artifact), artifact.manifest
-    adapter = Adapter(clearance=clearance) if clearance else None
-    return HierarchicalAgent(layers["planner"], layers["controller"], adapter=adapter), manifests
-
-
-def evaluate_run(run_dir: Path, test_sets: list[str], episodes: int, seed: int,
-                 clearance: float = 0.0) -> dict[str, Any]:
-    from hide_registry.hierarchy import evaluate
-
-    agent, manifests = load_run_agent(run_dir, clearance)
-    body = agent.controller.interface().body
-    out: dict[str, Any] = {"run_dir": str(run_dir), "training": manifests["planner"].get("training", {}),
-                           "sha256": {k: m["sha256"] for k, m in manifests.items()}, "sets": {}}
-    if clearance:
-        out["adapter"] = {"clearance": clearance}
-    for name in test_sets:
-        layouts, cap = _layouts(name)
-        n = max(episodes, len(layouts)) if len(layouts) > 1 else episodes
-        result = evaluate(agent, body, layouts, episodes=n, seed=seed, max_steps=cap)
-        out["sets"][name] = result.to_dict()
-    return out
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 def record_results(run_dir: Path, results: dict[str, Any]) -> None:
@@ -136,48 +89,84 @@ def register(app: typer.Typer) -> None:
 
     @app.command("report")
     def report(
-        runs: list[Path] = typer.Argument(..., help="Training run folders (each with export/ from hide train)."),
-        out: Path = typer.Option(..., help="Output stem, e.g. results/ball-complex → .json and -curve.png."),
-        sets: str = typer.Option(",".join(TEST_SETS), help="Comma-separated test sets."),
-        episodes: int = typer.Option(20, help="Episodes per single-layout set (the random set: one per layout)."),
-        seed: int = typer.Option(0, help="Evaluation seed (reset noise)."),
+        runs: list[Path] = typer.Argument(None, help="Training run folders (each with export/ from hide train): "
+                                                     "one row, a member per run."),
+        out: Path = typer.Option(..., help="Output stem, e.g. results/ball-complex → .json, .md (and -curve.png)."),
+        row: list[str] = typer.Option(None, help="A table row LABEL=SPEC[,SPEC…]; SPEC is agent/NAME[@V], "
+                                                 "run:PATH or PLANNER+CONTROLLER[?reach=R&clearance=C&margin=M]; "
+                                                 "several specs = seeds. Repeatable."),
+        label: str = typer.Option("HiDe (runs)", help="Label of the row made of RUNS."),
+        sets: str = typer.Option("complex,simple", help="Evaluation sets or groups (complex, simple, harder, "
+                                                        "scaling, table), comma-separated."),
+        split: str = typer.Option("test", help="test, or validation (the twins choices are made on)."),
+        episodes: int = typer.Option(None, help="Episodes per set (default: the set's own: 100 per fixed layout, "
+                                                "one per random layout)."),
         write_manifests: bool = typer.Option(False, help="Record each run's results in its export/ manifests."),
         clearance: float = typer.Option(0.0, min=0.0, help="Grow the planner's obstacles by this many metres "
-                                                            "(the composer's clearance adapter)."),
+                                                            "for RUNS (the composer's clearance adapter)."),
+        paper: bool = typer.Option(False, help="Add the paper's Table I rows (the ant) below ours."),
+        registry: RegistryOpt = None,
     ) -> None:
-        """Evaluate each run greedily on the test sets; write mean ± std over runs and a learning curve."""
+        """Evaluate rows of agents greedily on the evaluation sets: success % (mean ± std over seeds,
+        pooled 95 % Wilson interval) and steps to goal; writes STEM.json and STEM.md."""
         from rich.console import Console
         from rich.table import Table
 
-        chosen = [s.strip() for s in sets.split(",") if s.strip()]
-        unknown = [s for s in chosen if s not in TEST_SETS]
-        if unknown:
-            raise typer.BadParameter(f"unknown test sets {unknown}; known: {list(TEST_SETS)}")
+        from agents.eval_sets import SPLITS, expand_sets
+        from hide_registry.comparison import (
+            PAPER_TABLE_I,
+            evaluate_rows,
+            format_cell,
+            markdown_table,
+            parse_row,
+        )
+        from hide_registry.store import Registry
+
+        try:
+            chosen = expand_sets(sets)
+            rows = [parse_row(r) for r in (row or [])]
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
+        if split not in SPLITS:
+            raise typer.BadParameter(f"--split must be test or validation, got {split!r}")
+        runs = list(runs or [])
+        if runs:
+            suffix = f"?clearance={clearance:g}" if clearance else ""
+            rows.insert(0, parse_row(f"{label}=" + ",".join(f"run:{r}{suffix}" for r in runs)))
+        if not rows:
+            raise typer.BadParameter("give training run folders and/or --row LABEL=SPEC")
+        if write_manifests and (clearance or len(rows) > 1):
+            raise typer.BadParameter("--write-manifests records the runs' own results: no --clearance or --row")
         t0 = time.perf_counter()
-        if write_manifests and clearance:
-            raise typer.BadParameter("--write-manifests records the layers' own results; drop --clearance")
-        per_run = [evaluate_run(run, chosen, episodes, seed, clearance) for run in runs]
-        table = summarise(per_run)
+        record = evaluate_rows(Registry(registry), rows, chosen, split, episodes,  # type: ignore[arg-type]
+                               progress=lambda line: typer.echo(line, err=True))
+        command = "hide report " + " ".join(str(r) for r in runs) + f" --out {out}" + "".join(
+            f" --row '{r}'" for r in (row or [])) + f" --sets {sets} --split {split}" + (
+            f" --episodes {episodes}" if episodes else "") + (f" --clearance {clearance:g}" if clearance else "") + (
+            f" --label '{label}'" if runs and label != "HiDe (runs)" else "")
+        record = {"command": command.replace("  ", " "), "machine": platform.processor() or platform.machine(),
+                  "eval_wall_clock_s": round(time.perf_counter() - t0, 1), **record}
         out.parent.mkdir(parents=True, exist_ok=True)
-        curve = plot_learning_curves(runs, out.with_name(out.name + "-curve.png"))
-        command = ("hide report " + " ".join(str(r) for r in runs) + f" --out {out} --episodes {episodes} "
-                   f"--seed {seed}" + (f" --sets {sets}" if chosen != list(TEST_SETS) else "")
-                   + (f" --clearance {clearance:g}" if clearance else ""))
-        record = {"command": command, "machine": platform.processor() or platform.machine(),
-                  "eval_wall_clock_s": round(time.perf_counter() - t0, 1), "summary": table, "runs": per_run}
-        out.with_suffix(".json").write_text(json.dumps(record, indent=2))
+        written = [out.with_suffix(".json"), out.with_suffix(".md")]
+        _atomic_write(written[0], json.dumps(record, indent=2))
+        paper_rows = PAPER_TABLE_I if paper else None
+        _atomic_write(written[1], f"Command: `{record['command']}` (split: {split})\n\nSuccess % — mean ± std over "
+                      f"seeds [pooled 95 % Wilson interval]:\n\n{markdown_table(record, paper_rows)}\n\n"
+                      f"Steps to goal (successful episodes):\n\n{markdown_table(record, steps=True)}\n")
+        if runs:
+            written.append(plot_learning_curves(runs, out.with_name(out.name + "-curve.png")))
         if write_manifests:
-            for run, result in zip(runs, per_run, strict=True):
-                record_results(run, {"command": command, "sets": result["sets"]})
-        view = Table(title=f"{len(runs)} run(s): success rate and steps to goal (mean ± std over runs)")
-        for col in ("test set", "success %", "steps (successes)", "outcomes (all runs)"):
-            view.add_column(col)
-        for name, row in table.items():
-            steps = "–" if row["steps_mean"] is None else f"{row['steps_mean']:.0f} ± {row['steps_std']:.0f}"
-            causes = ", ".join(f"{k} {v}" for k, v in row["causes"].items())
-            view.add_row(name, f"{100 * row['success_mean']:.1f} ± {100 * row['success_std']:.1f}", steps, causes)
+            for member in record["rows"][0]["members"]:
+                record_results(Path(member["spec"][4:]), {"command": record["command"], "split": split,
+                                                          "sets": member["results"]})
+        view = Table(title=f"success % on the {split} split: mean ± std over seeds, pooled 95 % Wilson interval in brackets")
+        view.add_column("method")
+        for name in chosen:
+            view.add_column(name)
+        for r in record["rows"]:
+            view.add_row(r["label"], *(format_cell(r["summary"][name]) for name in chosen))
         Console().print(view)
-        typer.echo(f"wrote {out.with_suffix('.json')} and {curve}")
+        typer.echo("wrote " + ", ".join(str(p) for p in written))
 
     @app.command("window-figures")
     def window_figures_cmd(
@@ -211,6 +200,7 @@ def window_figures(run_dir: Path, out: Path) -> dict[str, Any]:
     from agents.grid import GridFrame, occupancy
     from agents.layouts import SUITES
     from agents.maze import Layout
+    from hide_registry.comparison import load_run_agent
     from planners.plots import plot_window_cases, plot_window_over_training
 
     agent, _ = load_run_agent(run_dir)

@@ -1,0 +1,183 @@
+"""Comparison tables: rows of agents (each one or more seeds) evaluated on named sets, with 95 % intervals.
+
+A **row** is a label and one or more **members** (seeds of the same method). A member is written as
+
+* ``agent/NAME[@VERSION]`` — a composed agent from the registry;
+* ``run:PATH`` — the layers a training run exported (``PATH/export/{planner,controller}``);
+* ``PLANNER+CONTROLLER[?reach=R&clearance=C&margin=M]`` — two registry layers composed in memory
+  (``planner/shortest-path+controller/ball``), the adapter fields as ``hide eval`` takes them.
+
+Every member runs every set of :mod:`agents.eval_sets` asked for, on one split (``test`` or ``validation``),
+with the set's episodes and seeds. A row's cell reports the mean ± std of the members' success rates, the
+pooled successes / episodes with its Wilson 95 % interval, and the mean steps of successful episodes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qsl
+
+from agents.eval_sets import Split, get_set
+from hide_registry.stats import mean_std, wilson_interval
+from hide_registry.store import Registry
+
+ADAPTER_KEYS = ("reach", "clearance", "margin")
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    members: tuple[str, ...]
+
+
+def parse_row(text: str) -> Row:
+    """``"LABEL=SPEC[,SPEC...]"`` → :class:`Row` (``ValueError`` naming what is wrong)."""
+    label, sep, specs = text.partition("=")
+    members = tuple(s.strip() for s in specs.split(",") if s.strip())
+    if not sep or not label.strip() or not members:
+        raise ValueError(f"a row is LABEL=SPEC[,SPEC...], got {text!r}")
+    return Row(label.strip(), members)
+
+
+def build_member(registry: Registry, spec: str) -> tuple[Any, list[dict[str, Any]]]:
+    """The agent a member spec names and the records (ref, version, sha256) of what it resolved to."""
+    from hide_registry.composer import assemble, open_agent
+
+    if spec.startswith("agent/"):
+        agent, resolved, layers = open_agent(registry, spec)
+        return agent, [resolved.record(), *layers]
+    pair, _, query = spec.partition("?")
+    options = dict(parse_qsl(query, strict_parsing=bool(query)))
+    unknown = sorted(set(options) - set(ADAPTER_KEYS))
+    if unknown:
+        raise ValueError(f"member {spec!r}: unknown adapter fields {unknown}; known: {', '.join(ADAPTER_KEYS)}")
+    kwargs: dict[str, Any] = {k: float(v) for k, v in options.items() if k != "margin"}
+    if "margin" in options:
+        kwargs["margin"] = int(options["margin"])
+    if pair.startswith("run:"):
+        agent, manifests = load_run_agent(Path(pair[4:]), **kwargs)
+        return agent, [{"run": pair[4:], "kind": k, "sha256": m["sha256"]} for k, m in manifests.items()]
+    planner, plus, controller = pair.partition("+")
+    if not plus or not planner or not controller:
+        raise ValueError(f"member {spec!r}: expected agent/NAME, run:PATH or PLANNER+CONTROLLER[?reach=…]")
+    agent, _, layers = assemble(registry, planner, controller, adapter="auto", **kwargs)
+    return agent, layers
+
+
+def load_run_agent(run_dir: Path, clearance: float = 0.0, reach: float = 0.0,
+                   margin: int = 0) -> tuple[Any, dict[str, Any]]:
+    """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``), with the
+    composer's adapter fields (``clearance``: the planner's obstacles grown by that many metres, …)."""
+    from hide_registry.artifact import load_artifact
+    from hide_registry.composer import Adapter
+    from hide_registry.hierarchy import HierarchicalAgent
+    from hide_registry.layers import build_layer
+
+    layers, manifests = {}, {}
+    for kind in ("planner", "controller"):
+        artifact = load_artifact(run_dir / "export" / kind)
+        layers[kind], manifests[kind] = build_layer(artifact), artifact.manifest
+    adapter = Adapter(clearance=clearance, reach=reach, margin=margin) if (clearance or reach or margin) else None
+    return HierarchicalAgent(layers["planner"], layers["controller"], adapter=adapter), manifests
+
+
+def evaluate_member(agent: Any, set_name: str, split: Split, episodes: int | None = None) -> dict[str, Any]:
+    """One member on one set: the ``hide eval`` record (with ``success_ci95``) plus the set's name and split."""
+    from hide_registry.hierarchy import evaluate
+
+    eval_set = get_set(set_name)
+    layouts = eval_set.layouts(split)
+    n = eval_set.episodes(split) if episodes is None else episodes
+    result = evaluate(agent, agent.controller.interface().body, layouts, episodes=n, seed=eval_set.seed(split),
+                      max_steps=eval_set.max_steps)
+    return {"set": set_name, "split": split, **result.to_dict()}
+
+
+def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: Split,
+                  episodes: int | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every member of every row on every set; see the module docstring for the record's shape."""
+    out: dict[str, Any] = {"split": split, "sets": sets, "rows": []}
+    for row in rows:
+        members = []
+        for spec in row.members:
+            agent, resolved = build_member(registry, spec)
+            results = {}
+            for name in sets:
+                t0 = time.perf_counter()
+                results[name] = evaluate_member(agent, name, split, episodes)
+                if progress is not None:
+                    r = results[name]
+                    progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} {r['successes']:>4}/{r['episodes']:<4} "
+                             f"({time.perf_counter() - t0:.0f} s)")
+            members.append({"spec": spec, "resolved": resolved, "results": results})
+        out["rows"].append({"label": row.label, "members": members, "summary": summarise_row(members, sets)})
+    return out
+
+
+def summarise_row(members: list[dict[str, Any]], sets: list[str]) -> dict[str, dict[str, Any]]:
+    """Per set: mean ± std of the members' success rates, pooled counts with a Wilson interval, mean steps."""
+    table = {}
+    for name in sets:
+        cells = [m["results"][name] for m in members]
+        rate_mean, rate_std = mean_std([c["success_rate"] for c in cells])
+        successes, episodes = sum(c["successes"] for c in cells), sum(c["episodes"] for c in cells)
+        lo, hi = wilson_interval(successes, episodes)
+        steps = [c["mean_steps_success"] for c in cells if c["mean_steps_success"] is not None]
+        causes: dict[str, int] = {}
+        for c in cells:
+            for cause, count in c.get("causes", {}).items():
+                causes[cause] = causes.get(cause, 0) + int(count)
+        table[name] = {"seeds": len(cells), "success_mean": rate_mean, "success_std": rate_std,
+                       "successes": successes, "episodes": episodes, "ci95": [round(lo, 4), round(hi, 4)],
+                       "steps_mean": mean_std(steps)[0] if steps else None,
+                       "steps_std": mean_std(steps)[1] if steps else None, "causes": dict(sorted(causes.items()))}
+    return table
+
+
+# The paper's Table I (ant; success %, mean ± std over seeds), by our set names.
+_T1_SETS = ("simple/training", "simple/backward", "simple/flipped", "simple/rotated", "complex/training",
+            "complex/random", "complex/backward", "complex/flipped", "complex/rotated")
+_T1 = {
+    "HAC": "82 ± 16, 0 ± 0, 0 ± 0, 0 ± 0, 0 ± 0, 0 ± 0, 0 ± 0, 0 ± 0, 0 ± 0",
+    "HIRO": "91 ± 2, 0 ± 0, 0 ± 0, 0 ± 0, 68 ± 8, 36 ± 5, 0 ± 0, 0 ± 0, 0 ± 0",
+    "HIRO-LR": "83 ± 8, 0 ± 0, 0 ± 0, 0 ± 0, 20 ± 21, 15 ± 7, 0 ± 0, 0 ± 0, 0 ± 0",
+    "RRT+LL": "25 ± 13, 22 ± 12, 29 ± 10, 24 ± 7, 13 ± 9, 48 ± 3, 7 ± 4, 5 ± 5, 8 ± 8",
+    "RRT-S+LL": "47 ± 16, 37 ± 18, 47 ± 17, 46 ± 6, 32 ± 13, 62 ± 5, 20 ± 12, 11 ± 10, 19 ± 17",
+    "RRT-S+LL*": "77 ± 7, 74 ± 9, 61 ± 12, 79 ± 5, 69 ± 5, 79 ± 6, 54 ± 13, 63 ± 11, 59 ± 10",
+    "HiDe": "94 ± 2, 85 ± 9, 93 ± 2, 84 ± 8, 87 ± 2, 85 ± 3, 79 ± 8, 79 ± 12, 78 ± 17",
+}
+PAPER_TABLE_I: dict[str, dict[str, str]] = {
+    label: dict(zip(_T1_SETS, (v.strip() for v in values.split(",")), strict=True)) for label, values in _T1.items()}
+"""The paper's Table I (the ant, both suites), keyed by method and our set names."""
+
+
+def format_cell(cell: dict[str, Any]) -> str:
+    """``"99.2 ± 0.4 [98.6, 99.6]"`` (per cent; ± only with several seeds; the interval pools the seeds)."""
+    pm = f" ± {100 * cell['success_std']:.1f}" if cell["seeds"] > 1 else ""
+    lo, hi = cell["ci95"]
+    return f"{100 * cell['success_mean']:.1f}{pm} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def markdown_table(record: dict[str, Any], paper: dict[str, dict[str, str]] | None = None,
+                   steps: bool = False) -> str:
+    """The success table (or, with ``steps``, the steps-to-goal table) as markdown; ``paper`` adds rows of the
+    paper's numbers (label → set → text) below ours."""
+    sets = record["sets"]
+    lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
+    for row in record["rows"]:
+        cells = []
+        for name in sets:
+            cell = row["summary"][name]
+            if steps:
+                cells.append("–" if cell["steps_mean"] is None else
+                             f"{cell['steps_mean']:.0f}" + (f" ± {cell['steps_std']:.0f}" if cell["seeds"] > 1 else ""))
+            else:
+                cells.append(format_cell(cell))
+        lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
+    for label, values in (paper or {}).items():
+        lines.append(f"| *paper: {label}* | " + " | ".join(values.get(name, "") for name in sets) + " |")
+    return "\n".join(lines)
