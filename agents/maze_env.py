@@ -68,6 +68,9 @@ class MazeEnv(gym.Env):
             in a different free cell, uniformly within ±0.4·S of its centre (the open-arena task for
             controller pre-training; also the reference's ``*Random`` variants).
         render_size: ``(height, width)`` of rendered frames.
+        start_noise: extra uniform noise ``U(−n, n)`` on every initial velocity (m/s, rad/s) on top of the
+            body's own reset noise — training only (the paper's RRT-S+LL*: "more noise to the starting
+            states, which leads to more robust control policies"); 0 keeps the reference's resets.
         cache_size: how many compiled layouts to keep (least recently used are dropped).
     """
 
@@ -76,7 +79,9 @@ class MazeEnv(gym.Env):
     def __init__(self, body: str | Body = "ball", layouts: Layout | Sequence[Layout] | None = None,
                  cell_size: float = 4.0, max_steps: int = 1000, render_mode: str | None = None,
                  random_start_goal: bool = False, render_size: tuple[int, int] = (480, 480),
-                 cache_size: int = 64) -> None:
+                 cache_size: int = 64, start_noise: float = 0.0) -> None:
+        if not (np.isfinite(start_noise) and start_noise >= 0):
+            raise ValueError(f"start_noise must be a finite number >= 0, got {start_noise!r}")
         if isinstance(body, str):
             if body not in BODY_NAMES:
                 raise ValueError(f"unknown body {body!r} (expected one of {', '.join(BODY_NAMES)})")
@@ -99,6 +104,7 @@ class MazeEnv(gym.Env):
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
         self.random_start_goal = bool(random_start_goal)
+        self.start_noise = float(start_noise)
         self.render_size = render_size
         self.metadata = {**self.metadata, "render_fps": round(1.0 / body.spec.control_period)}
 
@@ -177,6 +183,8 @@ class MazeEnv(gym.Env):
             goal = as_xy(options["goal"], "options['goal']")
 
         self.body.reset(self.model, self.data, rng, (float(start[0]), float(start[1])))
+        if self.start_noise:
+            self.data.qvel[:] += rng.uniform(-self.start_noise, self.start_noise, size=self.model.nv)
         self.data.time = 0.0
         self.set_goal(goal)
         mujoco.mj_forward(self.model, self.data)

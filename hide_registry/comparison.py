@@ -99,7 +99,13 @@ def evaluate_member(agent: Any, set_name: str, split: Split, episodes: int | Non
 
 def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: Split,
                   episodes: int | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Every member of every row on every set; see the module docstring for the record's shape."""
+    """Every member of every row on every set; see the module docstring for the record's shape.
+
+    Runs torch on one thread: a planner call is a few small convolutions, and several threads only contend
+    (measured: 6x slower per episode with the default threads on a loaded 2-core machine)."""
+    import torch
+
+    torch.set_num_threads(1)
     out: dict[str, Any] = {"split": split, "sets": sets, "rows": []}
     for row in rows:
         members = []

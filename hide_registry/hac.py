@@ -114,6 +114,9 @@ class TrainConfig:
     """Augment every controller batch with the body's symmetries (the ant: rotations by 90° and
     reflections, :mod:`controllers.symmetry`): each row is replaced by its image under a random one, so
     maze transitions teach every heading, not only the training route's. Off = the paper's protocol."""
+    start_noise: float = 0.0
+    """Training episodes start with extra uniform velocity noise ``U(−n, n)`` per degree of freedom (the paper's
+    RRT-S+LL*: more start noise for more robust controllers); evaluation never adds it."""
     controller_init: str = ""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
     starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
@@ -224,7 +227,7 @@ class Trainer:
 
         self.layout = _training_layout(c.maze)
         self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
-                           random_start_goal=c.maze == ARENA)
+                           random_start_goal=c.maze == ARENA, start_noise=c.start_noise)
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
 

@@ -14,8 +14,8 @@ or the annotation of the constructor's first parameter.
 from __future__ import annotations
 
 import importlib
-import json
 import inspect
+import json
 import typing
 from typing import Any
 
