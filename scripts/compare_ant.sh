@@ -9,6 +9,6 @@ $HIDE report --out results/baselines/ant-test --sets complex,simple --split test
   --row "HiDe (agent/ant-ant@4)=agent/ant-ant@4" \
   --row "untrained planner=$INIT" \
   --row "shortest path=planner/shortest-path+controller/ant@3?clearance=1" \
-  --row "RRT + HiDe's controller=planner/rrt+controller/ant@3" \
-  --row "RRT-S + HiDe's controller=planner/rrt-s+controller/ant@3" \
+  --row "RRT + HiDe controller=planner/rrt+controller/ant@3" \
+  --row "RRT-S + HiDe controller=planner/rrt-s+controller/ant@3" \
   --row "no planner=planner/direct+controller/ant@3"

@@ -159,7 +159,8 @@ def register(app: typer.Typer) -> None:
             for member in record["rows"][0]["members"]:
                 record_results(Path(member["spec"][4:]), {"command": record["command"], "split": split,
                                                           "sets": member["results"]})
-        view = Table(title=f"success % on the {split} split: mean ± std over seeds, pooled 95 % Wilson interval in brackets")
+        view = Table(title=f"success % on the {split} split: mean ± std over seeds, pooled 95 % Wilson interval "
+                           "in brackets")
         view.add_column("method")
         for name in chosen:
             view.add_column(name)
