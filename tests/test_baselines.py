@@ -1,0 +1,167 @@
+"""Baselines as layers: classical planners, untrained planners, the pusher; evaluation sets and intervals."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.eval_sets import EVAL_SETS, FIXED_EPISODES, VALIDATION_SEED, expand_sets, get_set, line_of_sight_share
+from agents.grid import GridFrame, occupancy
+from agents.maze import Layout
+from hide_registry.stats import wilson_interval
+from hide_registry.store import Registry
+from planners.classical import ClassicalConfig, ClassicalPlanner, _segment_free, geodesic_distance, rrt_path
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+U_MAZE = Layout(("#####", "#S..#", "###.#", "#G..#", "#####"), "u")
+
+
+def _plan(planner: ClassicalPlanner, layout: Layout, ppc: int = 4) -> tuple[np.ndarray, object, GridFrame]:
+    grid, frame = occupancy(layout, ppc), GridFrame.for_layout(layout, 4.0, ppc)
+    start, goal = np.array(layout.cell_center(*layout.start, 4.0)), np.array(layout.cell_center(*layout.goal, 4.0))
+    return grid, planner.plan(grid, frame, start, goal), frame
+
+
+def test_geodesic_distance_goes_round_walls_without_cutting_corners() -> None:
+    free = occupancy(U_MAZE, 1) > 0.5
+    dist = geodesic_distance(free, (3, 1))
+    assert dist[3, 1] == 0 and dist[1, 1] == pytest.approx(6.0)  # 2 east, 2 south, 2 west: no diagonal past a wall
+    assert np.isinf(dist[0, 0])  # walls are unreachable
+
+
+@pytest.mark.parametrize("method", ["shortest_path", "rrt"])
+def test_subgoal_is_on_the_way_and_in_sight(method: str) -> None:
+    planner = ClassicalPlanner(ClassicalConfig(method=method))
+    grid, result, frame = _plan(planner, U_MAZE)
+    # the goal (south-west) is behind the wall from the start (north-west): the subgoal must lead east first
+    assert result.absolute[0] > frame.pixel_center(frame.pixel_index(np.array(U_MAZE.cell_center(1, 1, 4.0))))[0]
+    assert grid[result.pixel] == 1.0 and result.mask[result.pixel]
+
+
+def test_rrt_is_deterministic_and_its_path_is_collision_free() -> None:
+    free = occupancy(U_MAZE, 4) > 0.5
+    start, goal = np.array([6.5, 6.5]), np.array([14.5, 6.5])
+    paths = [rrt_path(free, start, goal, np.random.default_rng(3), 4000, 2.0, 0.1, 0.45) for _ in range(2)]
+    assert paths[0] is not None and len(paths[0]) > 2
+    assert all(np.array_equal(a, b) for a, b in zip(paths[0], paths[1], strict=True))
+    assert all(_segment_free(free, a, b) for a, b in zip(paths[0][:-1], paths[0][1:], strict=False))
+    planner = ClassicalPlanner(ClassicalConfig(method="rrt", seed=1))
+    assert _plan(planner, U_MAZE)[1].pixel == _plan(planner, U_MAZE)[1].pixel
+
+
+def test_direct_planner_cuts_the_goal_to_its_radius() -> None:
+    planner = ClassicalPlanner(ClassicalConfig(method="direct", radius_px=2.0))
+    _, result, _ = _plan(planner, U_MAZE)
+    assert np.linalg.norm(result.relative) <= 2.0 * 1.0 + 0.75  # radius (m) plus half a pixel diagonal
+
+
+def test_rrt_s_margin_keeps_subgoals_off_walls() -> None:
+    room = Layout(("#########", "#S......#", "#.......#", "#......G#", "#########"), "room")
+    plain, safe = (ClassicalPlanner(ClassicalConfig(method="rrt", margin=m)) for m in (0.0, 1.0))
+    grid = occupancy(room, 4)
+    from scipy.ndimage import distance_transform_edt
+
+    to_wall = distance_transform_edt(grid > 0.5)
+    for planner, least in ((plain, 1.0), (safe, 2.0)):
+        assert to_wall[_plan(planner, room)[1].pixel] >= least
+
+
+def test_config_rejects_bad_values_and_unknown_keys() -> None:
+    with pytest.raises(ValueError, match="method"):
+        ClassicalConfig(method="dijkstra")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="radius_px"):
+        ClassicalConfig(radius_px=float("nan"))
+    with pytest.raises(ValueError, match="unknown"):
+        ClassicalConfig.from_dict({"method": "rrt", "depth": 3})
+
+
+def test_wilson_interval() -> None:
+    lo, hi = wilson_interval(495, 500)
+    assert lo == pytest.approx(0.9768, abs=1e-4) and hi == pytest.approx(0.9957, abs=1e-4)
+    assert wilson_interval(0, 100)[0] == pytest.approx(0.0, abs=1e-12) and wilson_interval(100, 100)[1] == 1.0
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def test_every_set_has_a_validation_twin_that_differs() -> None:
+    for name, eval_set in EVAL_SETS.items():
+        test, validation = eval_set.layouts("test"), eval_set.layouts("validation")
+        assert test and validation, name
+        if eval_set.fixed:
+            assert eval_set.episodes("test") == FIXED_EPISODES and eval_set.seed("validation") == VALIDATION_SEED
+        else:
+            shared = {x.rows for x in test} & {x.rows for x in validation}
+            assert len(shared) <= 0.1 * len(validation), name  # small mazes repeat by chance, rarely
+            assert eval_set.episodes("test") == len(test) >= 200
+    assert expand_sets("complex,random-8x8")[-1] == "random-8x8" and len(expand_sets("harder")) == 3
+    with pytest.raises(ValueError, match="unknown evaluation set"):
+        expand_sets("complex/upside-down")
+
+
+def test_harder_sets_need_more_planning_than_the_bundled_random_set() -> None:
+    bundled = line_of_sight_share(get_set("complex/random").layouts()[:100])
+    for name in ("random-8x8", "random-10x10", "dense-6x6"):
+        assert line_of_sight_share(get_set(name).layouts()[:100]) < bundled / 2, name
+
+
+@pytest.mark.parametrize("planner", ["shortest-path", "rrt", "rrt-s", "direct", "ball-init@2"])
+def test_baseline_planners_compose_with_the_ball_and_reach_the_goal(planner: str) -> None:
+    from hide_registry.comparison import build_member, evaluate_member
+
+    registry = Registry(MODELS)
+    registry.verify(f"planner/{planner}")
+    agent, resolved = build_member(registry, f"planner/{planner}+controller/ball")
+    assert resolved[0]["ref"].startswith("planner/")
+    result = evaluate_member(agent, "complex/training", "validation", episodes=2)
+    if planner != "direct":  # straight at the goal runs into the complex maze's walls
+        assert result["successes"] == 2, result
+
+
+def test_pusher_is_a_controller_layer_in_the_registry() -> None:
+    registry = Registry(MODELS)
+    pusher = registry.load_layer("controller/arm-pusher")
+    observation = np.zeros(40, np.float32)
+    observation[33:35] = [0.05, 0.0]  # cube 5 cm east of the end effector (cube_rel_pos = cube - eef)
+    action = pusher.act(observation, np.array([0.1, 0.0], np.float32))
+    assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
+    assert registry.load("controller/arm-pusher").manifest["interface"]["body"] == "arm"
+
+
+def test_weightless_layer_seals_its_config(tmp_path: Path) -> None:
+    import shutil
+
+    from hide_registry.artifact import ArtifactError
+
+    shutil.copytree(MODELS / "planner" / "rrt-s", tmp_path / "planner" / "rrt-s")
+    registry = Registry(tmp_path)
+    registry.load_layer("planner/rrt-s")
+    manifest_path = tmp_path / "planner" / "rrt-s" / "1" / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["config"]["margin"] = 0.0  # pretend to be plain RRT
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(ArtifactError, match="sealed"):
+        registry.load_layer("planner/rrt-s")
+
+
+def test_report_compares_rows_from_the_registry(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from hide_registry.cli import app
+
+    out = tmp_path / "cmp"
+    result = CliRunner().invoke(app, [
+        "report", "--out", str(out), "--sets", "complex/training,dense-6x6", "--split", "validation",
+        "--episodes", "3", "--registry", str(MODELS),
+        "--row", "shortest path=planner/shortest-path+controller/ball",
+        "--row", "untrained=planner/ball-init@1+controller/ball,planner/ball-init@2+controller/ball"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert [r["label"] for r in record["rows"]] == ["shortest path", "untrained"]
+    cell = record["rows"][1]["summary"]["dense-6x6"]
+    assert cell["seeds"] == 2 and cell["episodes"] == 6 and 0 <= cell["ci95"][0] <= cell["success_mean"]
+    assert "| untrained |" in out.with_suffix(".md").read_text()
+    bad = CliRunner().invoke(app, ["report", "--out", str(out), "--row", "nolabel"])
+    assert bad.exit_code == 2 and "LABEL=SPEC" in bad.output
