@@ -98,30 +98,67 @@ def evaluate_member(agent: Any, set_name: str, split: Split, episodes: int | Non
 
 
 def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: Split,
-                  episodes: int | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                  episodes: int | None = None, progress: Callable[[str], None] | None = None,
+                  checkpoint: Path | None = None) -> dict[str, Any]:
     """Every member of every row on every set; see the module docstring for the record's shape.
 
-    Runs torch on one thread: a planner call is a few small convolutions, and several threads only contend
-    (measured: 6x slower per episode with the default threads on a loaded 2-core machine)."""
+    With ``checkpoint`` (a JSON file), each finished (member, set) result is written there atomically as it
+    comes, and a rerun with the same split and episodes takes the results already there instead of evaluating
+    them again — a killed comparison resumes where it stopped. Runs torch on one thread: a planner call is a
+    few small convolutions, and several threads only contend (measured: 6x slower per episode with the
+    default threads on a loaded 2-core machine)."""
     import torch
 
     torch.set_num_threads(1)
+    done = _load_checkpoint(checkpoint, split, episodes)
     out: dict[str, Any] = {"split": split, "sets": sets, "rows": []}
     for row in rows:
         members = []
         for spec in row.members:
-            agent, resolved = build_member(registry, spec)
+            agent, resolved = None, None
             results = {}
             for name in sets:
+                key = f"{spec} | {name}"
+                if key in done:
+                    results[name] = done[key]["result"]
+                    resolved = done[key]["resolved"]
+                    continue
+                if agent is None:
+                    agent, resolved = build_member(registry, spec)
                 t0 = time.perf_counter()
                 results[name] = evaluate_member(agent, name, split, episodes)
+                done[key] = {"result": results[name], "resolved": resolved}
+                _save_checkpoint(checkpoint, split, episodes, done)
                 if progress is not None:
                     r = results[name]
                     progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} {r['successes']:>4}/{r['episodes']:<4} "
                              f"({time.perf_counter() - t0:.0f} s)")
+            if resolved is None:
+                resolved = build_member(registry, spec)[1]
             members.append({"spec": spec, "resolved": resolved, "results": results})
         out["rows"].append({"label": row.label, "members": members, "summary": summarise_row(members, sets)})
     return out
+
+
+def _load_checkpoint(path: Path | None, split: str, episodes: int | None) -> dict[str, Any]:
+    if path is None or not path.exists():
+        return {}
+    import json
+
+    saved = json.loads(path.read_text())
+    if saved.get("split") != split or saved.get("episodes") != episodes:
+        return {}
+    return dict(saved.get("done", {}))
+
+
+def _save_checkpoint(path: Path | None, split: str, episodes: int | None, done: dict[str, Any]) -> None:
+    if path is None:
+        return
+    import json
+
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({"split": split, "episodes": episodes, "done": done}))
+    tmp.replace(path)
 
 
 def summarise_row(members: list[dict[str, Any]], sets: list[str]) -> dict[str, dict[str, Any]]:

@@ -165,3 +165,19 @@ def test_report_compares_rows_from_the_registry(tmp_path: Path) -> None:
     assert "| untrained |" in out.with_suffix(".md").read_text()
     bad = CliRunner().invoke(app, ["report", "--out", str(out), "--row", "nolabel"])
     assert bad.exit_code == 2 and "LABEL=SPEC" in bad.output
+
+
+def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    from hide_registry.comparison import evaluate_rows, parse_row
+
+    registry, checkpoint = Registry(MODELS), tmp_path / "cmp.partial.json"
+    rows = [parse_row("sp=planner/shortest-path+controller/ball")]
+    first = evaluate_rows(registry, rows, ["complex/training"], "validation", 2, checkpoint=checkpoint)
+    assert first["rows"][0]["summary"]["complex/training"]["episodes"] == 2
+    saved = json.loads(checkpoint.read_text())
+    saved["done"]["planner/shortest-path+controller/ball | complex/training"]["result"]["successes"] = 1
+    checkpoint.write_text(json.dumps(saved))  # a result taken from the checkpoint, not evaluated again
+    again = evaluate_rows(registry, rows, ["complex/training"], "validation", 2, checkpoint=checkpoint)
+    assert again["rows"][0]["summary"]["complex/training"]["successes"] == 1
+    other = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, checkpoint=checkpoint)
+    assert other["rows"][0]["summary"]["complex/training"]["episodes"] == 3  # other episodes: not reused

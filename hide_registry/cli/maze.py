@@ -163,6 +163,38 @@ def _shortest_path(layout: Layout) -> list[tuple[int, int]]:
     return cells[::-1]
 
 
+@maze_app.command("sets")
+def sets_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+) -> None:
+    """The named evaluation sets (``hide report --sets``): source, step cap, episodes per split, and the share of
+    layouts whose goal is in straight line of sight from the start (where no planning is needed)."""
+    from agents.eval_sets import EVAL_SETS, SPLITS, line_of_sight_share
+
+    rows = []
+    for name, eval_set in EVAL_SETS.items():
+        row = {"set": name, "source": eval_set.source, "max_steps": eval_set.max_steps,
+               "description": eval_set.description}
+        for split in SPLITS:
+            layouts = eval_set.layouts(split)  # type: ignore[arg-type]
+            row[split] = {"layouts": len(layouts), "episodes": eval_set.episodes(split),  # type: ignore[arg-type]
+                          "first_seed": eval_set.seed(split),  # type: ignore[arg-type]
+                          "line_of_sight": round(line_of_sight_share(layouts), 3)}
+        rows.append(row)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    table = Table(title="evaluation sets (test | validation)")
+    for col in ("set", "episodes", "goal in sight of the start", "step cap", "what"):
+        table.add_column(col)
+    for r in rows:
+        t, v = r["test"], r["validation"]
+        table.add_row(r["set"], f"{t['episodes']} | {v['episodes']}",
+                      f"{100 * t['line_of_sight']:.1f} % | {100 * v['line_of_sight']:.1f} %", str(r["max_steps"]),
+                      r["description"])
+    Console(width=140).print(table)
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``maze`` command group to the app."""
     app.add_typer(maze_app, name="maze")

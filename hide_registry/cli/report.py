@@ -108,7 +108,8 @@ def register(app: typer.Typer) -> None:
         registry: RegistryOpt = None,
     ) -> None:
         """Evaluate rows of agents greedily on the evaluation sets: success % (mean ± std over seeds,
-        pooled 95 % Wilson interval) and steps to goal; writes STEM.json and STEM.md."""
+        pooled 95 % Wilson interval) and steps to goal; writes STEM.json and STEM.md. Finished results are kept
+        in STEM.partial.json as they come: run the same command again after a kill and it resumes."""
         from rich.console import Console
         from rich.table import Table
 
@@ -138,8 +139,10 @@ def register(app: typer.Typer) -> None:
         if write_manifests and (clearance or len(rows) > 1):
             raise typer.BadParameter("--write-manifests records the runs' own results: no --clearance or --row")
         t0 = time.perf_counter()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial = out.with_name(out.name + ".partial.json")
         record = evaluate_rows(Registry(registry), rows, chosen, split, episodes,  # type: ignore[arg-type]
-                               progress=lambda line: typer.echo(line, err=True))
+                               progress=lambda line: typer.echo(line, err=True), checkpoint=partial)
         command = "hide report " + " ".join(str(r) for r in runs) + f" --out {out}" + "".join(
             f" --row '{r}'" for r in (row or [])) + f" --sets {sets} --split {split}" + (
             f" --episodes {episodes}" if episodes else "") + (f" --clearance {clearance:g}" if clearance else "") + (
@@ -153,6 +156,7 @@ def register(app: typer.Typer) -> None:
         _atomic_write(written[1], f"Command: `{record['command']}` (split: {split})\n\nSuccess % — mean ± std over "
                       f"seeds [pooled 95 % Wilson interval]:\n\n{markdown_table(record, paper_rows)}\n\n"
                       f"Steps to goal (successful episodes):\n\n{markdown_table(record, steps=True)}\n")
+        partial.unlink(missing_ok=True)
         if runs:
             written.append(plot_learning_curves(runs, out.with_name(out.name + "-curve.png")))
         if write_manifests:

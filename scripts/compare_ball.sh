@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# The ball's comparison table on the test split: HiDe against the baselines on the paper's suites, the harder
+# random sets and the scaling series. Choices fixed in results/baselines/choices.md before this ran.
+# Run from the repository root (uses the bundled registry models/).
+set -euo pipefail
+HIDE=${HIDE:-hide}
+seeds() { local spec="$1" out=""; for v in 1 2 3; do out="$out,${spec//@V/@$v}"; done; echo "${out#,}"; }
+$HIDE report --out results/baselines/ball-test --sets complex,simple,harder,scaling --split test \
+  --row "HiDe (agent/ball-ball)=agent/ball-ball@1" \
+  --row "untrained planner=$(seeds 'planner/ball-init@V+controller/ball@1')" \
+  --row "shortest path=planner/shortest-path+controller/ball@1" \
+  --row "RRT+LL=$(seeds 'planner/rrt+controller/ball-arena@V')" \
+  --row "RRT-S+LL=$(seeds 'planner/rrt-s+controller/ball-arena@V')" \
+  --row "RRT-S+LL*=$(seeds 'planner/rrt-s+controller/ball-arena-noise@V')" \
+  --row "no planner=planner/direct+controller/ball@1"
