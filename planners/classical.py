@@ -218,8 +218,11 @@ class ClassicalPlanner(nn.Module):
         super().__init__()
         self.config = config or ClassicalConfig()
 
-    def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray) -> PlanResult:
-        """One decision for world positions (m); the same call and result as ``HiDePlanner.plan``."""
+    def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray, *,
+             value_map: Any = None) -> PlanResult:
+        """One decision for world positions (m); the same call and result as ``HiDePlanner.plan``
+        (``value_map``, the learned planners' value-map cache hook, is accepted and unused: a classical planner
+        has no value network; its distance field costs one Dijkstra, ~ms on a 128 × 128 grid)."""
         c = self.config
         occ = np.asarray(occupancy, dtype=np.float32)
         if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
