@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The ball's comparison table on the test split: HiDe against the baselines on the paper's suites, the harder
 # random sets and the scaling series. Choices fixed in results/baselines/choices.md before this ran.
-# Run from the repository root (uses the bundled registry models/).
+# Run from the repository root (uses the bundled registry models/). A killed run resumes when rerun.
+# RRT-S+LL* (an arena controller trained with more start noise) is not here: with start_noise=1.0 the arena
+# controller did not learn (0 % greedy arena success after 200 episodes, seed 0); see docs/results/baselines.md.
 set -euo pipefail
 HIDE=${HIDE:-hide}
 seeds() { local spec="$1" out=""; for v in 1 2 3; do out="$out,${spec//@V/@$v}"; done; echo "${out#,}"; }
@@ -11,5 +13,4 @@ $HIDE report --out results/baselines/ball-test --sets complex,simple,harder,scal
   --row "shortest path=planner/shortest-path+controller/ball@1" \
   --row "RRT+LL=$(seeds 'planner/rrt+controller/ball-arena@V')" \
   --row "RRT-S+LL=$(seeds 'planner/rrt-s+controller/ball-arena@V')" \
-  --row "RRT-S+LL*=$(seeds 'planner/rrt-s+controller/ball-arena-noise@V')" \
   --row "no planner=planner/direct+controller/ball@1"
