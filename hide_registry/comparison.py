@@ -5,7 +5,8 @@ A **row** is a label and one or more **members** (seeds of the same method). A m
 * ``agent/NAME[@VERSION]`` — a composed agent from the registry;
 * ``run:PATH`` — the layers a training run exported (``PATH/export/{planner,controller}``);
 * ``PLANNER+CONTROLLER[?reach=R&clearance=C&margin=M]`` — two registry layers composed in memory
-  (``planner/shortest-path+controller/ball``), the adapter fields as ``hide eval`` takes them.
+  (``planner/shortest-path+controller/ball``) with **exactly** the adapter fields named (the others 0; the
+  scale is derived when the cell sizes differ), so that every row of a table says its adapter.
 
 Every member runs every set of :mod:`agents.eval_sets` asked for, on one split (``test`` or ``validation``),
 with the set's episodes and seeds. A row's cell reports the mean ± std of the members' success rates, the
@@ -55,11 +56,13 @@ def build_member(registry: Registry, spec: str) -> tuple[Any, list[dict[str, Any
     unknown = sorted(set(options) - set(ADAPTER_KEYS))
     if unknown:
         raise ValueError(f"member {spec!r}: unknown adapter fields {unknown}; known: {', '.join(ADAPTER_KEYS)}")
-    kwargs: dict[str, Any] = {k: float(v) for k, v in options.items() if k != "margin"}
-    if "margin" in options:
-        kwargs["margin"] = int(options["margin"])
+    # exactly the adapter fields the spec names (0 otherwise), so that every row of a table gets the adapter it
+    # says — not whatever the composer would derive; only the scale is derived (when the cell sizes differ)
+    kwargs: dict[str, Any] = {"reach": float(options.get("reach", 0.0)),
+                              "clearance": float(options.get("clearance", 0.0)),
+                              "margin": int(options.get("margin", 0))}
     if pair.startswith("run:"):
-        agent, manifests = load_run_agent(Path(pair[4:]), **kwargs)
+        agent, manifests = load_run_agent(Path(pair[4:]), **kwargs)  # the run's own layers: same cells
         return agent, [{"run": pair[4:], "kind": k, "sha256": m["sha256"]} for k, m in manifests.items()]
     planner, plus, controller = pair.partition("+")
     if not plus or not planner or not controller:

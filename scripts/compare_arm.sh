@@ -5,7 +5,7 @@
 # Run from the repository root; a killed run resumes when rerun.
 set -euo pipefail
 HIDE=${HIDE:-hide}
-A="reach=0.08&margin=1"
+A="clearance=0.025&reach=0.08&margin=1"  # agent/ball-arm@3's adapter; the scale (80) is derived
 $HIDE report --out results/baselines/arm-test --sets table --split test --episodes 100 \
   --row "HiDe (agent/ball-arm@3)=agent/ball-arm@3" \
   --row "scripted pusher under planner/ball=planner/ball@1+controller/arm-pusher?$A" \
