@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import json
 import typing
 import warnings
 from importlib import metadata
@@ -45,10 +46,15 @@ from hide_registry.interface import InterfaceSpec
 _BUILTIN: dict[str, str] = {
     "hide.planner.mvprop": "planners.planner:HiDePlanner",
     "hide.controller.ddpg": "controllers.ddpg:Controller",
+    "hide.planner.classical": "planners.classical:ClassicalPlanner",
+    "hide.controller.scripted_pusher": "agents.arm.scripted:PusherController",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}
 ENTRY_POINT_GROUP = "hide.layers"
 """Entry-point group of plugin layer types: name = the layer type, value = ``module:Class``."""
+CONFIG_KEY = "hide.config"
+"""``__metadata__`` key sealing a weightless layer's config (JSON) into its weights file, so that the file's
+sha256 identifies the layer (a classical planner or the scripted pusher: the config is the whole layer)."""
 
 
 class PluginVersionWarning(UserWarning):
@@ -260,6 +266,18 @@ def build_layer(artifact: Artifact) -> nn.Module:
         raise
     except Exception as exc:  # a config the class rejects: say which artifact and why
         raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
+    sealed = artifact.metadata.get(CONFIG_KEY)
+    if sealed is not None and json.loads(sealed) != manifest["config"]:
+        raise ArtifactError(f"{source}: the manifest's config differs from the one sealed in its weights file "
+                            f"({CONFIG_KEY}); the manifest was edited")
     load_state_strict(layer, artifact.tensors, source)
     layer.eval()
     return layer
+
+
+def sealed_config(layer: nn.Module) -> dict[str, str]:
+    """The weights-file metadata that seals a **weightless** layer's config (empty for layers with weights,
+    whose tensors identify them)."""
+    if layer.state_dict():
+        return {}
+    return {CONFIG_KEY: json.dumps(layer.config.to_dict(), sort_keys=True)}
