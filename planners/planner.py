@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from agents.grid import GridFrame
+from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.mvprop import MVProp
 from planners.visibility import VisibilityCache
@@ -27,6 +28,10 @@ from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind,
 SubgoalFrame = Literal["relative", "absolute"]
 ValueMapFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """``(grid (B, H, W), goal_rc (B, 2) long) -> V (B, H, W)``, as :meth:`HiDePlanner.value_map`."""
+
+
+LEARNABLE = ("clearance", "reach")
+"""Facts a planner may declare it learned about its training body (``PlannerConfig.learned``)."""
 
 
 @dataclass(frozen=True)
@@ -66,8 +71,19 @@ class PlannerConfig:
     absolute_bound: float = 50.0
     """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
     largest grid the planner is meant for (the grid itself is free-sized)."""
+    learned: tuple[str, ...] = ()
+    """Facts about its training body (``body``) this planner has learned to respect, from
+    :data:`LEARNABLE`: ``"reach"`` — it hands that body's controller only subgoals the controller reaches
+    (HAC trains the planner on the controller's failures); ``"clearance"`` — it keeps that body off the
+    walls by itself. Published as the interface's ``extra["learned"]``; the composer then inserts no such
+    adapter for a controller of the same body. Declare a fact only where a measurement shows it."""
 
     def __post_init__(self) -> None:
+        learned = tuple(str(v) for v in self.learned)
+        bad = sorted(set(learned) - set(LEARNABLE))
+        if bad:
+            raise ValueError(f"PlannerConfig.learned: unknown facts {bad}; expected some of {list(LEARNABLE)}")
+        object.__setattr__(self, "learned", tuple(sorted(set(learned))))
         if self.window not in ("learned", "none") and self.window not in FIXED_SIZES:
             raise ValueError(f"window must be learned, fixed3, fixed5, fixed9 or none, got {self.window!r}")
         if self.subgoal_frame not in ("relative", "absolute"):
@@ -84,16 +100,12 @@ class PlannerConfig:
         return self.cell_size / self.pixels_per_cell
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return {**asdict(self), "learned": list(self.learned)}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlannerConfig:
         """Rebuild from :meth:`to_dict`; unknown keys raise ``ValueError`` naming them."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown PlannerConfig keys: {unknown}")
-        return cls(**data)
+        return config_from_dict(cls, data)
 
 
 @dataclass
@@ -338,5 +350,6 @@ class HiDePlanner(nn.Module):
             horizon=c.horizon,
             extra={"window": c.window, "mask_shape": c.mask_shape,
                    "reach_px": reach if math.isfinite(reach) else None,
-                   "subgoal_point": "pixel centre"},
+                   "subgoal_point": "pixel centre",
+                   **({"learned": list(c.learned)} if c.learned else {})},
         )

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
-from hide_registry.hac import TrainConfig, Trainer
+from hide_registry.training.hac import TrainConfig, Trainer
 
 TINY = dict(episodes=4, controller_updates=4, planner_updates=2, controller_batch=64, planner_batch=32,
             warmup_transitions=50, eval_every=2, eval_episodes=1, episode_step_cap=200, horizon=10,
@@ -53,6 +53,7 @@ def test_tiny_training_run_checkpoints_and_resumes(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "checkpoint.json").read_text())["config"]["episodes"] == 5
 
 
+@pytest.mark.slow
 def test_killed_training_resumes_from_last_checkpoint(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "hide_registry.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),
@@ -84,7 +85,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
     from hide_registry.cli import app
-    from hide_registry.training_export import export_run
+    from hide_registry.training.export import export_run
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=5, **TINY), tmp_path / "run")
     trainer.train(progress=False)
@@ -97,18 +98,22 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
                                  "--sets", "complex/training,simple/training"])
     assert result.exit_code == 0, result.output
     record = json.loads(out.with_suffix(".json").read_text())
-    assert set(record["summary"]) == {"complex/training", "simple/training"}
-    assert record["runs"][0]["sets"]["complex/training"]["episodes"] == 1
+    summary = record["rows"][0]["summary"]
+    assert set(summary) == {"complex/training", "simple/training"}
+    assert summary["complex/training"]["episodes"] == 1 and len(summary["complex/training"]["ci95"]) == 2
+    assert record["rows"][0]["members"][0]["results"]["complex/training"]["episodes"] == 1
+    assert "| HiDe (runs) |" in out.with_suffix(".md").read_text()
     assert out.with_name("tiny-curve.png").stat().st_size > 1000
     grown = tmp_path / "res" / "grown"
     result = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--episodes", "1",
                                  "--sets", "complex/training", "--clearance", "1"])
     assert result.exit_code == 0, result.output
     record = json.loads(grown.with_suffix(".json").read_text())
-    assert record["command"].endswith("--clearance 1") and record["runs"][0]["adapter"] == {"clearance": 1.0}
+    assert "--clearance 1" in record["command"]
+    assert record["rows"][0]["members"][0]["spec"].endswith("?clearance=1")
     refused = runner.invoke(app, ["report", str(tmp_path / "run"), "--out", str(grown), "--clearance", "1",
                                   "--write-manifests"])
-    assert refused.exit_code == 2 and "records the layers' own results" in refused.output
+    assert refused.exit_code == 2 and "records the runs' own results" in refused.output
     result = runner.invoke(app, ["window-figures", str(tmp_path / "run"), "--out", str(tmp_path / "res" / "w")])
     assert result.exit_code == 0, result.output
     figures = json.loads((tmp_path / "res" / "w.json").read_text())
@@ -119,7 +124,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
 
 def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     """Controller and planner hindsight copies get reward 0/done exactly when the relabelled goal is met."""
-    from hide_registry.hac import _Segment
+    from hide_registry.training.hac import _Segment
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=0, **TINY), tmp_path)
     obs = [np.zeros(4, np.float32) for _ in range(4)]

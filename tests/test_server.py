@@ -257,6 +257,7 @@ def test_act_bad_input_and_stateless(client: httpx.Client) -> None:
     client.delete(f"/v1/sessions/{sid}")
 
 
+@pytest.mark.slow
 def test_session_limits_over_http(registry: Path, tmp_path: Path) -> None:
     """--max-sessions / --session-ttl: 429 when all sessions are busy, 410 after expiry. No token: 403."""
     with ServerProcess(registry, extra=["--max-sessions", "2", "--session-ttl", "1.5"]) as srv, \
@@ -374,6 +375,7 @@ def run_hide(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([*hide_executable(), *args], capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_publish_pull_round_trip(registry: Path, tmp_path: Path) -> None:
     """hide publish agent/… --to B, hide pull agent/… --from B into C: same sha256s, agent loads and acts."""
     from hide_registry.store import Registry
@@ -412,6 +414,7 @@ def test_publish_pull_round_trip(registry: Path, tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ fuzz
+@pytest.mark.slow
 def test_fuzz_openapi_no_server_errors(server: ServerProcess) -> None:
     """Schemathesis cases from /openapi.json for every operation: never a 5xx, always the error shape."""
     import schemathesis
