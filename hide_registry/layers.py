@@ -254,6 +254,29 @@ def _shape_problems(expected: dict[str, Any], tensors: dict[str, torch.Tensor]) 
                         f"shape (artifact vs layer): {'; '.join(shapes)}" if shapes else "") if p]
 
 
+def _check_shapes_before_building(cls: type[nn.Module], config: dict[str, Any], artifact: Artifact,
+                                  source: str) -> None:
+    """Build ``cls`` on torch's ``meta`` device (shapes only, no memory) and compare its tensors with the
+    artifact's: a config asking for more than the weights hold is refused before anything is allocated.
+
+    A class whose constructor cannot run on ``meta`` (a plugin that copies data while building) skips
+    this check; its real build is then checked by :func:`load_state_strict` as before.
+    """
+    try:
+        with torch.device("meta"):
+            probe = construct(cls, config)
+    except ArtifactError:
+        raise
+    except (TypeError, ValueError, KeyError) as exc:  # a config the class rejects: say which artifact and why
+        raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
+    except Exception:  # e.g. NotImplementedError / RuntimeError from an operation without a meta kernel
+        return
+    problems = _shape_problems(probe.state_dict(), artifact.tensors)
+    if problems:
+        raise ArtifactError(f"{source}: weights do not fit {cls.__name__} built from its config "
+                            f"({'; '.join(problems)})")
+
+
 def build_layer(artifact: Artifact) -> nn.Module:
     """The layer an artifact describes, with its weights loaded strictly, in eval mode.
 
@@ -275,25 +298,16 @@ def build_layer(artifact: Artifact) -> nn.Module:
     config = manifest.get("config")
     if not isinstance(config, dict):
         raise ArtifactError(f"{source}: config must be a JSON object, got {type(config).__name__}")
-    try:
-        with torch.device("meta"):  # shapes only: nothing is allocated for what the config asks
-            probe = construct(cls, config)
-    except ArtifactError:
-        raise
-    except Exception as exc:  # a config the class rejects: say which artifact and why
-        raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
-    problems = _shape_problems(probe.state_dict(), artifact.tensors)
-    if problems:
-        raise ArtifactError(f"{source}: weights do not fit {cls.__name__} built from its config "
-                            f"({'; '.join(problems)})")
-    del probe
+    _check_shapes_before_building(cls, config, artifact, source)
     sealed = artifact.metadata.get(CONFIG_KEY)
     if sealed is not None and json.loads(sealed) != config:
         raise ArtifactError(f"{source}: the manifest's config differs from the one sealed in its weights file "
                             f"({CONFIG_KEY}); the manifest was edited")
     try:
         layer = construct(cls, config)
-    except Exception as exc:  # pragma: no cover - the meta build above accepted the same config
+    except ArtifactError:
+        raise
+    except Exception as exc:  # a config the class rejects: say which artifact and why
         raise ArtifactError(f"{source}: cannot build {cls.__name__} from its config: {exc}") from exc
     load_state_strict(layer, artifact.tensors, source)
     layer.eval()
