@@ -24,6 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 MAX_GRID_SIDE_HARD = 1024
 MAX_REF_LENGTH = 200
 MAX_OBSERVATION = 4096
+MAX_SESSION_TOKEN = 1 << 16
+"""Session ids are short; signed session tokens (hide serve --workers N) carry the grid, compressed."""
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 XY = Annotated[list[Finite], Field(min_length=2, max_length=2, description="world [x, y] in metres")]
@@ -40,7 +42,8 @@ CellSize = Annotated[float, Field(gt=0.0, le=1.0e4, allow_inf_nan=False,
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    # strict: no coercion ("1" or true for a number, 1 for a boolean are 422s, not silently converted)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -59,7 +62,9 @@ class ErrorBody(BaseModel):
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorBody, "description": text}
     for code, text in ((400, "malformed request (e.g. invalid JSON)"), (404, "unknown model or resource"),
-                       (413, "request body too large"), (422, "a field has a bad value"))
+                       (408, "the request body did not arrive in time"), (413, "request body too large"),
+                       (415, "the body is not application/json"), (422, "a field has a bad value"),
+                       (503, "overloaded or over the per-request time budget (see Retry-After)"))
 }
 
 
@@ -166,7 +171,8 @@ class SessionResponse(BaseModel):
 class ActRequest(_Strict):
     """``POST /v1/act``: with ``session`` (stateful) or with ``agent`` + ``grid`` (stateless, plans every call)."""
 
-    session: Annotated[str, StringConstraints(min_length=1, max_length=128)] | None = None
+    session: Annotated[str, StringConstraints(min_length=1, max_length=MAX_SESSION_TOKEN)] | None = Field(
+        None, description="a session id; with several workers a signed token: send the one the last act returned")
     agent: Ref | None = None
     grid: Grid | None = None
     cell_size: CellSize = 4.0

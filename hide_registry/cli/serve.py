@@ -214,6 +214,29 @@ def register(app: typer.Typer) -> None:
                                                         "used session only if idle this long (else 429)")] = 5.0,
         max_body_kb: Annotated[int, typer.Option(help="request body limit (KiB), uploads excepted")] = 1024,
         max_upload_mb: Annotated[float, typer.Option(help="publish request body limit (MiB)")] = 64.0,
+        threads: Annotated[int, typer.Option(help="worker threads for planning, acting and publishing")] = 2,
+        queue: Annotated[int, typer.Option(help="requests that may wait for a worker thread (503 beyond)")] = 32,
+        heavy_threads: Annotated[int, typer.Option(help="threads for big grids (cells x planner calls above "
+                                                   "--light-cells) and publishing")] = 1,
+        heavy_queue: Annotated[int, typer.Option(help="heavy requests that may wait (503 beyond)")] = 8,
+        light_cells: Annotated[int, typer.Option(help="grid cells x planner calls up to which a request is "
+                                                 "light")] = 4096,
+        request_budget: Annotated[float, typer.Option(help="seconds of work one request may take (503 "
+                                                      "beyond)")] = 10.0,
+        read_timeout: Annotated[float, typer.Option(help="seconds a request body may take to arrive (408 "
+                                                    "beyond)")] = 10.0,
+        upload_timeout: Annotated[float, typer.Option(help="seconds an upload body may take to arrive (408 "
+                                                      "beyond)")] = 60.0,
+        max_plan_work: Annotated[int, typer.Option(help="/v1/plan_path: max_steps x planner pixels at most "
+                                                   "(422 beyond)")] = 1 << 22,
+        cache_mb: Annotated[float, typer.Option(help="memory for value maps and occupancy images (MiB; 3/4 "
+                                                "and 1/4)")] = 320.0,
+        workers: Annotated[int, typer.Option(help="uvicorn worker processes behind the one port; with more than "
+                                             "one, /v1/act sessions are signed tokens the client carries")] = 1,
+        session_secret_env: Annotated[str | None, typer.Option(
+            "--session-secret-env", help="environment variable holding the hex secret (>= 32 hex digits) that "
+            "signs session tokens; default with --workers > 1: a random one per start (share it across hosts "
+            "behind one load balancer)")] = None,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
@@ -226,13 +249,40 @@ def register(app: typer.Typer) -> None:
             token = os.environ.get(token_env)
             if not token:
                 _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
+        if (min(threads, heavy_threads) < 1 or min(queue, heavy_queue, light_cells) < 0
+                or min(request_budget, read_timeout, upload_timeout) <= 0 or max_plan_work < 1 or cache_mb < 0):
+            _fail("--threads and --heavy-threads must be >= 1, --queue, --heavy-queue, --light-cells >= 0, "
+                  "--request-budget, --read-timeout, --upload-timeout and "
+                  "--max-plan-work > 0, --cache-mb >= 0", 2)
         if registry is not None and not registry.is_dir():
             _fail(f"--registry {registry}: no such directory", 2)
-        app_ = create_app(ServerConfig(registry=registry, token=token, default_planner=default_planner,
-                                       max_grid_side=max_grid, max_sessions=max_sessions,
-                                       session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
-                                       max_body_bytes=max_body_kb * 1024,
-                                       max_upload_bytes=int(max_upload_mb * (1 << 20))))
+        if workers < 1:
+            _fail("--workers must be >= 1", 2)
+        secret = None
+        if session_secret_env:
+            secret = os.environ.get(session_secret_env, "")
+            try:
+                if len(bytes.fromhex(secret)) < 16:
+                    raise ValueError
+            except ValueError:
+                _fail(f"--session-secret-env {session_secret_env}: set it to at least 32 hex digits", 2)
+        elif workers > 1:
+            import secrets
+
+            secret = secrets.token_hex(32)
+        config = ServerConfig(registry=registry, token=token, default_planner=default_planner,
+                              max_grid_side=max_grid, max_sessions=max_sessions,
+                              session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
+                              max_body_bytes=max_body_kb * 1024,
+                              max_upload_bytes=int(max_upload_mb * (1 << 20)), threads=threads,
+                              queue_depth=queue, heavy_threads=heavy_threads, heavy_queue=heavy_queue,
+                              light_cells=light_cells, request_budget_s=request_budget,
+                              read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,
+                              max_plan_work=max_plan_work,
+                              value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
+                              occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20)),
+                              session_secret=secret)
+        app_ = create_app(config)  # also checks the config before any worker starts
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)
@@ -241,8 +291,21 @@ def register(app: typer.Typer) -> None:
         gc.collect()
         gc.freeze()
         # One worker: on a small machine the clients share the cores; uvloop + httptools keep each request lean.
-        uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
-                    access_log=access_log, log_level="info" if access_log else "warning")
+        log_level = "info" if access_log else "warning"
+        if workers == 1:
+            uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
+                        access_log=access_log, log_level=log_level)
+            return
+        import dataclasses
+        import json
+
+        from server.app import CONFIG_ENV
+
+        fields = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
+        os.environ[CONFIG_ENV] = json.dumps(fields)  # each worker process builds its app from it
+        typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions are signed tokens", err=True)
+        uvicorn.run("server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
+                    workers=workers, access_log=access_log, log_level=log_level)
 
     @app.command("publish")
     def publish_cmd(

@@ -1,0 +1,118 @@
+"""What one server holds (limits, registry, caches, sessions, the worker pool) and the FastAPI
+dependencies through which the routers get at it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from hide_registry.store import Registry
+from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
+from server.pool import Gate, WorkPool
+from server.sessions import SessionStore, SignedSessions
+
+
+@dataclass
+class ServerConfig:
+    """Limits and settings of one server (``hide serve`` options map onto these)."""
+
+    registry: str | Path | None = None
+    """Registry root (default: ``$HIDE_REGISTRY`` or the bundled ``models/``)."""
+    token: str | None = None
+    """Bearer token that allows publishing; ``None`` disables ``POST /v1/models/...`` (403)."""
+    default_planner: str = "ball"
+    max_grid_side: int = 128
+    """Largest accepted grid side in cells."""
+    max_plan_work: int = 1 << 22
+    """``/v1/plan_path``: ``max_steps`` × planner pixels at most (422 above; 16 steps on a 128×128 grid at 4 px
+    per cell, 256 on 32×32)."""
+    max_body_bytes: int = 1 << 20
+    """Request body limit for every endpoint except publishing (413 above it)."""
+    max_upload_bytes: int = 64 << 20
+    """Request body limit for ``POST /v1/models/{kind}/{name}`` (base64 inflates the weights by 4/3)."""
+    read_timeout_s: float = 10.0
+    """A request body must arrive within this (408 otherwise)."""
+    upload_timeout_s: float = 60.0
+    """An upload body must arrive within this (408 otherwise)."""
+    max_concurrent_uploads: int = 2
+    """Uploads being read or verified at once (each may hold ``max_upload_bytes``); 4× as many may wait,
+    503 beyond."""
+    threads: int = 2
+    """Threads for CPU work (planning, acting, publishing) in this process (``hide serve --threads``)."""
+    queue_depth: int = 32
+    """Jobs that may wait for a thread; beyond ``threads + queue_depth`` a request gets 503 at once."""
+    heavy_threads: int = 1
+    """Threads for heavy requests (see ``light_cells``): big grids run there, so they cannot delay small ones."""
+    heavy_queue: int = 8
+    """Heavy jobs that may wait for a heavy thread (503 beyond)."""
+    heavy_nice: int = 10
+    """Scheduling priority (Linux ``nice``) of the heavy threads: the event loop and light requests go first."""
+    light_cells: int = 4096
+    """A request whose grid cells × planner calls is at most this runs in the light pool (``threads``), else in
+    the heavy one (64×64 cells for one subgoal, 16×16 cells for 16 plan_path steps)."""
+    request_budget_s: float = 10.0
+    """Time budget of one request's CPU work (503 ``time_budget_exceeded`` beyond)."""
+    planner_cache: int = 8
+    agent_cache: int = 8
+    grid_cache_bytes: int = 32 << 20
+    """Parsed grids (their rows) kept, in bytes."""
+    occupancy_cache_bytes: int = 64 << 20
+    """Occupancy images (float32, one per grid and pixels-per-cell) kept, in bytes."""
+    value_cache_bytes: int = 256 << 20
+    """Value maps (float32, one per planner × grid × goal pixel) kept, in bytes."""
+    ref_ttl_s: float = 2.0
+    session_ttl_s: float = 600.0
+    max_sessions: int = 64
+    session_min_idle_s: float = 5.0
+    session_secret: str | None = None
+    """Hex secret (>= 16 bytes) for signed session tokens: set, sessions live in the client's token instead of
+    this process (``hide serve --workers N`` sets it, shared by every worker); unset, in memory."""
+    torch_threads: int | None = 1
+    """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
+
+
+@dataclass
+class ServerState:
+    """Everything the routers share; one per app (``app.state.hide``)."""
+
+    config: ServerConfig
+    registry: Registry
+    models: ModelCache
+    grids: GridCache
+    occupancy: OccupancyCache
+    values: ValueCache
+    sessions: SessionStore
+    signed: SignedSessions | None
+    """Set when sessions are signed tokens (``session_secret``); then ``sessions`` stays empty."""
+    pool: WorkPool
+    """Light requests (small grids); see :meth:`pool_for`."""
+    heavy: WorkPool
+    """Heavy requests and publishing."""
+    uploads: Gate
+    """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
+
+
+    def pool_for(self, cells: int, calls: int = 1) -> WorkPool:
+        """The pool for a request on a grid of ``cells`` cells making ``calls`` planner calls."""
+        return self.pool if cells * calls <= self.config.light_cells else self.heavy
+
+    def overloaded(self, content_length: int | None) -> bool:
+        """Whether the pool a request of this body size would most likely use is full (then it is refused
+        before its body is read). Grids dominate the bodies: above ``light_cells`` + 2 KiB bytes the grid
+        is taken to be heavy; a wrong guess only means the request is parsed before its 503."""
+        if content_length is not None and content_length > self.config.light_cells + 2048:
+            return self.heavy.full()
+        return self.pool.full() and self.heavy.full()
+
+
+def get_state(request: Request) -> ServerState:
+    """The app's :class:`ServerState` (a FastAPI dependency)."""
+    state: ServerState = request.app.state.hide
+    return state
+
+
+State = Annotated[ServerState, Depends(get_state)]
+"""Parameter annotation that injects the server state into an endpoint."""
