@@ -32,8 +32,8 @@ def test_arm_bundled_set_regenerates_byte_for_byte(name: str, tmp_path) -> None:
 @pytest.mark.parametrize("name", sorted(RANDOM_SETS))
 def test_arm_bundled_sets_are_no_fence_table_grids(name: str) -> None:
     layouts = load_random_set(name)
-    assert len(layouts) == 500
-    assert len({lay.rows for lay in layouts}) > 450  # not one layout repeated
+    assert len(layouts) == RANDOM_SETS[name].count
+    assert len({lay.rows for lay in layouts}) > 0.9 * len(layouts)  # not one layout repeated
     for lay in layouts:
         assert lay.shape == (GRID_CELLS, GRID_CELLS)
         ring = lay.rows[0] + lay.rows[-1] + "".join(r[0] + r[-1] for r in lay.rows)

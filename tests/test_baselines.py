@@ -181,3 +181,35 @@ def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None
     assert again["rows"][0]["summary"]["complex/training"]["successes"] == 1
     other = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, checkpoint=checkpoint)
     assert other["rows"][0]["summary"]["complex/training"]["episodes"] == 3  # other episodes: not reused
+
+
+@pytest.mark.slow
+def test_classical_planners_serve_over_rest_and_the_server_lists_compat(tmp_path: Path) -> None:
+    """A real ``hide serve`` on a copy of the bundled registry: ``/v1/subgoal`` with ``planner/shortest-path``
+    gives the in-process decision; ``GET /v1/compat`` returns the matrix ``hide compat --json`` prints."""
+    import shutil
+
+    import httpx
+
+    from agents.grid import GridFrame
+    from server.testing import ServerProcess
+
+    root = tmp_path / "models"
+    shutil.copytree(MODELS, root, ignore=shutil.ignore_patterns("arm*", "*arm*"))
+    grid = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
+    start, goal = [-6.0, 6.0], [2.0, 6.0]
+    with ServerProcess(root) as srv, httpx.Client(base_url=srv.url, timeout=60) as client:
+        for name in ("shortest-path", "rrt-s", "direct"):
+            resp = client.post("/v1/subgoal", json={"planner": name, "grid": grid, "cell_size": 4.0, "pose": start,
+                                                    "goal": goal})
+            assert resp.status_code == 200, resp.text
+            out = resp.json()
+            assert out["model"]["ref"] == f"planner/{name}@1"
+            layout = Layout(tuple(grid))
+            local = Registry(root).load_layer(f"planner/{name}").plan(
+                occupancy(layout, 4), GridFrame.for_layout(layout, 4.0, 4), np.array(start), np.array(goal))
+            np.testing.assert_allclose(out["absolute"], local.absolute, atol=1e-9)
+        matrix = client.get("/v1/compat")
+        assert matrix.status_code == 200, matrix.text
+        pairs = json.dumps(matrix.json())
+        assert "planner/shortest-path" in pairs and "controller/ball" in pairs

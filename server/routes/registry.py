@@ -75,6 +75,20 @@ def list_models(state: State, kind: str | None = None) -> Response:
                              for e in state.registry.list(kind)]})
 
 
+@router.get("/v1/compat")
+def compat(state: State) -> Response:
+    """Every planner × controller of the registry (each at what its bare reference resolves to): whether they fit
+    as they are or through the adapter the composer would derive, that adapter, and the success rates the
+    manifests record — the JSON of ``hide compat --json``. A plain ``def``: FastAPI runs it off the event loop,
+    and its cost is bounded by the registry's size, not by the request."""
+    from hide_registry.composer import compat_matrix
+
+    try:
+        return dumps(compat_matrix(state.registry))
+    except (OSError, ArtifactError) as exc:
+        raise ApiError(503, "registry_unreadable", f"registry {state.registry.root}: {exc}") from exc
+
+
 @router.get("/v1/models/{kind}/{name}", responses={404: {"model": ErrorBody}})
 def show_model(kind: str, name: str, state: State) -> Response:
     """Versions (with sha256, layer type, creation time) and aliases of one name."""
