@@ -30,6 +30,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hide_registry.faults import pause_point
+
 if TYPE_CHECKING:  # torch is imported lazily: `hide list/show/compose --check` never need it
     import torch
 
@@ -195,7 +197,7 @@ def write_artifact_files(directory: Path, tensors: dict[str, torch.Tensor], mani
     final["sha256"] = hashlib.sha256(blob).hexdigest()
     text = _check_json(final)
     _fsync_write(directory / WEIGHTS, blob)
-    pause_hook("written")
+    pause_point("written")
     _fsync_write(directory / MANIFEST, text.encode())
     return final
 
@@ -203,20 +205,6 @@ def write_artifact_files(directory: Path, tensors: dict[str, torch.Tensor], mani
 def write_manifest(directory: Path, manifest: dict[str, Any]) -> None:
     """(Re)write ``manifest.json`` in a private directory (used while claiming a version number)."""
     _fsync_write(directory / MANIFEST, _check_json(manifest).encode())
-
-
-def pause_hook(stage: str) -> None:
-    """Test hook: ``HIDE_TEST_PUBLISH_PAUSE=<seconds>`` sleeps at ``HIDE_TEST_PUBLISH_PAUSE_AT`` (``written``:
-    weights written, manifest not yet; ``staged``, the default: both written, version not yet claimed), so a
-    test can kill the process inside the critical window. Announces itself on stderr.
-    """
-    delay = os.environ.get("HIDE_TEST_PUBLISH_PAUSE")
-    if delay and os.environ.get("HIDE_TEST_PUBLISH_PAUSE_AT", "staged") == stage:
-        import sys
-        import time
-
-        print(f"hide: paused after {stage} (HIDE_TEST_PUBLISH_PAUSE)", file=sys.stderr, flush=True)
-        time.sleep(float(delay))
 
 
 def save_artifact(directory: str | os.PathLike[str], tensors: dict[str, torch.Tensor],

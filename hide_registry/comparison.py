@@ -209,10 +209,10 @@ def format_cell(cell: dict[str, Any]) -> str:
 
 
 def markdown_table(record: dict[str, Any], paper: dict[str, dict[str, str]] | None = None,
-                   steps: bool = False) -> str:
+                   steps: bool = False, sets: list[str] | None = None) -> str:
     """The success table (or, with ``steps``, the steps-to-goal table) as markdown; ``paper`` adds rows of the
-    paper's numbers (label → set → text) below ours."""
-    sets = record["sets"]
+    paper's numbers (label → set → text) below ours; ``sets`` picks columns (default: all of the record's)."""
+    sets = list(record["sets"]) if sets is None else [name for name in sets if name in record["sets"]]
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for row in record["rows"]:
         cells = []

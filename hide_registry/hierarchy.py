@@ -29,6 +29,8 @@ class SubgoalAdapter(Protocol):
     """Controller metres by which obstacles are grown before planning (0: the grid as it is)."""
     reach: float
     """The longest relative subgoal (controller metres) the controller is handed (0: no limit)."""
+    offset: tuple[float, ...]
+    """Planner metres added after scaling: ``planner_xy = scale * controller_xy + offset``."""
 
 
 def shorten(relative: np.ndarray, reach: float) -> np.ndarray:
@@ -54,8 +56,9 @@ class PlanStep:
 class HierarchicalAgent:
     """A planner on top of a controller, re-planning every ``horizon`` steps or when the subgoal is reached.
 
-    ``adapter.scale`` (if given) maps the controller's world (metres) into the planner's world:
-    the planner sees ``xy * scale`` on a grid of its own cell size; subgoals come back divided by it.
+    ``adapter.scale`` and ``adapter.offset`` (if given) map the controller's world (metres) into the planner's
+    world: the planner sees ``xy * scale + offset`` on a grid of its own cell size (centred on the maze in the
+    planner's world); subgoals come back as ``(subgoal - offset) / scale``.
     ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`);
     ``adapter.reach`` caps how far ahead the controller is told to go (:func:`shorten`);
     ``adapter.margin`` adds free cells around the layout the planner may plan on.
@@ -71,6 +74,8 @@ class HierarchicalAgent:
         self.horizon = int(horizon or ctrl_iface.horizon)
         self.threshold = float(threshold if threshold is not None else ctrl_iface.subgoal.threshold)
         self.scale = float(adapter.scale) if adapter is not None else 1.0
+        offset = getattr(adapter, "offset", None)
+        self.offset = np.zeros(2) if offset is None else np.asarray(offset, dtype=np.float64)
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
         self.margin = int(getattr(adapter, "margin", 0) or 0)
@@ -113,15 +118,19 @@ class HierarchicalAgent:
         """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``."""
         if self._grid is None or self._frame is None:
             raise RuntimeError("call reset(layout, cell_size) before acting")
-        result = self.planner.plan(self._grid, self._frame, self._inside(np.asarray(xy) * self.scale),
-                                   self._inside(np.asarray(goal) * self.scale))
-        self.subgoal = np.asarray(result.absolute, dtype=np.float64) / self.scale
+        result = self.planner.plan(self._grid, self._frame, self._inside(self.to_planner(xy)),
+                                   self._inside(self.to_planner(goal)))
+        self.subgoal = (np.asarray(result.absolute, dtype=np.float64) - self.offset) / self.scale
         cov = getattr(result, "covariance", None)
         self.plans.append(PlanStep(self._steps, (float(xy[0]), float(xy[1])),
                                    (float(self.subgoal[0]), float(self.subgoal[1])),
                                    None if cov is None else np.asarray(cov).tolist()))
         self._since_plan = 0
         return self.subgoal
+
+    def to_planner(self, xy: np.ndarray) -> np.ndarray:
+        """A controller-world point in the planner's world (``xy * scale + offset``)."""
+        return np.asarray(xy, dtype=np.float64) * self.scale + self.offset
 
     def _inside(self, xy: np.ndarray) -> np.ndarray:
         """``xy`` (planner world) moved onto the grid if it lies outside (a quarter pixel inside the edge)."""

@@ -47,13 +47,13 @@ from hide_registry.artifact import (
     Artifact,
     ArtifactError,
     load_artifact,
-    pause_hook,
     read_manifest,
     utc_now,
     write_artifact_files,
     write_manifest,
 )
 from hide_registry.cards import write_card
+from hide_registry.faults import pause_point
 from hide_registry.refs import LATEST, NAME_RE, STABLE, Ref, parse_ref, validate_alias, validate_name
 
 if TYPE_CHECKING:
@@ -361,7 +361,7 @@ class Registry:
             base = dict(manifest, kind=kind, name=name, version=None)
             final = fill(stage, base)
             name_dir.mkdir(parents=True, exist_ok=True)
-            pause_hook("staged")
+            pause_point("staged")
             for _ in range(10_000):
                 existing = [int(p.name) for p in name_dir.iterdir() if p.name.isdigit()]
                 version = max(existing, default=0) + 1

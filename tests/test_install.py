@@ -28,7 +28,8 @@ def test_the_wheel_ships_every_bundled_model_file(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     (wheel,) = tmp_path.glob("hide-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    bundled = [p.relative_to(REPO / "models").as_posix() for p in (REPO / "models").rglob("*") if p.is_file()]
+    bundled = [p.relative_to(REPO / "models").as_posix() for p in (REPO / "models").rglob("*")
+               if p.is_file() and not p.name.startswith(".")]  # dotfiles: local locks, never published
     assert bundled
     missing = [n for n in bundled if f"hide_registry/bundled_models/{n}" not in names]
     assert not missing
