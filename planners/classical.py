@@ -13,7 +13,9 @@ Methods (:attr:`ClassicalConfig.method`):
   to the goal, edges checked against the (optionally grown) obstacles; the subgoal is the farthest tree
   node along the found path within ``radius_px`` and in line of sight. ``margin`` > 0 grows the obstacles
   by that many metres first: the paper's RRT-S, a hand-tuned safety margin. The tree is seeded from the
-  config's ``seed`` and the query, so the same call gives the same answer.
+  config's ``seed`` and the query, so the same call gives the same answer. When no path turns up within
+  ``rrt_iterations`` (narrow passages, or a margin that closes them), the subgoal heads straight for the goal,
+  as ``direct`` does.
 * ``direct`` — no planning: the subgoal is the goal, cut to ``radius_px`` along the straight line (a
   controller-reach cut; the "no planner" baseline).
 
@@ -260,7 +262,10 @@ class ClassicalPlanner(nn.Module):
             found = rrt_path(free, np.asarray(own, np.float64) + 0.5, np.asarray(goal_px, np.float64) + 0.5, rng,
                              c.rrt_iterations, c.rrt_step_px, c.rrt_goal_bias,
                              c.clearance if c.line_of_sight else 0.0)
-            points = found if found is not None else [np.asarray(own, np.float64) + 0.5]
+            if found is None:  # no path within the iterations: head straight for the goal (cut to the radius)
+                target = self._direct(frame, pos_xy, goal_xy)
+                return self._result(frame, pos_xy, target, frame.pixel_index(target), value, reach.astype(np.float32))
+            points = found
         pix = self._farthest_on_path(points, reach, own, pos_rc)
         target = frame.pixel_center(pix)
         return self._result(frame, pos_xy, target, pix, value, reach.astype(np.float32))
