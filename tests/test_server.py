@@ -443,3 +443,31 @@ def test_fuzz_openapi_no_server_errors(server: ServerProcess) -> None:
             check()
     assert calls > 100
     assert not failures, failures[:5]
+
+
+@pytest.mark.slow
+def test_an_upload_never_moves_what_a_bare_ref_resolves_to(tmp_path: Path) -> None:
+    """A new version uploaded to an existing name is served by its version, while bare ``planner/<name>``
+    keeps resolving to the ``stable`` version (composition by interface: nobody's bare ref changes)."""
+    import torch
+
+    from hide_registry.artifact import save_artifact
+    from hide_registry.layers import export_layer
+    from hide_registry.store import Registry
+    from planners.planner import HiDePlanner, PlannerConfig
+
+    root = tmp_path / "registry"
+    make_tiny_registry(root)
+    torch.manual_seed(7)
+    tensors, manifest = export_layer(HiDePlanner(PlannerConfig()), name="ball", training={"note": "other seed"})
+    save_artifact(tmp_path / "other", tensors, manifest)  # fills the manifest's sha256 and tensor table
+    manifest = json.loads((tmp_path / "other" / "manifest.json").read_text())
+    blob = (tmp_path / "other" / "model.safetensors").read_bytes()
+    with ServerProcess(root, token=TOKEN) as srv, httpx.Client(base_url=srv.url, timeout=60) as c:
+        resp = c.post("/v1/models/planner/ball", headers={"Authorization": f"Bearer {TOKEN}"},
+                      json={"manifest": manifest, "weights_b64": base64.b64encode(blob).decode()})
+        assert resp.status_code == 201, resp.text
+        assert resp.json()["version"] == 2
+        assert c.post("/v1/subgoal", json=body()).json()["model"]["ref"] == "planner/ball@1"
+        assert c.post("/v1/subgoal", json=body(planner="ball@2")).json()["model"]["ref"] == "planner/ball@2"
+    assert Registry(root).resolve("planner/ball").version == 1

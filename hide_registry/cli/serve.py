@@ -154,7 +154,8 @@ def pull(registry: Any, ref: str, url: str) -> list[dict[str, Any]]:
             manifest = dict(manifest, layers=layers, pulled={"from": source})
             for key in ("sha256", "tensors", "version"):
                 manifest.pop(key, None)
-            res = registry.publish("agent", parsed.name, {}, manifest)
+            with registry.keep_stable("agent", parsed.name):  # a pull never moves what bare refs resolve to
+                res = registry.publish("agent", parsed.name, {}, manifest)
             registry.verify(res.ref)
             done.append({"ref": str(res.ref), "version": res.version, "sha256": res.sha256, "created": True,
                          "from": source})
@@ -170,7 +171,8 @@ def pull(registry: Any, ref: str, url: str) -> list[dict[str, Any]]:
             (tmp / MANIFEST).write_text(json.dumps(dict(manifest, pulled={"from": source}), allow_nan=False),
                                         encoding="utf-8")
             load_artifact(tmp, expected_sha256=manifest["sha256"])  # schema/framing/tensor table, no pickle
-            res = registry.import_artifact(tmp, parsed.kind, parsed.name)
+            with registry.keep_stable(parsed.kind, parsed.name):
+                res = registry.import_artifact(tmp, parsed.kind, parsed.name)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         registry.verify(res.ref)  # rebuilds the layer: a config this hide cannot build fails here

@@ -196,7 +196,8 @@ def _publish_upload(state: ServerState, kind: str, name: str, req: PublishReques
         except (TypeError, ValueError) as exc:
             raise ApiError(422, "invalid_upload", f"manifest is not plain JSON: {exc}", "manifest") from exc
         try:
-            res, created = state.registry.import_or_find(stage, kind, name)
+            with state.registry.keep_stable(kind, name):  # an upload never moves what bare refs resolve to
+                res, created = state.registry.import_or_find(stage, kind, name)
         except ArtifactError as exc:
             msg = str(exc).replace(str(stage / WEIGHTS), "the uploaded weights").replace(str(stage), "the upload")
             raise ApiError(422, "invalid_artifact", msg, "manifest") from exc
