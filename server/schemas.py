@@ -89,6 +89,33 @@ class ModelInfo(BaseModel):
     sha256: str = Field(description="sha256 of the model.safetensors that answered")
 
 
+class MapSubgoalRequest(_Strict):
+    """``POST /v1/subgoal/map``: the subgoal on a ROS ``nav_msgs/OccupancyGrid`` map, in the map's frame."""
+
+    planner: Ref = Field("ball", description="planner reference: name, planner/name, name@3 or name@alias")
+    occupancy_grid: dict[str, Any] = Field(
+        description="a nav_msgs/OccupancyGrid as JSON: {info: {resolution, width, height, origin: {position: "
+                    "{x, y}}}, data: [-1 | 0..100, row-major from the south-west cell]} (or the flat form with "
+                    "resolution, width, height, origin [x, y, yaw] and data at the top level)")
+    map_metres_per_pixel: float | None = Field(
+        None, gt=0.0, le=1.0e4, allow_inf_nan=False,
+        description="map metres one planner pixel covers (a whole number of map cells; default: the planner's "
+                    "own metres per pixel, no change of scale); an explicit scale, reported in the answer")
+    occupied_at: int = Field(65, ge=0, le=100, description="a cell with occupancy >= this is a wall (ROS: 65)")
+    unknown: Literal["wall", "free"] = Field("wall", description="what an unknown cell (-1) counts as")
+    pose: XY = Field(description="the agent's [x, y] in the map frame (metres)")
+    goal: XY = Field(description="the goal's [x, y] in the map frame (metres)")
+
+
+class MapSubgoalResponse(BaseModel):
+    subgoal: list[float] = Field(description="[dx, dy] relative to the pose, map metres")
+    frame: Literal["relative"] = "relative"
+    absolute: list[float] = Field(description="the subgoal in the map frame, metres")
+    model: ModelInfo
+    planner_grid: list[int] = Field(description="[rows, cols] of the planner's image of the map")
+    scale: float = Field(description="planner metres per map metre")
+
+
 class ScaleInfo(BaseModel):
     """The explicit unit change between the caller's cells and the planner's training cells."""
 

@@ -471,3 +471,47 @@ def test_an_upload_never_moves_what_a_bare_ref_resolves_to(tmp_path: Path) -> No
         assert c.post("/v1/subgoal", json=body()).json()["model"]["ref"] == "planner/ball@1"
         assert c.post("/v1/subgoal", json=body(planner="ball@2")).json()["model"]["ref"] == "planner/ball@2"
     assert Registry(root).resolve("planner/ball").version == 1
+
+
+def _occupancy_grid(resolution: float = 0.25) -> dict:
+    """A 6 m × 6 m room (24 × 24 cells of 0.25 m) with a wall across its middle that leaves a gap in the east;
+    ROS convention: data row-major from the south-west cell, 100 occupied, 0 free, -1 unknown."""
+    n = 24
+    cells = np.zeros((n, n), dtype=int)  # [row from south, col from west]
+    cells[[0, -1], :] = cells[:, [0, -1]] = 100
+    cells[12, :18] = 100
+    cells[3, 3] = -1
+    return {"info": {"resolution": resolution, "width": n, "height": n,
+                     "origin": {"position": {"x": -1.5, "y": -2.0, "z": 0.0}, "orientation": {"w": 1.0}}},
+            "data": cells.ravel().tolist()}
+
+
+def test_subgoal_on_a_ros_occupancy_grid(client: httpx.Client, registry: Path) -> None:
+    """``/v1/subgoal/map``: pose, goal and answer in the map's frame; the planner plans on the map's image."""
+    from hide_registry.layers import export_layer, sealed_config
+    from hide_registry.store import Registry
+    from planners.classical import ClassicalConfig, ClassicalPlanner
+
+    sp = ClassicalPlanner(ClassicalConfig(method="shortest_path"))
+    tensors, manifest = export_layer(sp, name="shortest-path")
+    Registry(registry).publish("planner", "shortest-path", tensors, manifest, metadata=sealed_config(sp))
+    # the wall is between pose and goal with its gap in the east: shortest path heads east first
+    east = client.post("/v1/subgoal/map", json={"planner": "shortest-path", "occupancy_grid": _occupancy_grid(),
+                                                 "map_metres_per_pixel": 0.25, "pose": [-0.5, -1.0],
+                                                 "goal": [-0.5, 2.5]})
+    assert east.status_code == 200, east.text
+    assert east.json()["subgoal"][0] > 0.5 and east.json()["model"]["ref"] == "planner/shortest-path@1"
+    req = {"planner": "ball", "occupancy_grid": _occupancy_grid(), "map_metres_per_pixel": 0.25,
+           "pose": [-0.5, -1.0], "goal": [-0.5, 2.5]}
+    resp = client.post("/v1/subgoal/map", json=req)
+    assert resp.status_code == 200, resp.text
+    out = resp.json()
+    assert out["planner_grid"] == [24, 24] and out["scale"] == pytest.approx(4.0)  # 1 planner m per 0.25 map m
+    np.testing.assert_allclose(np.array(out["absolute"]) - req["pose"], out["subgoal"], atol=1e-9)
+    assert -1.5 <= out["absolute"][0] <= 4.5 and -2.0 <= out["absolute"][1] <= 4.0  # inside the map
+    assert_error(client.post("/v1/subgoal/map", json={**req, "pose": [40.0, 0.0]}), 422, "outside_grid", "pose")
+    broken = {**req, "occupancy_grid": {**_occupancy_grid(), "data": [0, 1]}}
+    assert_error(client.post("/v1/subgoal/map", json=broken), 422, "invalid_map", "occupancy_grid")
+    odd = {**req, "map_metres_per_pixel": 0.3}  # not a whole number of 0.25 m cells
+    assert_error(client.post("/v1/subgoal/map", json=odd), 422, "invalid_map", words=("whole number",))
+    assert_error(client.post("/v1/subgoal/map", json={**req, "unknown": "maybe"}), 422)

@@ -20,7 +20,15 @@ from server.errors import model_error
 from server.models import InputError, LoadedPlanner, ParsedGrid
 from server.pool import Deadline
 from server.respond import encode_with, finite_list, json_bytes, value_map_json
-from server.schemas import ERROR_RESPONSES, PlanPathRequest, PlanPathResponse, SubgoalRequest, SubgoalResponse
+from server.schemas import (
+    ERROR_RESPONSES,
+    MapSubgoalRequest,
+    MapSubgoalResponse,
+    PlanPathRequest,
+    PlanPathResponse,
+    SubgoalRequest,
+    SubgoalResponse,
+)
 from server.state import ServerState, State
 
 router = APIRouter(tags=["planning"])
@@ -94,6 +102,44 @@ async def subgoal(req: SubgoalRequest, state: State) -> Response:
     """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
     pool = state.pool_for(len(req.grid) * len(req.grid[0]))
     return json_bytes(await pool.run(partial(_subgoal, state, req)))
+
+
+MAP_MAX_SIDE = 512
+"""Planner pixels per side of a map's planner image (``/v1/subgoal/map``): bounds the planning work."""
+
+
+def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> bytes:
+    from agents.external_maps import occupancy_grid_from_dict, planner_grid
+    from agents.maze import MazeError
+
+    lp = loaded_planner(state, req.planner)
+    try:
+        occmap = occupancy_grid_from_dict(req.occupancy_grid)
+        pg = planner_grid(occmap, lp.cell_size / lp.pixels_per_cell, map_metres_per_pixel=req.map_metres_per_pixel,
+                          occupied_at=req.occupied_at, unknown=req.unknown, max_side=MAP_MAX_SIDE)
+    except MazeError as exc:
+        raise InputError(str(exc), "occupancy_grid", "invalid_map") from exc
+    pose, goal = pg.to_grid(req.pose), pg.to_grid(req.goal)
+    for name, xy in (("pose", pose), ("goal", goal)):
+        if not bool(pg.frame.contains(xy)):
+            raise InputError(f"{name} {getattr(req, name)} lies outside the map", name, "outside_grid")
+    try:
+        res = lp.planner.plan(pg.occupancy, pg.frame, pose, goal)
+    except ValueError as exc:
+        raise InputError(f"the planner refused this map: {exc}", "occupancy_grid", "invalid_map") from exc
+    absolute = np.asarray(finite_list(pg.to_map(res.absolute), "subgoal", "pose"))
+    out = {"subgoal": [float(v) for v in absolute - np.asarray(req.pose)], "frame": "relative",
+           "absolute": [float(v) for v in absolute], "model": lp.info,
+           "planner_grid": [int(pg.frame.height), int(pg.frame.width)], "scale": float(pg.scale)}
+    return encode_with(out, {})
+
+
+@router.post("/v1/subgoal/map", response_model=MapSubgoalResponse, responses=ERROR_RESPONSES)
+async def subgoal_on_map(req: MapSubgoalRequest, state: State) -> Response:
+    """The planner's next subgoal on a ROS ``nav_msgs/OccupancyGrid`` map (``agents.external_maps``: occupied at
+    ``occupied_at``, unknown cells as walls unless ``unknown="free"``), pose, goal and answer in the map frame."""
+    cells = len(req.occupancy_grid.get("data", [])) if isinstance(req.occupancy_grid.get("data"), list) else 0
+    return json_bytes(await state.pool_for(cells).run(partial(_map_subgoal, state, req)))
 
 
 def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> bytes:
