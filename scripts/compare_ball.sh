@@ -13,5 +13,7 @@ $HIDE report --out results/baselines/ball-test --sets complex,simple,harder,scal
   --row "shortest path=planner/shortest-path+controller/ball@1" \
   --row "RRT+LL=$(seeds 'planner/rrt+controller/ball-arena@V')" \
   --row "RRT-S+LL=$(seeds 'planner/rrt-s+controller/ball-arena@V')" \
-  --row "RRT-S+LL*=$(seeds 'planner/rrt-s+controller/ball-arena-noise@V')" \
   --row "no planner=planner/direct+controller/ball@1"
+# RRT-S+LL* in its own record (it ran beside the first command on the second core); same sets, split and seeds.
+$HIDE report --out results/baselines/ball-rrt-s-star-test --sets complex,simple,harder,scaling --split test \
+  --row "RRT-S+LL*=$(seeds 'planner/rrt-s+controller/ball-arena-noise@V')"

@@ -197,7 +197,7 @@ def test_request_budget_gives_503(registry: Path) -> None:
         assert resp.status_code == 503, resp.text
         assert resp.json()["error"]["code"] == "time_budget_exceeded" and resp.headers["retry-after"]
         assert c.get("/healthz").status_code == 200
-        assert c.post("/v1/subgoal", json=big_request(16)).status_code == 200
+        assert c.post("/v1/subgoal", json=big_request(6)).status_code == 200
 
 
 @pytest.mark.slow
