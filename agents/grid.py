@@ -10,6 +10,7 @@ Continuous pixel coordinates ``(row, col)``: the pixel with integer index ``(r, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,29 @@ class GridFrame:
         rc = self.world_to_pixel(xy)
         return ((rc[..., 0] >= 0) & (rc[..., 0] < self.height)
                 & (rc[..., 1] >= 0) & (rc[..., 1] < self.width))
+
+
+def check_plan_call(occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray,
+                    metres_per_pixel: float, *, inside: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arguments of a planner's ``plan()`` checked and converted: ``(occupancy float32, pos, goal float64)``.
+
+    ``ValueError`` naming the argument when the occupancy does not match ``frame``, the frame is not at the
+    planner's ``metres_per_pixel`` (a scale difference needs an explicit adapter), a position is not 2 finite
+    numbers, or (with ``inside``) lies outside the grid.
+    """
+    occ = np.asarray(occupancy, dtype=np.float32)
+    if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
+        raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
+    if not math.isclose(frame.metres_per_pixel, metres_per_pixel, rel_tol=1e-9):
+        raise ValueError(f"frame has {frame.metres_per_pixel} m/px but the planner was built for "
+                         f"{metres_per_pixel} m/px (use an explicit adapter)")
+    pos, goal = np.asarray(pos_xy, np.float64), np.asarray(goal_xy, np.float64)
+    for name, xy in (("pos_xy", pos), ("goal_xy", goal)):
+        if xy.shape != (2,) or not np.isfinite(xy).all():
+            raise ValueError(f"{name} must be 2 finite numbers, got {xy!r}")
+        if inside and not frame.contains(xy):
+            raise ValueError(f"{name} {xy.tolist()} is outside the grid (half extent {frame.half_extent})")
+    return occ, pos, goal
 
 
 def occupancy(layout: Layout, pixels_per_cell: int = 4) -> np.ndarray:

@@ -23,7 +23,6 @@ layer, in every process where your package is installed.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -32,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.grid import GridFrame
+from agents.grid import GridFrame, check_plan_call
 from hide_registry.artifact import ArtifactError
 from hide_registry.interface import (
     ActionSpec,
@@ -149,6 +148,23 @@ def _check_float32(module: nn.Module, what: str) -> None:
 # --------------------------------------------------------------------------------------------------
 # controllers
 # --------------------------------------------------------------------------------------------------
+def _foreign_spec(layer: nn.Module, config: Any, kind: str) -> InterfaceSpec:
+    """The checked interface of a wrapped foreign layer: the class sets ``LAYER_TYPE``, the config is a
+    :class:`ForeignLayerConfig`, and its interface is a ``kind`` one (a controller with an action spec, a
+    planner with a grid spec)."""
+    name = type(layer).__name__
+    if not layer.LAYER_TYPE:
+        raise TypeError(f"{name} must set the class attribute LAYER_TYPE")
+    if not isinstance(config, ForeignLayerConfig):
+        raise TypeError(f"{name} needs a ForeignLayerConfig, got {type(config).__name__}")
+    spec = InterfaceSpec.from_dict(config.interface)
+    if kind == "controller" and (spec.kind != "controller" or spec.action is None):
+        raise ValueError("a controller's interface needs kind 'controller' and an action spec")
+    if kind == "planner" and (spec.kind != "planner" or spec.grid is None):
+        raise ValueError("a planner's interface needs kind 'planner' and a grid spec")
+    return spec
+
+
 class PolicyController(nn.Module):
     """Any ``torch.nn.Module`` policy as a HiDe controller.
 
@@ -168,15 +184,7 @@ class PolicyController(nn.Module):
 
     def __init__(self, config: ForeignLayerConfig, policy: nn.Module | None = None) -> None:
         super().__init__()
-        if not self.LAYER_TYPE:
-            raise TypeError(f"{type(self).__name__} must set the class attribute LAYER_TYPE")
-        if not isinstance(config, ForeignLayerConfig):
-            raise TypeError(f"{type(self).__name__} needs a ForeignLayerConfig, got {type(config).__name__}")
-        spec = InterfaceSpec.from_dict(config.interface)
-        if spec.kind != "controller" or spec.action is None:
-            raise ValueError("a controller's interface needs kind 'controller' and an action spec")
-        self.config = config
-        self._spec = spec
+        self.config, self._spec = config, _foreign_spec(self, config, "controller")
         self.policy = self.build_policy(dict(config.options)) if policy is None else policy
         if not isinstance(self.policy, nn.Module):
             raise TypeError(f"build_policy must return an nn.Module, got {type(self.policy).__name__}")
@@ -317,15 +325,7 @@ class GridPlanner(nn.Module):
 
     def __init__(self, config: ForeignLayerConfig, module: nn.Module | None = None) -> None:
         super().__init__()
-        if not self.LAYER_TYPE:
-            raise TypeError(f"{type(self).__name__} must set the class attribute LAYER_TYPE")
-        if not isinstance(config, ForeignLayerConfig):
-            raise TypeError(f"{type(self).__name__} needs a ForeignLayerConfig, got {type(config).__name__}")
-        spec = InterfaceSpec.from_dict(config.interface)
-        if spec.kind != "planner" or spec.grid is None:
-            raise ValueError("a planner's interface needs kind 'planner' and a grid spec")
-        self.config = config
-        self._spec = spec
+        self.config, self._spec = config, _foreign_spec(self, config, "planner")
         self.module = self.build_module(dict(config.options)) if module is None else module
         _check_float32(self.module, type(self).__name__)
         self.eval()
@@ -345,16 +345,8 @@ class GridPlanner(nn.Module):
 
     def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray) -> GridPlan:
         """One decision (the call :class:`~hide_registry.hierarchy.HierarchicalAgent` makes)."""
-        occ = np.asarray(occupancy, dtype=np.float32)
-        if occ.shape != (frame.height, frame.width):
-            raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
-        if not math.isclose(frame.metres_per_pixel, self._spec.grid.metres_per_pixel, rel_tol=1e-9):
-            raise ValueError(f"frame has {frame.metres_per_pixel} m/px but the planner reads "
-                             f"{self._spec.grid.metres_per_pixel} m/px (use an explicit adapter)")
-        pos, goal = np.asarray(pos_xy, np.float64), np.asarray(goal_xy, np.float64)
-        for name, xy in (("pos_xy", pos), ("goal_xy", goal)):
-            if xy.shape != (2,) or not np.isfinite(xy).all():
-                raise ValueError(f"{name} must be 2 finite numbers, got {xy!r}")
+        occ, pos, goal = check_plan_call(occupancy, frame, pos_xy, goal_xy, self._spec.grid.metres_per_pixel,
+                                         inside=False)
         with torch.inference_mode():
             absolute = np.asarray(self.choose(occ, frame, pos, goal), dtype=np.float64).reshape(-1)
         if absolute.shape != (2,) or not np.isfinite(absolute).all():

@@ -33,7 +33,7 @@ from typing import Any, Literal
 import numpy as np
 from torch import nn
 
-from agents.grid import GridFrame, grow_obstacles
+from agents.grid import GridFrame, check_plan_call, grow_obstacles
 from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.planner import PlanResult
@@ -225,18 +225,7 @@ class ClassicalPlanner(nn.Module):
         (``value_map``, the learned planners' value-map cache hook, is accepted and unused: a classical planner
         has no value network; its distance field costs one Dijkstra, ~ms on a 128 × 128 grid)."""
         c = self.config
-        occ = np.asarray(occupancy, dtype=np.float32)
-        if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
-            raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
-        if not math.isclose(frame.metres_per_pixel, c.metres_per_pixel, rel_tol=1e-9):
-            raise ValueError(f"frame has {frame.metres_per_pixel} m/px but the planner was built for "
-                             f"{c.metres_per_pixel} m/px (use an explicit adapter)")
-        pos_xy, goal_xy = np.asarray(pos_xy, np.float64), np.asarray(goal_xy, np.float64)
-        for name, xy in (("pos_xy", pos_xy), ("goal_xy", goal_xy)):
-            if xy.shape != (2,) or not np.isfinite(xy).all():
-                raise ValueError(f"{name} must be 2 finite numbers, got {xy!r}")
-            if not frame.contains(xy):
-                raise ValueError(f"{name} {xy.tolist()} is outside the grid (half extent {frame.half_extent})")
+        occ, pos_xy, goal_xy = check_plan_call(occupancy, frame, pos_xy, goal_xy, c.metres_per_pixel)
         if c.margin:
             grown = grow_obstacles(occ, c.margin / frame.metres_per_pixel)
             occ = grown if (grown > 0.5).any() else occ

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.grid import GridFrame
+from agents.grid import GridFrame, check_plan_call
 from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.mvprop import MVProp
@@ -288,18 +288,7 @@ class HiDePlanner(nn.Module):
         for a caller that caches value maps (they depend on the grid and the goal pixel, not the pose):
         the REST server does, so that every request takes this one planning path.
         """
-        occ = np.asarray(occupancy, dtype=np.float32)
-        if occ.ndim != 2 or occ.shape != (frame.height, frame.width):
-            raise ValueError(f"occupancy shape {occ.shape} does not match the frame ({frame.height}, {frame.width})")
-        if not math.isclose(frame.metres_per_pixel, self.config.metres_per_pixel, rel_tol=1e-9):
-            raise ValueError(f"frame has {frame.metres_per_pixel} m/px but the planner was built for "
-                             f"{self.config.metres_per_pixel} m/px (use an explicit adapter)")
-        pos_xy, goal_xy = np.asarray(pos_xy, np.float64), np.asarray(goal_xy, np.float64)
-        for name, xy in (("pos_xy", pos_xy), ("goal_xy", goal_xy)):
-            if xy.shape != (2,) or not np.isfinite(xy).all():
-                raise ValueError(f"{name} must be 2 finite numbers, got {xy!r}")
-            if not frame.contains(xy):
-                raise ValueError(f"{name} {xy.tolist()} is outside the grid (half extent {frame.half_extent})")
+        occ, pos_xy, goal_xy = check_plan_call(occupancy, frame, pos_xy, goal_xy, self.config.metres_per_pixel)
         device = next(self.parameters()).device
         grid = torch.from_numpy(occ).to(device)[None]
         pos_rc = torch.from_numpy(frame.world_to_pixel(pos_xy)).float().to(device)[None]
