@@ -18,6 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from hide_registry.stats import wilson_interval
+
 CARD = "README.md"
 
 WHAT = {
@@ -28,16 +30,6 @@ WHAT = {
     "agent": "a **composed HiDe agent**: a published planner and a published controller, referenced by version and "
              "sha256, with the adapter (if any) that makes them fit",
 }
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate (``(0, 1)`` when ``n == 0``)."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _ref(m: dict[str, Any]) -> str:
@@ -131,7 +123,7 @@ def _results_section(m: dict[str, Any]) -> list[str]:
     for name, s in sets.items():
         n = int(s.get("episodes", 0))
         k = int(s.get("successes", round(s.get("success_rate", 0) * n)))
-        lo, hi = wilson_interval(k, n)
+        lo, hi = wilson_interval(k, n) if 0 <= k <= n else (0.0, 1.0)
         steps = s.get("mean_steps_success")
         steps_text = f"{steps:.1f}" if isinstance(steps, int | float) and math.isfinite(steps) else "–"
         rate = 100 * k / n if n else 0.0

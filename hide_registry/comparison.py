@@ -159,9 +159,9 @@ def _save_checkpoint(path: Path | None, split: str, episodes: int | None, done: 
         return
     import json
 
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({"split": split, "episodes": episodes, "done": done}))
-    tmp.replace(path)
+    from hide_registry.artifact import write_text_atomic
+
+    write_text_atomic(path, json.dumps({"split": split, "episodes": episodes, "done": done}))
 
 
 def summarise_row(members: list[dict[str, Any]], sets: list[str]) -> dict[str, dict[str, Any]]:

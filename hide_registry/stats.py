@@ -14,16 +14,19 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     """The Wilson score interval (default 95 %) for ``successes`` of ``n`` Bernoulli trials, as rates in [0, 1].
 
     Unlike the normal approximation it stays inside [0, 1] and is not degenerate at 0 or n successes
-    (Wilson 1927; Brown, Cai & DasGupta 2001 recommend it for small n)."""
-    if n <= 0:
-        raise ValueError(f"n must be > 0, got {n}")
+    (Wilson 1927; Brown, Cai & DasGupta 2001 recommend it for small n). No trials: ``(0, 1)``, nothing known."""
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n}")
+    if n == 0:
+        return 0.0, 1.0
     if not 0 <= successes <= n:
         raise ValueError(f"successes must be in [0, {n}], got {successes}")
     p = successes / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exact at the ends (the formula gives 0 and 1 there; floating point can miss them by an ulp)
+    return (0.0 if successes == 0 else max(0.0, centre - half)), (1.0 if successes == n else min(1.0, centre + half))
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float]:

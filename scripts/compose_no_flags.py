@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
+
+from hide_registry.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "results" / "compose" / "no-flags.json"
@@ -35,16 +36,6 @@ MAZE_VALIDATION = {"simple": dict(size=5, p_free=0.7, min_distance=5, max_steps=
                    "complex": dict(size=6, p_free=0.8, min_distance=6, max_steps=1000)}
 TABLE_VALIDATION = {"simple": 7031, "complex": 7032}
 EPISODE_SEED = 2000
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def validation_sets(body: str) -> list[tuple[str, list, int, int]]:
@@ -88,7 +79,7 @@ def run_sets(agent: Any, body: str, label: str) -> dict[str, dict[str, Any]]:
 def total(sets: dict[str, dict[str, Any]]) -> dict[str, Any]:
     n = sum(s["episodes"] for s in sets.values())
     k = sum(s["successes"] for s in sets.values())
-    lo, hi = wilson(k, n)
+    lo, hi = wilson_interval(k, n)
     return {"episodes": n, "successes": k, "success_rate": k / n, "wilson95": [round(lo, 4), round(hi, 4)]}
 
 

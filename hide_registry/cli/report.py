@@ -12,13 +12,8 @@ from typing import Any
 import numpy as np
 import typer
 
+from hide_registry.artifact import write_text_atomic
 from hide_registry.cli.registry import RegistryOpt
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def record_results(run_dir: Path, results: dict[str, Any]) -> None:
@@ -30,9 +25,7 @@ def record_results(run_dir: Path, results: dict[str, Any]) -> None:
             continue
         manifest = json.loads(path.read_text())
         manifest["results"] = results
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(manifest, indent=2))
-        tmp.replace(path)
+        write_text_atomic(path, json.dumps(manifest, indent=2))
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
@@ -151,9 +144,9 @@ def register(app: typer.Typer) -> None:
                   "eval_wall_clock_s": round(time.perf_counter() - t0, 1), **record}
         out.parent.mkdir(parents=True, exist_ok=True)
         written = [out.with_suffix(".json"), out.with_suffix(".md")]
-        _atomic_write(written[0], json.dumps(record, indent=2))
+        write_text_atomic(written[0], json.dumps(record, indent=2))
         paper_rows = PAPER_TABLE_I if paper else None
-        _atomic_write(written[1], f"Command: `{record['command']}` (split: {split})\n\nSuccess % — mean ± std over "
+        write_text_atomic(written[1], f"Command: `{record['command']}` (split: {split})\n\nSuccess % — mean ± std over "
                       f"seeds [pooled 95 % Wilson interval]:\n\n{markdown_table(record, paper_rows)}\n\n"
                       f"Steps to goal (successful episodes):\n\n{markdown_table(record, steps=True)}\n")
         partial.unlink(missing_ok=True)
