@@ -15,6 +15,10 @@ given. The envs follow Gymnasium-Robotics' goal-env conventions (``compute_rewar
 works on them.
 """
 
+if __name__ != "hide.agents":  # one name per module: never a second copy under the folder's name
+    raise ImportError(f"this is the package 'hide.agents', imported here as {__name__!r} (the folder's name, "
+                      "from a checkout on sys.path); import hide.agents instead (docs/architecture.md)")
+
 import os
 
 # Headless rendering by default (the renderers use EGL); MuJoCo reads this once, at its first import,

@@ -156,7 +156,7 @@ def suite_file(name: str) -> Path:
     stem = name[:-5] if name.endswith(".maze") else name
     if stem not in _BUNDLED:
         raise KeyError(f"unknown bundled maze file {name!r}; valid: {', '.join(_BUNDLED)}")
-    resource = resources.files("agents").joinpath("data", f"{stem}.maze")
+    resource = resources.files(__package__).joinpath("data", f"{stem}.maze")  # this package: hide.agents
     # The package is installed from a directory (not a zip), so the resource is a real file.
     path = Path(str(resource))
     if not path.is_file():

@@ -29,7 +29,7 @@ import numpy as np
 from hide_registry.artifact import Artifact, ArtifactError, load_artifact, make_manifest
 from hide_registry.interface import InterfaceSpec
 from hide_registry.refs import STABLE, Ref, RefError, validate_name
-from hide_registry.store import Registry, Resolved
+from hide_registry.store import Resolved, Store
 
 AGENT_LAYER_TYPE = "hide.agent.hierarchical"
 COMPOSITION_KEY = "hide.composition"
@@ -421,7 +421,7 @@ def _chosen_adapter(adapter: Adapter | str | None, p: InterfaceSpec, c: Interfac
     return chosen, lines
 
 
-def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
+def check_pair(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref,
                adapter: Adapter | str | None = None, horizon: int | None = None,
                reach: float | None = None, margin: int | None = None,
                clearance: float | None = None, strict: bool = False, scale: float | None = None) -> Composition:
@@ -462,7 +462,7 @@ def check_pair(registry: Registry, planner_ref: str | Ref, controller_ref: str |
     return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes, derivation=lines)
 
 
-def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
+def compose(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref, name: str | None = None,
             adapter: Adapter | str | None = None, check_only: bool = False,
             horizon: int | None = None, reach: float | None = None, margin: int | None = None,
             clearance: float | None = None, strict: bool = False, promote: bool = False,
@@ -472,7 +472,7 @@ def compose(registry: Registry, planner_ref: str | Ref, controller_ref: str | Re
     ``name`` defaults to ``<planner name>-<controller name>``; ``adapter``, the overrides and ``strict`` as
     in :func:`check_pair` (``"auto"`` derives the adapter from the interfaces). The manifest records the
     adapter (sealed) and its derivation. Publishing never moves what the name's bare reference resolves
-    to (:meth:`Registry.keep_stable`) unless ``promote``. ``results`` (eval records) go into the manifest.
+    to (:meth:`Store.keep_stable`) unless ``promote``. ``results`` (eval records) go into the manifest.
     A pair that does not fit is returned with ``mismatches`` filled and nothing saved.
     """
     result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance, strict,
@@ -516,7 +516,7 @@ def _composition(layers: dict[str, dict[str, Any]], config: dict[str, Any]) -> d
 # ------------------------------------------------------------------------------------------------
 # loading composed agents
 # ------------------------------------------------------------------------------------------------
-def verify_agent(registry: Registry, artifact: Artifact, *, build: bool = True) -> tuple[Artifact, Artifact]:
+def verify_agent(registry: Store, artifact: Artifact, *, build: bool = True) -> tuple[Artifact, Artifact]:
     """Check an agent artifact's references: each layer exists and still hashes to the recorded sha256."""
     manifest = artifact.manifest
     if manifest.get("kind") != "agent":
@@ -573,7 +573,7 @@ def _make_agent(planner: Any, controller: Any, adapter: Adapter | None, horizon:
     return HierarchicalAgent(planner, controller, adapter=adapter, horizon=horizon)
 
 
-def open_agent(registry: Registry, ref: str | Ref) -> tuple[Any, Resolved, list[dict[str, Any]]]:
+def open_agent(registry: Store, ref: str | Ref) -> tuple[Any, Resolved, list[dict[str, Any]]]:
     """Load a composed agent: (``HierarchicalAgent``, the agent's resolved version, layer records)."""
     from hide_registry.layers import build_layer
 
@@ -587,12 +587,12 @@ def open_agent(registry: Registry, ref: str | Ref) -> tuple[Any, Resolved, list[
     return agent, resolved, records
 
 
-def load_agent(registry: Registry, ref: str | Ref) -> Any:
+def load_agent(registry: Store, ref: str | Ref) -> Any:
     """The ``HierarchicalAgent`` a composed ``agent/...`` reference names, layer sha256s verified."""
     return open_agent(registry, ref)[0]
 
 
-def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | Ref,
+def assemble(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref,
              adapter: Adapter | str | None = None, horizon: int | None = None,
              reach: float | None = None, margin: int | None = None,
              clearance: float | None = None, strict: bool = False,
@@ -606,8 +606,10 @@ def assemble(registry: Registry, planner_ref: str | Ref, controller_ref: str | R
                         scale)
     if not result.ok:
         raise CompositionError(result)
-    agent = _make_agent(registry.load_layer(result.planner.ref), registry.load_layer(result.controller.ref),
-                        result.adapter, result.horizon)
+    from hide_registry.layers import build_layer
+
+    agent = _make_agent(build_layer(registry.load(result.planner.ref)),
+                        build_layer(registry.load(result.controller.ref)), result.adapter, result.horizon)
     return agent, result, [result.planner.record(), result.controller.record()]
 
 
@@ -623,7 +625,7 @@ class CompositionError(ArtifactError):
 # ------------------------------------------------------------------------------------------------
 # the compatibility matrix (`hide compat`, GET /v1/compat)
 # ------------------------------------------------------------------------------------------------
-def _measured(registry: Registry, planner: Resolved, controller: Resolved) -> list[dict[str, Any]]:
+def _measured(registry: Store, planner: Resolved, controller: Resolved) -> list[dict[str, Any]]:
     """Success rates recorded in manifests for this pair: every agent composed of these two layers (same
     names and weights sha256, whatever the version — a corrected manifest keeps its weights), and the
     layers' own results when they are one training run's pair. Sets without a ``success_rate`` are skipped."""
@@ -654,7 +656,7 @@ def _measured(registry: Registry, planner: Resolved, controller: Resolved) -> li
     return out
 
 
-def compat_matrix(registry: Registry) -> dict[str, Any]:
+def compat_matrix(registry: Store) -> dict[str, Any]:
     """Every planner × controller of ``registry`` (each name at what its bare reference resolves to): whether
     they fit as they are, whether they fit through the derived adapter, that adapter with its derivation, and
     the success rates manifests record for the pair. Plain JSON (``hide compat --json``, ``GET /v1/compat``).

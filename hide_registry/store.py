@@ -1,4 +1,8 @@
-"""The local registry: ``<root>/<kind>/<name>/<version>/`` artifact directories plus aliases.
+"""Storage of the registry: ``<root>/<kind>/<name>/<version>/`` artifact directories plus aliases.
+
+:class:`Store` knows files, hashes, references and aliases, and nothing of what the artifacts become when
+they run: it never builds a layer or an agent. :class:`hide_registry.registry.Registry` (composition) adds
+that — loading layers and agents, and verifying a version by rebuilding it (``docs/architecture.md``).
 
 Layout::
 
@@ -11,8 +15,8 @@ The root is ``$HIDE_REGISTRY`` if set, else the bundled registry (:func:`default
 
 Versions are integers, immutable once published. ``latest`` always means the highest published
 version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
-through :meth:`Registry.alias`. A bare reference (``agent/ball-arm``, no ``@``) resolves to ``@stable``
-where the name has that alias, else to the highest version; :meth:`Registry.keep_stable` wraps a publish
+through :meth:`Store.alias`. A bare reference (``agent/ball-arm``, no ``@``) resolves to ``@stable``
+where the name has that alias, else to the highest version; :meth:`Store.keep_stable` wraps a publish
 so that it never changes what a bare reference resolves to (``docs/composition.md``).
 
 Publishing is atomic and safe under concurrency without a lock: the artifact is fully written into a
@@ -137,14 +141,18 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-class Registry:
-    """A registry rooted at a directory (see the module docstring for the layout and guarantees)."""
+class Store:
+    """The registry's storage rooted at a directory (see the module docstring for the layout and guarantees).
+
+    Users and the CLI use its composition-side subclass :class:`hide_registry.registry.Registry`; a bare
+    :class:`Store` checks only files (framing, schema, sha256, location) on load and import.
+    """
 
     def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
         self.root = Path(root).expanduser() if root is not None else default_root()
 
     def __repr__(self) -> str:
-        return f"Registry({str(self.root)!r})"
+        return f"{type(self).__name__}({str(self.root)!r})"
 
     # ---------------------------------------------------------------------------------------------
     # reading
@@ -221,39 +229,16 @@ class Registry:
         return out
 
     def load(self, ref: str | Ref, kind: str | None = None) -> Artifact:
-        """The verified artifact a reference names (sha256, schema and keys checked)."""
+        """The verified artifact a reference names (sha256, schema and keys checked: :meth:`checked`)."""
+        return self.checked(ref, kind)[1]
+
+    def checked(self, ref: str | Ref, kind: str | None = None) -> tuple[Resolved, Artifact]:
+        """The version a reference names and its artifact, checked as storage can: files, sha256, schema,
+        tensor table, and that it is stored where its manifest says."""
         resolved = self.resolve(ref, kind)
         artifact = load_artifact(resolved.path)
         self._check_location(resolved, artifact.manifest)
-        return artifact
-
-    def load_layer(self, ref: str | Ref, kind: str | None = None) -> Any:
-        """The planner/controller ``nn.Module`` a reference names, weights loaded strictly."""
-        from hide_registry.layers import build_layer
-
-        return build_layer(self.load(ref, kind))
-
-    def load_agent(self, ref: str | Ref) -> Any:
-        """The ``HierarchicalAgent`` a composed ``agent/...`` reference names (layer sha256s verified)."""
-        from hide_registry.composer import load_agent
-
-        return load_agent(self, ref)
-
-    def verify(self, ref: str | Ref, kind: str | None = None, *, build: bool = True) -> Resolved:
-        """Check a version fully: files, sha256, schema, keys, location; with ``build`` rebuild the layer
-        (strict keys); for agents, verify every referenced layer and its recorded sha256."""
-        resolved = self.resolve(ref, kind)
-        artifact = load_artifact(resolved.path)
-        self._check_location(resolved, artifact.manifest)
-        if resolved.kind == "agent":
-            from hide_registry.composer import verify_agent
-
-            verify_agent(self, artifact, build=build)
-        elif build:
-            from hide_registry.layers import build_layer
-
-            build_layer(artifact)
-        return resolved
+        return resolved, artifact
 
     @staticmethod
     def _check_location(resolved: Resolved, manifest: dict[str, Any]) -> None:
@@ -280,7 +265,7 @@ class Registry:
         """Publish an exported (unversioned) artifact directory as a new version, byte for byte.
 
         The weights file is copied unchanged, so the sha256 a training run reported stays valid. Verified
-        fully before anything is written (files, then :meth:`verify_artifact`).
+        before anything is written (files, then :meth:`verify_artifact`).
         """
         src = Path(directory)
         artifact, mkind, target_name = self._verified_import(src, kind, name)
@@ -317,17 +302,8 @@ class Registry:
         return artifact, mkind, target_name
 
     def verify_artifact(self, artifact: Artifact) -> None:
-        """What a publish checks beyond the files: a layer is rebuilt from its config and must declare the
-        manifest's kind and interface (``hide_registry.layers.build_layer``); an agent's layer references
-        must resolve to the recorded sha256s and build."""
-        if artifact.manifest["kind"] == "agent":
-            from hide_registry.composer import verify_agent
-
-            verify_agent(self, artifact, build=True)
-        else:
-            from hide_registry.layers import build_layer
-
-            build_layer(artifact)
+        """What an import checks beyond the files, before anything is written: nothing here (storage knows
+        no layer types); :class:`hide_registry.registry.Registry` rebuilds the layer or verifies the agent."""
 
     @contextlib.contextmanager
     def staging(self) -> Iterator[Path]:

@@ -1,5 +1,9 @@
 """planners: the MVProp planning layer (value map, learned attention window, subgoal selection, DQN learner)."""
 
+if __name__ != "hide.planners":  # one name per module: never a second copy under the folder's name
+    raise ImportError(f"this is the package 'hide.planners', imported here as {__name__!r} (the folder's name, "
+                      "from a checkout on sys.path); import hide.planners instead (docs/architecture.md)")
+
 from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
 from planners.mvprop import MVProp
 from planners.planner import HiDePlanner, PlannerConfig, PlanResult

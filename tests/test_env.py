@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import agents
+from agents import SUITES, VARIANTS
 from agents.maze import Layout, validate
 from agents.maze_env import MazeEnv, arena_layout
 
@@ -187,8 +187,8 @@ def test_constructor_errors() -> None:
         MazeEnv("ball", COMPLEX, render_mode="human")
 
 
-ALL_IDS = ([f"hide/{b}Maze-{s}-{v}-v0" for b in ("Ball", "Ant") for s in agents.SUITES for v in agents.VARIANTS]
-           + [f"hide/{b}Maze-{s}-v0" for b in ("Ball", "Ant") for s in agents.SUITES]
+ALL_IDS = ([f"hide/{b}Maze-{s}-{v}-v0" for b in ("Ball", "Ant") for s in SUITES for v in VARIANTS]
+           + [f"hide/{b}Maze-{s}-v0" for b in ("Ball", "Ant") for s in SUITES]
            + ["hide/BallArena-v0", "hide/AntArena-v0"])
 
 

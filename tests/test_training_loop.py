@@ -194,19 +194,3 @@ def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path: Path, monkey
         assert message in result.output and "Traceback" not in result.output
         assert result.exception is None or isinstance(result.exception, SystemExit)
         assert not (tmp_path / "run").exists()
-
-
-def test_the_old_import_paths_are_the_moved_modules() -> None:
-    import hide_registry.checkpoint
-    import hide_registry.hac
-    import hide_registry.push_training
-    import hide_registry.training.checkpoint
-    import hide_registry.training.export
-    import hide_registry.training.hac
-    import hide_registry.training.push_training
-    import hide_registry.training_export
-
-    assert hide_registry.hac is hide_registry.training.hac
-    assert hide_registry.push_training is hide_registry.training.push_training
-    assert hide_registry.checkpoint is hide_registry.training.checkpoint
-    assert hide_registry.training_export is hide_registry.training.export
