@@ -6,7 +6,9 @@ module load when an env is made):
 * ``hide/BallMaze-{suite}-{variant}-v0``, ``hide/AntMaze-{suite}-{variant}-v0`` for suite
   ``simple``/``complex`` and variant ``training``/``backward``/``flipped``/``rotated``;
   ``hide/BallMaze-{suite}-v0`` / ``hide/AntMaze-{suite}-v0`` alias the training variant;
-* ``hide/BallArena-v0``, ``hide/AntArena-v0``: an open 10×10-cell room with random start and goal.
+  (``hide/HumanoidMaze-…`` likewise);
+* ``hide/BallArena-v0``, ``hide/AntArena-v0``, ``hide/HumanoidArena-v0``: an open 10×10-cell room with random
+  start and goal.
 
 Each id is registered with ``max_episode_steps=1000``: gymnasium adds a ``TimeLimit`` (change it with
 ``gymnasium.make(id, max_episode_steps=N)``) and the env itself sets no limit unless ``max_steps=`` is
@@ -23,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 SUITES = ("simple", "complex")
 VARIANTS = ("training", "backward", "flipped", "rotated")
-_BODIES = {"ball": "Ball", "ant": "Ant"}
+_BODIES = {"ball": "Ball", "ant": "Ant", "humanoid": "Humanoid"}
 EPISODE_STEPS = 1000
 """``max_episode_steps`` of the maze and arena ids (``MazeEnv``'s own ``max_steps`` default is the same)."""
 

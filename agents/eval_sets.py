@@ -85,6 +85,8 @@ def _scaling(percent: int, cap: int) -> EvalSet:
 EVAL_SETS: dict[str, EvalSet] = {s.name: s for s in (
     *(_suite("simple", v, 500) for v in ("training", "backward", "flipped", "rotated")),
     *(_suite("complex", v, 1000) for v in ("training", "backward", "flipped", "rotated")),
+    EvalSet("simple/random", "file:simple-random.maze", 500,
+            "the paper's Simple Random: 500 random 6x6 layouts (4x4 interior, 10 % walls)"),
     EvalSet("complex/random", "file:complex-random.maze", 500,
             "the paper's Maze Random: 500 random 6x6 layouts (4x4 interior, 20 % walls)"),
     EvalSet("random-8x8", "file:random-8x8.maze", 1000,
@@ -103,6 +105,7 @@ SUITE_SETS: dict[str, list[str]] = {
     "complex": ["complex/training", "complex/backward", "complex/flipped", "complex/rotated", "complex/random"],
     "harder": ["random-8x8", "random-10x10", "dense-6x6"],
     "table": ["table/simple-random", "table/complex-random"],
+    "random": ["simple/random", "complex/random"],
     "scaling": ["complex/training", "scaling/+50", "scaling/+100", "scaling/+200", "scaling/+300"],
 }
 """Groups of sets, for ``--sets simple,harder`` and the like."""

@@ -1,9 +1,12 @@
-"""Environment speed: our ball and ant in the complex maze vs gymnasium's ``Ant-v5``, side by side.
+"""Environment speed: our ball, ant and humanoid vs gymnasium's ``Ant-v5`` and ``Humanoid-v5``, side by side.
 
 Every env gets the same number of random actions (pre-drawn from a seeded generator, resets on
 episode end included), interleaved over a few repeats; the table reports the median steps/s, both
 through ``gymnasium.make`` (the wrappers a user gets) and on the unwrapped env, and the ratios to
-``Ant-v5``. Targets: our ant ≥ 0.8× ``Ant-v5``; the ball ≥ 30,000 steps/s.
+``Ant-v5`` and to each body's gymnasium counterpart (``Humanoid-v5`` for the humanoid). Targets: our ant
+≥ 0.8× ``Ant-v5``; the ball ≥ 30,000 steps/s. The gymnasium envs end an episode when the body falls (then
+reset); ours never do (a fallen body keeps being simulated until the episode's step limit), so under random
+actions ours spend most steps with a body on the floor — what a training loop on each pays.
 
 ``--ant-integrators`` adds a table of the ant's integration schemes: for the reference's RK4
 (0.02 s × 10, ours) and alternatives with the same 0.2 s control period it reports speed and what the
@@ -36,7 +39,13 @@ from agents.maze_env import MazeEnv, arena_layout
 
 ENVS = (("ball (complex maze)", "hide/BallMaze-complex-v0"),
         ("ant (complex maze)", "hide/AntMaze-complex-v0"),
-        ("gymnasium Ant-v5", "Ant-v5"))
+        ("gymnasium Ant-v5", "Ant-v5"),
+        ("humanoid (complex maze)", "hide/HumanoidMaze-complex-v0"),
+        ("humanoid (open arena)", "hide/HumanoidArena-v0"),
+        ("gymnasium Humanoid-v5", "Humanoid-v5"))
+COUNTERPART = {"hide/HumanoidMaze-complex-v0": "Humanoid-v5", "hide/HumanoidArena-v0": "Humanoid-v5",
+               "Humanoid-v5": "Humanoid-v5"}
+"""Each env's gymnasium counterpart for the ``÷ gym`` column (``Ant-v5`` where not listed)."""
 
 
 def _rate(env: Any, actions: np.ndarray) -> float:
@@ -75,7 +84,10 @@ def bench_speed(steps: int, repeats: int, seed: int) -> list[dict[str, Any]]:
         u = env.unwrapped
         period = float(u.dt) if hasattr(u, "dt") else float(u.control_period)
         med = {k: statistics.median(rates[env_id][k]) for k in ("wrapped", "unwrapped")}
+        counterpart = COUNTERPART.get(env_id, "Ant-v5")
         rows.append({"env": label, "id": env_id, "control_period_s": period,
+                     "counterpart": counterpart,
+                     "ratio_to_counterpart": med["wrapped"] / statistics.median(rates[counterpart]["wrapped"]),
                      "substeps": int(u.frame_skip),
                      "integrator": mujoco.mjtIntegrator(u.model.opt.integrator).name.removeprefix("mjINT_"),
                      "timestep": float(u.model.opt.timestep),
@@ -167,10 +179,11 @@ def main() -> None:
     print(f"env speed, {args.steps} random actions × {args.repeats} interleaved repeats "
           "(median; best = fastest repeat); steps/s and ratios through gymnasium.make")
     print(f"{'env':<22}{'ctrl period':>12}{'substeps':>9}{'integrator':>13}{'steps/s':>9}"
-          f"{'unwrapped':>10}{'÷ Ant-v5':>9}{'best':>8}{'best ÷':>8}{'sim s/s':>8}")
+          f"{'unwrapped':>10}{'÷ Ant-v5':>9}{'÷ gym':>8}{'best':>8}{'best ÷':>8}{'sim s/s':>8}")
     for r in rows:
-        print(f"{r['env']:<22}{r['control_period_s']:>11.2f}s{r['substeps']:>9}{r['integrator']:>13}"
+        print(f"{r['env']:<22}{r['control_period_s']:>11.3f}s{r['substeps']:>9}{r['integrator']:>13}"
               f"{r['steps_per_s']:>9.0f}{r['steps_per_s_unwrapped']:>10.0f}{r['ratio_to_ant_v5']:>8.2f}×"
+              f"{r['ratio_to_counterpart']:>7.2f}×"
               f"{r['best_steps_per_s']:>8.0f}{r['best_ratio_to_ant_v5']:>7.2f}×"
               f"{r['sim_seconds_per_wall_second']:>8.0f}")
     out: dict[str, Any] = {"steps": args.steps, "repeats": args.repeats, "seed": args.seed,

@@ -53,14 +53,16 @@ def controller_interface(body: str, *, subgoal_bounds: Bounds = ((-10.0, 10.0), 
                          observation: Sequence[tuple[str, int]] | None = None, action_dim: int | None = None,
                          action_low: float | None = None, action_high: float | None = None,
                          control_period: float | None = None, extra: dict[str, Any] | None = None) -> InterfaceSpec:
-    """The interface of a controller for ``body`` (``"ball"``, ``"ant"``: observation, action and control
+    """The interface of a controller for ``body`` (a body of ``agents.bodies``: observation, action and control
     period are read from the body; another name needs them given).
 
     ``subgoal_bounds`` is the range of relative subgoals (metres) the controller was *trained* on,
     ``threshold`` the reach test it was trained with (``|subgoal − xy|∞``), ``horizon`` H its primitive
     steps per subgoal, ``cell_size`` the maze cell size of its training task (``None``: not grid-bound).
     """
-    if body in ("ball", "ant"):
+    from agents.bodies import BODY_NAMES
+
+    if body in BODY_NAMES:
         from agents.bodies import get_body
 
         spec = get_body(body).spec

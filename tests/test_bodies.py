@@ -91,7 +91,7 @@ def test_reset_places_body_at_start_with_seeded_noise(name: str) -> None:
     assert not np.array_equal(first[0], data.qpos)  # the noise really depends on the generator
     noise = data.qpos[2:] - model.qpos0[2:]
     assert np.all(np.abs(noise) <= 0.1 + 1e-9)
-    if name == "ant":
+    if name in ("ant", "humanoid"):
         assert np.linalg.norm(data.qpos[3:7]) == pytest.approx(1.0)
         assert np.any(data.qvel != 0)
     else:
@@ -113,16 +113,20 @@ def test_bodies_step_and_move(name: str) -> None:
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
     assert sum(w.number for w in data.warning) == 0
     assert np.linalg.norm(data.qpos[:2] - start) > 0.01
-    # Contacts are only body↔world (walls, floor): limbs are filtered from touching each other.
-    assert all(0 in pair for pair in pairs)
+    # Contacts are only body↔world (walls, floor) for the ball and the ant: limbs are filtered from touching
+    # each other. The humanoid's limbs collide (a biped must not walk with its legs through each other).
+    if name != "humanoid":
+        assert all(0 in pair for pair in pairs)
+    else:
+        assert any(0 not in pair for pair in pairs)
     if name == "ant":
         assert 0.2 < data.qpos[2] < 1.2  # torso stays near the floor, neither sunk nor launched
         assert pairs  # the feet do touch the floor
 
 
 def test_unknown_body_and_bad_integrator() -> None:
-    with pytest.raises(ValueError, match="unknown body 'humanoid'"):
-        get_body("humanoid")
+    with pytest.raises(ValueError, match="unknown body 'biped'"):
+        get_body("biped")
     from agents.bodies.ant import Ant
 
     with pytest.raises(ValueError, match="unknown MuJoCo integrator 'rk5'"):

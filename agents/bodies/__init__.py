@@ -1,8 +1,8 @@
 """Bodies: MuJoCo models written here (MJCF text built from a layout), their reset noise and the
 split of their state into proprioception (controller) and world xy (planner).
 
-``get_body("ball")`` / ``get_body("ant")`` return a :class:`~agents.bodies.base.Body`; its ``spec``
-(:class:`~agents.bodies.base.BodySpec`) names the observation fields, the action bounds and the
+``get_body("ball")`` / ``get_body("ant")`` / ``get_body("humanoid")`` return a
+:class:`~agents.bodies.base.Body`; its ``spec`` (:class:`~agents.bodies.base.BodySpec`) names the observation fields, the action bounds and the
 control period.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from agents.bodies.base import Binding, Body, BodySpec, wall_rectangles
 
-BODY_NAMES = ("ball", "ant")
+BODY_NAMES = ("ball", "ant", "humanoid")
 
 __all__ = ["BODY_NAMES", "Binding", "Body", "BodySpec", "get_body", "parse_physics", "wall_rectangles"]
 
@@ -26,7 +26,7 @@ def parse_physics(text: str) -> tuple[str, float, int]:
 
 
 def get_body(name: str, physics: str = "") -> Body:
-    """A fresh body by name (``"ball"`` or ``"ant"``); ``physics`` (``INTEGRATOR:TIMESTEP:SUBSTEPS``,
+    """A fresh body by name (``"ball"``, ``"ant"`` or ``"humanoid"``); ``physics`` (``INTEGRATOR:TIMESTEP:SUBSTEPS``,
     the ant only) overrides its integration scheme, ``""`` keeps the body's own."""
     if name == "ball":
         from agents.bodies.ball import Ball
@@ -41,4 +41,10 @@ def get_body(name: str, physics: str = "") -> Body:
             return Ant()
         integrator, timestep, substeps = parse_physics(physics)
         return Ant(timestep=timestep, frame_skip=substeps, integrator=integrator)
+    if name == "humanoid":
+        from agents.bodies.humanoid import Humanoid
+
+        if physics:
+            raise ValueError(f"the humanoid has one integration scheme; got physics={physics!r}")
+        return Humanoid()
     raise ValueError(f"unknown body {name!r} (expected one of {', '.join(BODY_NAMES)})")

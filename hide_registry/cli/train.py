@@ -11,7 +11,7 @@ import typer
 
 from hide_registry.configs import field_types, parse_field_value
 
-BODIES = ("ball", "ant", "arm")
+BODIES = ("ball", "ant", "humanoid", "arm")
 
 
 def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:

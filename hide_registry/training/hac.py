@@ -46,7 +46,7 @@ class TrainConfig:
     """Everything that defines a training run (recorded in checkpoints and published manifests)."""
 
     body: str = "ball"
-    """Body to train: ``ball`` or ``ant``."""
+    """Body to train: ``ball``, ``ant`` or ``humanoid``."""
     maze: str = "complex"
     """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
     10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
@@ -133,6 +133,9 @@ class TrainConfig:
 
         if self.body not in BODIES:
             raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
+        for name in ("episodes", "eval_every", "horizon"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         mazes = (*SUITES, ARENA)
         if self.maze not in mazes:
             raise ValueError(f"unknown maze {self.maze!r}; expected one of {', '.join(mazes)}")
@@ -161,7 +164,7 @@ class TrainConfig:
         return config_from_dict(cls, data)
 
 
-BODIES = ("ball", "ant")
+BODIES = ("ball", "ant", "humanoid")
 ARENA = "arena"
 CONTROLLER_SET_HERE = ("batch_size",)
 """DDPGConfig fields that TrainConfig sets itself (``controller_batch``)."""
