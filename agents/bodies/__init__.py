@@ -2,8 +2,8 @@
 split of their state into proprioception (controller) and world xy (planner).
 
 ``get_body("ball")`` / ``get_body("ant")`` / ``get_body("humanoid")`` return a
-:class:`~agents.bodies.base.Body`; its ``spec`` (:class:`~agents.bodies.base.BodySpec`) names the observation fields, the action bounds and the
-control period.
+:class:`~agents.bodies.base.Body`; its ``spec`` (:class:`~agents.bodies.base.BodySpec`) names the
+observation fields, the action bounds and the control period.
 """
 
 from __future__ import annotations
