@@ -75,7 +75,7 @@ from server.guard import RequestGuard
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
 from server.pool import Gate, WorkPool
 from server.routes import acting, health, planning, registry
-from server.sessions import SessionStore, SignedSessions
+from server.sessions import RedisSessions, SessionStore, SignedSessions
 from server.state import ServerConfig, ServerState
 
 __all__ = ["CONFIG_ENV", "ServerConfig", "ServerState", "app_from_env", "create_app"]
@@ -103,7 +103,9 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         SessionStore(ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
                      min_idle_s=config.session_min_idle_s),
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
-         if config.session_secret else None),
+         if config.session_secret and not config.session_store else None),
+        (RedisSessions(config.session_store, ttl_s=config.session_ttl_s, timeout_s=config.session_store_timeout_s)
+         if config.session_store else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
         WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s, nice=config.heavy_nice),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),

@@ -16,6 +16,11 @@ Bounds, so that no client can grow the server without limit:
 A session that was evicted, expired or deleted answers ``410 Gone`` saying which of the three happened
 (the server remembers the last ``4 × max_sessions`` ended ids for that); an id it never issued is a
 ``404``.
+
+Three stores, one per deployment: :class:`SessionStore` (one process, in memory, the default),
+:class:`SignedSessions` (several workers without a shared store: the client carries the episode in a
+signed token, which cannot be revoked) and :class:`RedisSessions` (several workers or hosts sharing a
+Redis: revocable, expiring, the id stays the same for the whole episode).
 """
 
 from __future__ import annotations
@@ -32,15 +37,17 @@ import zlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 
 class SessionError(Exception):
-    """A session problem with its HTTP status (404 unknown, 410 gone, 429 full)."""
+    """A session problem with its HTTP status (404 unknown, 409 raced, 410 gone, 429 full, 503 store down)."""
 
-    def __init__(self, status: int, code: str, message: str) -> None:
+    def __init__(self, status: int, code: str, message: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
-        self.status, self.code, self.message = status, code, message
+        self.status, self.code, self.message, self.headers = status, code, message, headers
 
 
 @dataclass
@@ -190,3 +197,193 @@ class SignedSessions:
 
     def expires_in(self, payload: dict[str, Any]) -> float:
         return max(0.0, float(payload["exp"]) - self._clock())
+
+
+# --------------------------------------------------------------------------------------------------
+# a shared store (Redis)
+# --------------------------------------------------------------------------------------------------
+SESSION_FORMAT = "hide-session/1"
+"""Version tag of a stored session value (JSON); a value with another tag is refused (410 ``session_stale``)."""
+
+
+class EpisodeRecord(BaseModel):
+    """:meth:`HierarchicalAgent.episode_state` as stored."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    subgoal: Annotated[list[float], Field(min_length=2, max_length=2)] | None
+    since_plan: Annotated[int, Field(ge=0)]
+    steps: Annotated[int, Field(ge=0)]
+
+
+class SessionRecord(BaseModel):
+    """One session's value in the shared store: JSON bytes with a version tag, validated on every read
+    (never a pickle: a store that others can write to must not be able to run code in the server)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    format: Literal["hide-session/1"]
+    agent: Annotated[str, Field(min_length=1, max_length=200)]
+    """The agent's exact reference (``agent/name@version``)."""
+    sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}\z")]
+    grid: Annotated[list[Annotated[str, Field(min_length=1, max_length=1024)]], Field(min_length=1, max_length=1024)]
+    cell_size: Annotated[float, Field(gt=0.0)]
+    episode: EpisodeRecord
+
+    @classmethod
+    def new(cls, agent: str, sha256: str, grid: list[str], cell_size: float, episode: dict[str, Any]) -> SessionRecord:
+        """A record in this version's format."""
+        return cls(format=SESSION_FORMAT, agent=agent, sha256=sha256, grid=grid, cell_size=cell_size,
+                   episode=EpisodeRecord(**episode))
+
+    def to_bytes(self) -> bytes:
+        return self.model_dump_json().encode()
+
+    @classmethod
+    def from_bytes(cls, data: bytes, sid: str) -> SessionRecord:
+        """Parse and validate a stored value; 410 ``session_stale`` for one this version cannot read."""
+        try:
+            return cls.model_validate_json(data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(p) for p in first.get("loc", ())) or "value"
+            raise SessionError(410, "session_stale", f"session {sid!r} is stored in a form this server cannot read "
+                               f"({where}: {first.get('msg')}; this server reads {SESSION_FORMAT}); create a new "
+                               "one with POST /v1/sessions") from None
+
+
+@dataclass(frozen=True)
+class StoredSession:
+    """A session read from the shared store: its record and the write sequence number it was read at."""
+
+    id: str
+    record: SessionRecord
+    seq: int
+
+
+# KEYS: session hash, marker. ARGV: expected seq, new value, ttl ms, marker ttl ms.
+# 1 written; 0 the session is gone (deleted or expired meanwhile: never resurrect it); -1 another write came first
+_UPDATE = """
+local seq = redis.call('HGET', KEYS[1], 'seq')
+if not seq then return 0 end
+if seq ~= ARGV[1] then return -1 end
+redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', tostring(tonumber(seq) + 1))
+redis.call('PEXPIRE', KEYS[1], ARGV[3])
+redis.call('SET', KEYS[2], 'live', 'PX', ARGV[4])
+return 1
+"""
+# KEYS: session hash, marker. ARGV: marker ttl ms. 1 deleted; else the marker's value (or false)
+_DELETE = """
+if redis.call('DEL', KEYS[1]) == 1 then
+  redis.call('SET', KEYS[2], 'deleted', 'PX', ARGV[1])
+  return 1
+end
+return redis.call('GET', KEYS[2])
+"""
+
+
+class RedisSessions:
+    """Sessions in a Redis (``hide serve --sessions redis://HOST:PORT/DB``), shared by every worker and host.
+
+    A session is a hash ``{prefix}s:{id}`` with the :class:`SessionRecord` (``value``) and a write counter
+    (``seq``), expiring ``ttl_s`` after its last act (sliding, by Redis itself). Beside it a marker
+    ``{prefix}m:{id}`` (``live`` or ``deleted``) lives ``4 × ttl_s``, so that an id that ended answers 410 —
+    ``session_deleted`` or ``session_expired`` — and one never issued 404. ``DELETE`` revokes at once: any
+    worker's next act is a 410. An act writes its new episode state only if nobody wrote since it read
+    (a Lua compare-and-set on ``seq``): a concurrent act on the same session is a 409 ``session_busy``
+    and a delete that came meanwhile is never undone.
+
+    The client is asynchronous (``redis.asyncio``), used on the event loop, with ``timeout_s`` for
+    connecting and for every reply and a single immediate retry (a pooled connection that a Redis restart
+    broke): an unreachable Redis is a 503 ``session_store_unavailable`` within about ``2 × timeout_s``,
+    never a hang and never a 500. Needs the ``redis`` extra (``pip install 'hide[redis]'``).
+    """
+
+    def __init__(self, url: str, *, ttl_s: float = 600.0, timeout_s: float = 1.0, prefix: str = "hide:") -> None:
+        try:
+            import redis.asyncio as aredis
+            from redis.asyncio.retry import Retry
+            from redis.backoff import NoBackoff
+        except ImportError as exc:
+            raise ValueError("a Redis session store needs the redis client: pip install 'hide[redis]'") from exc
+        if ttl_s <= 0 or timeout_s <= 0:
+            raise ValueError("ttl_s and timeout_s must be > 0")
+        if not url.startswith(("redis://", "rediss://", "unix://")):
+            raise ValueError(f"not a Redis URL: {url!r} (redis://HOST:PORT/DB)")
+        self.url, self.ttl_s, self.prefix = url, float(ttl_s), prefix
+        self._client = aredis.Redis.from_url(url, socket_timeout=timeout_s, socket_connect_timeout=timeout_s,
+                                             retry=Retry(NoBackoff(), 1), health_check_interval=0)
+        self._update = self._client.register_script(_UPDATE)
+        self._delete = self._client.register_script(_DELETE)
+        self._ttl_ms, self._marker_ms = int(self.ttl_s * 1000), int(4 * self.ttl_s * 1000)
+
+    def __repr__(self) -> str:
+        return f"RedisSessions({self.url!r}, ttl_s={self.ttl_s:g})"
+
+    def _keys(self, sid: str) -> list[str]:
+        return [f"{self.prefix}s:{sid}", f"{self.prefix}m:{sid}"]
+
+    async def _call(self, coro: Any) -> Any:
+        from redis.exceptions import RedisError
+
+        try:
+            return await coro
+        except RedisError as exc:
+            raise SessionError(503, "session_store_unavailable", f"the session store does not answer "
+                               f"({type(exc).__name__}: {exc}); retry shortly", {"Retry-After": "1"}) from None
+
+    async def create(self, record: SessionRecord) -> str:
+        """Store a new session; its id."""
+        sid = secrets.token_urlsafe(16)
+        key, marker = self._keys(sid)
+        pipe = self._client.pipeline(transaction=True)
+        pipe.hset(key, mapping={"value": record.to_bytes(), "seq": "0"})
+        pipe.pexpire(key, self._ttl_ms)
+        pipe.set(marker, "live", px=self._marker_ms)
+        await self._call(pipe.execute())
+        return sid
+
+    def _gone(self, sid: str, marker: bytes | None) -> SessionError:
+        if marker is None:
+            return SessionError(404, "unknown_session", f"no session {sid!r}; create one with POST /v1/sessions")
+        if marker == b"deleted":
+            return SessionError(410, "session_deleted", f"session {sid!r} is gone: it was deleted; create a new "
+                                "one with POST /v1/sessions")
+        return SessionError(410, "session_expired", f"session {sid!r} is gone: it expired after {self.ttl_s:g} s "
+                            "without use; create a new one with POST /v1/sessions")
+
+    async def read(self, sid: str) -> StoredSession:
+        """The live session ``sid``; 404 never issued, 410 ended or unreadable, 503 store down."""
+        key, marker = self._keys(sid)
+        pipe = self._client.pipeline(transaction=False)
+        pipe.hmget(key, ["value", "seq"])
+        pipe.get(marker)
+        (value, seq), mark = await self._call(pipe.execute())
+        if value is None or seq is None:
+            raise self._gone(sid, mark)
+        return StoredSession(sid, SessionRecord.from_bytes(value, sid), int(seq))
+
+    async def update(self, stored: StoredSession, record: SessionRecord) -> None:
+        """Write the episode's next state (compare-and-set on the sequence number read with it)."""
+        done = await self._call(self._update(keys=self._keys(stored.id),
+                                             args=[str(stored.seq), record.to_bytes(), self._ttl_ms, self._marker_ms]))
+        if done == 0:
+            raise self._gone(stored.id, (await self._call(self._client.get(self._keys(stored.id)[1]))))
+        if done == -1:
+            raise SessionError(409, "session_busy", f"another /v1/act on session {stored.id!r} ran at the same time "
+                               "and was recorded first; this step was not recorded (send one act at a time per "
+                               "session)")
+
+    async def delete(self, sid: str) -> None:
+        """Revoke ``sid`` at once (every worker's next act on it is a 410); 404/410 for ids that are not live."""
+        done = await self._call(self._delete(keys=self._keys(sid), args=[self._marker_ms]))
+        if done != 1:
+            raise self._gone(sid, done)
+
+    async def ping(self) -> bool:
+        """Whether the store answers."""
+        try:
+            return bool(await self._call(self._client.ping()))
+        except SessionError:
+            return False
+
+    async def aclose(self) -> None:
+        await self._client.aclose()

@@ -12,7 +12,7 @@ from fastapi import Depends, Request
 from hide_registry.store import Registry
 from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
 from server.pool import Gate, WorkPool
-from server.sessions import SessionStore, SignedSessions
+from server.sessions import RedisSessions, SessionStore, SignedSessions
 
 
 @dataclass
@@ -70,6 +70,11 @@ class ServerConfig:
     session_secret: str | None = None
     """Hex secret (>= 16 bytes) for signed session tokens: set, sessions live in the client's token instead of
     this process (``hide serve --workers N`` sets it, shared by every worker); unset, in memory."""
+    session_store: str | None = None
+    """A Redis URL (``redis://HOST:PORT/DB``, ``hide serve --sessions``): sessions live there, shared by every worker
+    and host, revocable; takes precedence over ``session_secret``."""
+    session_store_timeout_s: float = 1.0
+    """Connect and reply timeout towards the session store (an outage is a 503 after about twice this)."""
     torch_threads: int | None = 1
     """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
 
@@ -87,6 +92,9 @@ class ServerState:
     sessions: SessionStore
     signed: SignedSessions | None
     """Set when sessions are signed tokens (``session_secret``); then ``sessions`` stays empty."""
+    shared: RedisSessions | None
+    """Set when sessions live in a shared store (``session_store``); then ``sessions`` stays empty and
+    ``signed`` is ``None``."""
     pool: WorkPool
     """Light requests (small grids); see :meth:`pool_for`."""
     heavy: WorkPool
@@ -94,6 +102,12 @@ class ServerState:
     uploads: Gate
     """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
 
+    @property
+    def session_mode(self) -> str:
+        """Where ``/v1/act`` sessions live, in words (``/readyz``)."""
+        if self.shared is not None:
+            return "redis"
+        return "signed tokens" if self.signed is not None else "in memory"
 
     def pool_for(self, cells: int, calls: int = 1) -> WorkPool:
         """The pool for a request on a grid of ``cells`` cells making ``calls`` planner calls."""

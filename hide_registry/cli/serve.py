@@ -195,6 +195,24 @@ def _fail(message: str, code: int = 1) -> None:
     raise typer.Exit(code=code)
 
 
+def _check_session_store(url: str) -> None:
+    """A clear error for a ``--sessions`` URL this install cannot use; a warning if the store does not answer now
+    (the server still starts: session calls are 503 until it does)."""
+    try:
+        import redis
+    except ImportError:
+        _fail("--sessions needs the redis client: pip install 'hide[redis]'", 2)
+    if not url.startswith(("redis://", "rediss://", "unix://")):
+        _fail(f"--sessions {url}: give a Redis URL, redis://HOST:PORT/DB", 2)
+    try:
+        redis.Redis.from_url(url, socket_timeout=2, socket_connect_timeout=2).ping()
+    except ValueError as exc:
+        _fail(f"--sessions {url}: {exc}", 2)
+    except redis.RedisError as exc:
+        typer.echo(f"warning: --sessions {url} does not answer now ({exc}); /v1/sessions and /v1/act with a "
+                   "session answer 503 until it does", err=True)
+
+
 def register(app: typer.Typer) -> None:
     """Add ``hide serve``, ``hide publish`` and ``hide pull``."""
 
@@ -239,6 +257,10 @@ def register(app: typer.Typer) -> None:
             "--session-secret-env", help="environment variable holding the hex secret (>= 32 hex digits) that "
             "signs session tokens; default with --workers > 1: a random one per start (share it across hosts "
             "behind one load balancer)")] = None,
+        sessions: Annotated[str | None, typer.Option(
+            "--sessions", help="shared session store, redis://HOST:PORT/DB: /v1/act sessions work across workers "
+            "and hosts and can be revoked (needs the redis extra); default: in memory, or signed tokens with "
+            "--workers > 1")] = None,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
@@ -260,6 +282,8 @@ def register(app: typer.Typer) -> None:
             _fail(f"--registry {registry}: no such directory", 2)
         if workers < 1:
             _fail("--workers must be >= 1", 2)
+        if sessions:
+            _check_session_store(sessions)
         secret = None
         if session_secret_env:
             secret = os.environ.get(session_secret_env, "")
@@ -268,7 +292,7 @@ def register(app: typer.Typer) -> None:
                     raise ValueError
             except ValueError:
                 _fail(f"--session-secret-env {session_secret_env}: set it to at least 32 hex digits", 2)
-        elif workers > 1:
+        elif workers > 1 and not sessions:
             import secrets
 
             secret = secrets.token_hex(32)
@@ -283,7 +307,7 @@ def register(app: typer.Typer) -> None:
                               max_plan_work=max_plan_work,
                               value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
                               occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20)),
-                              session_secret=secret)
+                              session_secret=secret, session_store=sessions)
         app_ = create_app(config)  # also checks the config before any worker starts
         root = app_.state.hide.registry.root
         typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
@@ -305,7 +329,8 @@ def register(app: typer.Typer) -> None:
 
         fields = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
         os.environ[CONFIG_ENV] = json.dumps(fields)  # each worker process builds its app from it
-        typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions are signed tokens", err=True)
+        typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions "
+                   f"{'in ' + sessions if sessions else 'are signed tokens'}", err=True)
         uvicorn.run("server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
                     workers=workers, access_log=access_log, log_level=log_level)
 

@@ -18,9 +18,9 @@ from hide_registry.artifact import ArtifactError
 from server.errors import ApiError, model_error
 from server.models import LoadedAgent, ParsedGrid
 from server.pool import Deadline
-from server.respond import encode, finite_list, json_bytes
+from server.respond import dumps, encode, finite_list, json_bytes
 from server.schemas import ERROR_RESPONSES, ActRequest, ActResponse, ErrorBody, SessionRequest, SessionResponse
-from server.sessions import Session, SessionError
+from server.sessions import Session, SessionError, SessionRecord, StoredSession
 from server.state import ServerState, State
 
 router = APIRouter(tags=["acting"])
@@ -34,24 +34,43 @@ def loaded_agent(state: ServerState, ref: str) -> LoadedAgent:
         raise model_error(exc, "agent") from exc
 
 
-def _token_payload(la: LoadedAgent, grid: ParsedGrid, cell_size: float, agent: Any) -> dict[str, Any]:
-    return {"agent": str(la.resolved.ref), "sha256": la.resolved.sha256, "grid": list(grid.rows),
-            "cell_size": cell_size, "episode": agent.episode_state()}
+def _record(la: LoadedAgent, grid: ParsedGrid, cell_size: float, agent: Any) -> SessionRecord:
+    """What a session needs to go on elsewhere: the agent's exact version, the grid, the episode's state."""
+    return SessionRecord.new(str(la.resolved.ref), la.resolved.sha256, list(grid.rows), cell_size,
+                             agent.episode_state())
 
 
-def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> bytes:
+def _new_episode(state: ServerState, req: SessionRequest) -> tuple[LoadedAgent, ParsedGrid, Any]:
     la = loaded_agent(state, req.agent)
     la.check_cell_size(req.cell_size)
     grid = state.grids.get(req.grid)
     agent = la.new_agent()
     agent.reset(grid.layout, req.cell_size)
+    return la, grid, agent
+
+
+def _session_answer(la: LoadedAgent, agent: Any, sid: str, expires: float) -> dict[str, Any]:
+    return {"session": sid, "expires_in": expires, "agent": la.info, "horizon": agent.horizon,
+            "observation_dim": la.observation_dim, "action_dim": la.action_dim}
+
+
+def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> bytes:
+    """A session in this process (memory) or in the client's token (signed)."""
+    la, grid, agent = _new_episode(state, req)
     if state.signed is not None:
-        sid, expires = state.signed.issue(_token_payload(la, grid, req.cell_size, agent)), state.signed.ttl_s
+        sid = state.signed.issue(_record(la, grid, req.cell_size, agent).model_dump())
+        expires = state.signed.ttl_s
     else:
         sess = state.sessions.create(agent, {"loaded": la, "grid": grid, "cell_size": req.cell_size})
         sid, expires = sess.id, state.sessions.expires_in(sess)
-    return encode({"session": sid, "expires_in": expires, "agent": la.info, "horizon": agent.horizon,
-                   "observation_dim": la.observation_dim, "action_dim": la.action_dim})
+    return encode(_session_answer(la, agent, sid, expires))
+
+
+def _create_shared(state: ServerState, req: SessionRequest, _: Deadline) -> tuple[dict[str, Any], SessionRecord]:
+    """The answer (without its id) and the record of a session for the shared store."""
+    assert state.shared is not None
+    la, grid, agent = _new_episode(state, req)
+    return _session_answer(la, agent, "", state.shared.ttl_s), _record(la, grid, req.cell_size, agent)
 
 
 @router.post("/v1/sessions", status_code=201, response_model=SessionResponse,
@@ -59,36 +78,43 @@ def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> byt
 async def create_session(req: SessionRequest, state: State) -> Response:
     """Open an episode of a composed agent on a grid; use the id with ``/v1/act``."""
     pool = state.pool_for(len(req.grid) * len(req.grid[0]))
+    if state.shared is not None:
+        answer, record = await pool.run(partial(_create_shared, state, req))
+        answer["session"] = await state.shared.create(record)
+        return dumps(answer, status=201)
     return json_bytes(await pool.run(partial(_create_session, state, req)), status=201)
 
 
 @router.delete("/v1/sessions/{session_id}", status_code=204,
                responses={404: {"model": ErrorBody}, 410: {"model": ErrorBody}})
 async def delete_session(session_id: str, state: State) -> Response:
-    """End a session (its id then answers 410; a signed token cannot be revoked: it expires)."""
-    if state.signed is not None:
+    """End a session (its id then answers 410 on every worker; a signed token cannot be revoked: it expires)."""
+    if state.shared is not None:
+        await state.shared.delete(session_id)
+    elif state.signed is not None:
         state.signed.read(session_id)
     else:
         state.sessions.delete(session_id)
     return Response(status_code=204)
 
 
-def _signed_agent(state: ServerState, token: str) -> tuple[LoadedAgent, ParsedGrid, float, Any]:
-    """The agent of a signed session token, its episode restored."""
-    assert state.signed is not None
-    payload = state.signed.read(token)
-    la = loaded_agent(state, payload["agent"])
-    if la.resolved.sha256 != payload["sha256"]:
-        raise SessionError(410, "session_stale", f"{payload['agent']} is no longer the version this session ran; "
+def _restore(state: ServerState, ref: str, sha256: str, rows: list[str], cell_size: float,
+             episode: dict[str, Any]) -> tuple[LoadedAgent, ParsedGrid, float, Any]:
+    """The agent of a session kept outside this process (signed token, shared store), its episode restored."""
+    la = loaded_agent(state, ref)
+    if la.resolved.sha256 != sha256:
+        raise SessionError(410, "session_stale", f"{ref} is no longer the version this session ran; "
                            "create a new session")
-    grid = state.grids.get(payload["grid"])
+    grid = state.grids.get(rows)
     agent = la.new_agent()
-    agent.reset(grid.layout, payload["cell_size"])
-    agent.restore_episode(payload["episode"])
-    return la, grid, float(payload["cell_size"]), agent
+    agent.reset(grid.layout, cell_size)
+    agent.restore_episode(episode)
+    return la, grid, float(cell_size), agent
 
 
-def _act(state: ServerState, req: ActRequest, _: Deadline) -> bytes:
+def _act(state: ServerState, req: ActRequest, stored: StoredSession | None,
+         _: Deadline) -> tuple[bytes, SessionRecord | None]:
+    """One control step: the answer, and with a shared-store session the record of its next state."""
     import torch
 
     sess: Session | None = None
@@ -97,8 +123,14 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> bytes:
         if req.agent is not None or req.grid is not None:
             raise ApiError(422, "invalid_request", "give either 'session' or 'agent' + 'grid', not both "
                            "(the session already fixes the agent and the grid)", "session")
-        if state.signed is not None:
-            la, grid, cell_size, agent = _signed_agent(state, req.session)
+        if stored is not None:
+            rec = stored.record
+            la, grid, cell_size, agent = _restore(state, rec.agent, rec.sha256, rec.grid, rec.cell_size,
+                                                  rec.episode.model_dump())
+        elif state.signed is not None:
+            p = state.signed.read(req.session)
+            la, grid, cell_size, agent = _restore(state, p["agent"], p["sha256"], p["grid"], p["cell_size"],
+                                                  p["episode"])
         else:
             sess = state.sessions.get(req.session)
             la, grid, cell_size, agent = sess.info["loaded"], sess.info["grid"], sess.info["cell_size"], sess.agent
@@ -135,25 +167,38 @@ def _act(state: ServerState, req: ActRequest, _: Deadline) -> bytes:
            "subgoal": finite_list(agent.subgoal, "subgoal", "position"),
            "subgoal_relative": finite_list(np.asarray(agent.subgoal) - obs["achieved_goal"], "subgoal", "position"),
            "replanned": bool(replanned), "steps": episode["steps"], "session": None, "expires_in": None}
+    record = None
     if sess is not None:
         out.update(session=sess.id, expires_in=state.sessions.expires_in(sess))
+    elif stored is not None and state.shared is not None:
+        record = _record(la, grid, cell_size, agent)
+        out.update(session=stored.id, expires_in=state.shared.ttl_s)
     elif req.session is not None and state.signed is not None:
-        out.update(session=state.signed.issue(_token_payload(la, grid, cell_size, agent)),
+        out.update(session=state.signed.issue(_record(la, grid, cell_size, agent).model_dump()),
                    expires_in=state.signed.ttl_s)
-    return encode(out)
+    return encode(out), record
 
 
 @router.post("/v1/act", response_model=ActResponse,
              responses={**ERROR_RESPONSES, 410: {"model": ErrorBody, "description": "session gone"}})
 async def act(req: ActRequest, state: State) -> Response:
     """The primitive action for one control step (see the module docstring of server.app for sessions)."""
-    return json_bytes(await state.pool_for(_act_cells(state, req)).run(partial(_act, state, req)))
+    stored = None
+    if req.session is not None and state.shared is not None:
+        stored = await state.shared.read(req.session)  # on the loop: the client is asynchronous
+    pool = state.pool_for(_act_cells(state, req, stored))
+    body, record = await pool.run(partial(_act, state, req, stored))
+    if stored is not None and record is not None and state.shared is not None:
+        await state.shared.update(stored, record)
+    return json_bytes(body)
 
 
-def _act_cells(state: ServerState, req: ActRequest) -> int:
+def _act_cells(state: ServerState, req: ActRequest, stored: StoredSession | None) -> int:
     """The grid size an act works on, to choose its pool (the session is checked here, on the loop: cheap)."""
     rows: list[str] | None = req.grid
-    if req.session is not None:
+    if stored is not None:
+        rows = stored.record.grid
+    elif req.session is not None:
         rows = state.signed.read(req.session)["grid"] if state.signed is not None else \
             list(state.sessions.get(req.session).info["grid"].rows)
     return len(rows) * len(rows[0]) if rows else 0

@@ -38,7 +38,7 @@ def readyz(state: State) -> Response:
     except (OSError, ArtifactError) as exc:
         return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
     return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
-                  "pid": os.getpid(), "sessions": "signed tokens" if state.signed is not None else "in memory",
+                  "pid": os.getpid(), "sessions": state.session_mode,
                   "pools": {name: {"threads": p.workers, "admitted": p.admitted, "capacity": p.capacity}
                             for name, p in (("light", state.pool), ("heavy", state.heavy))}})
 
