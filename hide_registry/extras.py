@@ -18,6 +18,8 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "imageio": "viz",
     "imageio_ffmpeg": "viz",
     "tensorboard": "tensorboard",
+    "ray": "ray",
+    "redis": "redis",
 }
 """Top-level module → the optional extra of ``hide`` that installs it."""
 

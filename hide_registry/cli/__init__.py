@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from hide_registry.cli import demo, maze, registry, report, serve, train, video
+from hide_registry.cli import demo, maze, registry, report, serve, sweep, train, video
 
 app = typer.Typer(
     name="hide",
@@ -14,7 +14,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for module in (demo, maze, train, report, registry, serve, video):
+for module in (demo, maze, train, sweep, report, registry, serve, video):
     module.register(app)
 
 
