@@ -104,8 +104,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                      min_idle_s=config.session_min_idle_s),
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret and not config.session_store else None),
-        (RedisSessions(config.session_store, ttl_s=config.session_ttl_s, timeout_s=config.session_store_timeout_s)
-         if config.session_store else None),
+        (RedisSessions(config.session_store, ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
+                       timeout_s=config.session_store_timeout_s) if config.session_store else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
         WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s, nice=config.heavy_nice),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),

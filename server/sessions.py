@@ -259,7 +259,18 @@ class StoredSession:
     seq: int
 
 
-# KEYS: session hash, marker. ARGV: expected seq, new value, ttl ms, marker ttl ms.
+# KEYS: session hash, marker, index. ARGV: id, value, ttl ms, marker ttl ms, now ms, max sessions.
+# 1 created; 0 full (max sessions live)
+_CREATE = """
+redis.call('ZREMRANGEBYSCORE', KEYS[3], '-inf', ARGV[5])
+if redis.call('ZCARD', KEYS[3]) >= tonumber(ARGV[6]) then return 0 end
+redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', '0')
+redis.call('PEXPIRE', KEYS[1], ARGV[3])
+redis.call('SET', KEYS[2], 'live', 'PX', ARGV[4])
+redis.call('ZADD', KEYS[3], tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[1])
+return 1
+"""
+# KEYS: session hash, marker, index. ARGV: expected seq, new value, ttl ms, marker ttl ms, now ms, id.
 # 1 written; 0 the session is gone (deleted or expired meanwhile: never resurrect it); -1 another write came first
 _UPDATE = """
 local seq = redis.call('HGET', KEYS[1], 'seq')
@@ -268,12 +279,14 @@ if seq ~= ARGV[1] then return -1 end
 redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', tostring(tonumber(seq) + 1))
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('SET', KEYS[2], 'live', 'PX', ARGV[4])
+redis.call('ZADD', KEYS[3], tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[6])
 return 1
 """
-# KEYS: session hash, marker. ARGV: marker ttl ms. 1 deleted; else the marker's value (or false)
+# KEYS: session hash, marker, index. ARGV: marker ttl ms, id. 1 deleted; else the marker's value (or false)
 _DELETE = """
 if redis.call('DEL', KEYS[1]) == 1 then
   redis.call('SET', KEYS[2], 'deleted', 'PX', ARGV[1])
+  redis.call('ZREM', KEYS[3], ARGV[2])
   return 1
 end
 return redis.call('GET', KEYS[2])
@@ -284,12 +297,14 @@ class RedisSessions:
     """Sessions in a Redis (``hide serve --sessions redis://HOST:PORT/DB``), shared by every worker and host.
 
     A session is a hash ``{prefix}s:{id}`` with the :class:`SessionRecord` (``value``) and a write counter
-    (``seq``), expiring ``ttl_s`` after its last act (sliding, by Redis itself). Beside it a marker
-    ``{prefix}m:{id}`` (``live`` or ``deleted``) lives ``4 × ttl_s``, so that an id that ended answers 410 —
-    ``session_deleted`` or ``session_expired`` — and one never issued 404. ``DELETE`` revokes at once: any
-    worker's next act is a 410. An act writes its new episode state only if nobody wrote since it read
-    (a Lua compare-and-set on ``seq``): a concurrent act on the same session is a 409 ``session_busy``
-    and a delete that came meanwhile is never undone.
+    (``seq``), expiring ``ttl_s`` after its last act (sliding, by Redis itself). At most ``max_sessions`` are
+    live at once across all workers (a sorted set ``{prefix}live`` of ids by expiry; a create beyond is a 429
+    ``too_many_sessions``, no eviction), so the store's memory is bounded (a record holds its grid: ≤ 16 KiB at
+    128×128). Beside the hash a marker ``{prefix}m:{id}`` (``live`` or ``deleted``) lives ``4 × ttl_s``, so
+    that an id that ended answers 410 — ``session_deleted`` or ``session_expired`` — and one never issued 404.
+    ``DELETE`` revokes at once: any worker's next act is a 410. An act writes its new episode state only if
+    nobody wrote since it read (a Lua compare-and-set on ``seq``): a concurrent act on the same session is a
+    409 ``session_busy`` and a delete that came meanwhile is never undone.
 
     The client is asynchronous (``redis.asyncio``), used on the event loop, with ``timeout_s`` for
     connecting and for every reply and a single immediate retry (a pooled connection that a Redis restart
@@ -297,20 +312,23 @@ class RedisSessions:
     never a hang and never a 500. Needs the ``redis`` extra (``pip install 'hide[redis]'``).
     """
 
-    def __init__(self, url: str, *, ttl_s: float = 600.0, timeout_s: float = 1.0, prefix: str = "hide:") -> None:
+    def __init__(self, url: str, *, ttl_s: float = 600.0, max_sessions: int = 64, timeout_s: float = 1.0,
+                 prefix: str = "hide:", clock: Callable[[], float] = time.time) -> None:
         try:
             import redis.asyncio as aredis
             from redis.asyncio.retry import Retry
             from redis.backoff import NoBackoff
         except ImportError as exc:
             raise ValueError("a Redis session store needs the redis client: pip install 'hide[redis]'") from exc
-        if ttl_s <= 0 or timeout_s <= 0:
-            raise ValueError("ttl_s and timeout_s must be > 0")
+        if ttl_s <= 0 or timeout_s <= 0 or max_sessions < 1:
+            raise ValueError("ttl_s and timeout_s must be > 0 and max_sessions >= 1")
         if not url.startswith(("redis://", "rediss://", "unix://")):
             raise ValueError(f"not a Redis URL: {url!r} (redis://HOST:PORT/DB)")
-        self.url, self.ttl_s, self.prefix = url, float(ttl_s), prefix
+        self.url, self.ttl_s, self.prefix, self.max_sessions = url, float(ttl_s), prefix, int(max_sessions)
+        self._clock = clock
         self._client = aredis.Redis.from_url(url, socket_timeout=timeout_s, socket_connect_timeout=timeout_s,
                                              retry=Retry(NoBackoff(), 1), health_check_interval=0)
+        self._create = self._client.register_script(_CREATE)
         self._update = self._client.register_script(_UPDATE)
         self._delete = self._client.register_script(_DELETE)
         self._ttl_ms, self._marker_ms = int(self.ttl_s * 1000), int(4 * self.ttl_s * 1000)
@@ -319,7 +337,10 @@ class RedisSessions:
         return f"RedisSessions({self.url!r}, ttl_s={self.ttl_s:g})"
 
     def _keys(self, sid: str) -> list[str]:
-        return [f"{self.prefix}s:{sid}", f"{self.prefix}m:{sid}"]
+        return [f"{self.prefix}s:{sid}", f"{self.prefix}m:{sid}", f"{self.prefix}live"]
+
+    def _now_ms(self) -> int:
+        return int(self._clock() * 1000)
 
     async def _call(self, coro: Any) -> Any:
         from redis.exceptions import RedisError
@@ -333,12 +354,12 @@ class RedisSessions:
     async def create(self, record: SessionRecord) -> str:
         """Store a new session; its id."""
         sid = secrets.token_urlsafe(16)
-        key, marker = self._keys(sid)
-        pipe = self._client.pipeline(transaction=True)
-        pipe.hset(key, mapping={"value": record.to_bytes(), "seq": "0"})
-        pipe.pexpire(key, self._ttl_ms)
-        pipe.set(marker, "live", px=self._marker_ms)
-        await self._call(pipe.execute())
+        done = await self._call(self._create(keys=self._keys(sid), args=[sid, record.to_bytes(), self._ttl_ms,
+                                                                        self._marker_ms, self._now_ms(),
+                                                                        self.max_sessions]))
+        if done != 1:
+            raise SessionError(429, "too_many_sessions", f"{self.max_sessions} sessions are open (the limit); "
+                               "delete finished sessions (DELETE /v1/sessions/{id}) or retry when some expire")
         return sid
 
     def _gone(self, sid: str, marker: bytes | None) -> SessionError:
@@ -352,7 +373,7 @@ class RedisSessions:
 
     async def read(self, sid: str) -> StoredSession:
         """The live session ``sid``; 404 never issued, 410 ended or unreadable, 503 store down."""
-        key, marker = self._keys(sid)
+        key, marker, _ = self._keys(sid)
         pipe = self._client.pipeline(transaction=False)
         pipe.hmget(key, ["value", "seq"])
         pipe.get(marker)
@@ -364,7 +385,8 @@ class RedisSessions:
     async def update(self, stored: StoredSession, record: SessionRecord) -> None:
         """Write the episode's next state (compare-and-set on the sequence number read with it)."""
         done = await self._call(self._update(keys=self._keys(stored.id),
-                                             args=[str(stored.seq), record.to_bytes(), self._ttl_ms, self._marker_ms]))
+                                             args=[str(stored.seq), record.to_bytes(), self._ttl_ms, self._marker_ms,
+                                                   self._now_ms(), stored.id]))
         if done == 0:
             raise self._gone(stored.id, (await self._call(self._client.get(self._keys(stored.id)[1]))))
         if done == -1:
@@ -374,7 +396,7 @@ class RedisSessions:
 
     async def delete(self, sid: str) -> None:
         """Revoke ``sid`` at once (every worker's next act on it is a 410); 404/410 for ids that are not live."""
-        done = await self._call(self._delete(keys=self._keys(sid), args=[self._marker_ms]))
+        done = await self._call(self._delete(keys=self._keys(sid), args=[self._marker_ms, sid]))
         if done != 1:
             raise self._gone(sid, done)
 

@@ -76,6 +76,22 @@ def test_store_ttl_is_sliding(redis_server: RedisServer) -> None:
     asyncio.run(scenario())
 
 
+def test_store_caps_live_sessions(redis_server: RedisServer) -> None:
+    async def scenario() -> None:
+        store = RedisSessions(redis_server.url, ttl_s=0.5, max_sessions=3, prefix="t4:")
+        sids = [await store.create(_record()) for _ in range(3)]
+        with pytest.raises(SessionError) as err:
+            await store.create(_record())
+        assert (err.value.status, err.value.code) == (429, "too_many_sessions")
+        await store.delete(sids[0])  # a deleted session frees its place at once
+        sids.append(await store.create(_record()))
+        await asyncio.sleep(0.7)  # expired ones free theirs
+        assert len({await store.create(_record()) for _ in range(3)}) == 3
+        await store.aclose()
+
+    asyncio.run(scenario())
+
+
 def test_store_validates_what_it_reads(redis_server: RedisServer) -> None:
     import redis
 
