@@ -122,8 +122,10 @@ class ServerState:
         return self.pool.full() and self.heavy.full()
 
 
-def get_state(request: Request) -> ServerState:
-    """The app's :class:`ServerState` (a FastAPI dependency)."""
+async def get_state(request: Request) -> ServerState:
+    """The app's :class:`ServerState` (a FastAPI dependency). ``async`` so that FastAPI calls it on the event
+    loop: FastAPI runs a plain ``def`` dependency in its thread pool, a thread hand-off (and a wait for the GIL)
+    for every request."""
     state: ServerState = request.app.state.hide
     return state
 
