@@ -221,6 +221,8 @@ def test_hide_serve_two_workers_share_redis_sessions(tmp_path: Path, redis_serve
                 assert resp.json()["error"]["code"] == "session_store_unavailable"
                 assert resp.headers["retry-after"] == "1"
             assert httpx.get(srv.url + "/healthz", timeout=5).status_code == 200
+            not_ready = httpx.get(srv.url + "/readyz", timeout=5)
+            assert not_ready.status_code == 503 and not_ready.json()["error"]["field"] == "sessions"
             stateless = httpx.post(srv.url + "/v1/act", json={"agent": "agent/ball-ball", "grid": COMPLEX,
                                                               "observation": [0.0] * 4, "position": START,
                                                               "goal": GOAL}, timeout=30)

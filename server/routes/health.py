@@ -8,12 +8,13 @@ from typing import Any
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, Response
+from starlette.concurrency import run_in_threadpool
 
 from hide_registry.artifact import ArtifactError
 from server.errors import error_response
 from server.respond import dumps
 from server.schemas import ErrorBody
-from server.state import State
+from server.state import ServerState, State
 
 STATIC = Path(__file__).resolve().parents[1] / "static"
 router = APIRouter()
@@ -26,8 +27,14 @@ async def healthz() -> dict[str, str]:
 
 
 @router.get("/readyz", tags=["health"], responses={503: {"model": ErrorBody}})
-def readyz(state: State) -> Response:
-    """Readiness: the registry is readable and the default planner loads."""
+async def readyz(state: State) -> Response:
+    """Readiness: the registry is readable, the default planner loads, and a shared session store answers."""
+    if state.shared is not None and not await state.shared.ping():
+        return error_response(503, "not_ready", "the session store does not answer", "sessions")
+    return await run_in_threadpool(_ready, state)  # reads the registry, may load the planner: off the loop
+
+
+def _ready(state: ServerState) -> Response:
     registry, config = state.registry, state.config
     try:
         entries = registry.list()
