@@ -10,6 +10,9 @@ Per update (batch of planner transitions s = (grid, goal, pos) → a pixel → s
   ``likelihood``/``both`` the negative log-likelihood of the displacement the controller actually
   achieved (``achieved_disp``, pixels, relative to the start position) under N(0, Σ(s)) — with
   ``likelihood`` alone Σ is detached from the Bellman term;
+* with a learned reachability map (``PlannerConfig.reach_map``): ``m_s(a)`` is multiplied by ``r(s, a)``
+  (detached in the Bellman term), and ``reach_weight`` × the binary cross-entropy of ``r(s, a)`` against the
+  ``reached`` label (1: the controller got to pixel a from s within H steps; 0: it missed; NaN: unknown);
 * Adam on all planner parameters, then a Polyak update of the target after every step.
 
 Checkpoints are flat ``dict[str, Tensor]`` (safetensors-ready, nothing pickled).
@@ -43,6 +46,8 @@ class PlannerLearnerConfig:
     """Transitions the buffer should hold before updates start (the reference's 250)."""
     dedup: bool = True
     """Compute one value map per distinct (grid id, goal) pair of a batch (exact; V ignores the pose)."""
+    reach_weight: float = 1.0
+    """Weight of the reachability map's cross-entropy (only planners with ``reach_map``)."""
 
     def __post_init__(self) -> None:
         if self.window_loss not in ("bellman", "likelihood", "both"):
@@ -102,6 +107,7 @@ class PlannerLearner:
             raise KeyError(f"planner batch is missing {missing}")
         cfg, hz = self.config, float(self.planner.config.horizon)
         ugrid, ugoal, inv, grid = self._grids(batch)
+        gidx = inv  # row of each sample's grid in ugrid
         b, h, w = grid.shape
         pos, npos = batch["pos_rc"].float(), batch["next_pos_rc"].float()
         act = batch["action_rc"].long()
@@ -118,11 +124,16 @@ class PlannerLearner:
         visible = self.planner.visibility(grid, pos)
         if visible is not None:  # a subgoal out of sight is out of the window (see planners.visibility)
             m_a = m_a * visible[bi, act[:, 0], act[:, 1]]
+        log_r = None
+        if self.planner.config.reach_map:  # learned reachability: trained by its own loss below
+            log_q_u = self.planner.reachability.log_passability(ugrid)
+            log_r = self.planner.reachability.at(grid, pos, act, log_q_u[gidx])
+            m_a = m_a * log_r.detach().exp()
         # index the unique maps directly: the backward scatters into (U,H,W), not a (B,H,W) copy
         q = hz * (m_a * (1.0 + value_u[inv, act[:, 0], act[:, 1]]) - 1.0)
 
         with torch.no_grad():
-            on_next = self.planner.window(grid, v_det, npos)
+            on_next = self.planner.window(grid, v_det, npos, log_q=None if log_r is None else log_q_u.detach()[gidx])
             a_next = self.planner.argmax_pixel(self.planner.q_from(v_det, on_next.mask), grid)
             v_tgt = self.target.value_map(ugrid, ugoal)[inv]
             tgt_params = self.target.attention.params(v_tgt, grid, npos)
@@ -130,6 +141,9 @@ class PlannerLearner:
             visible_next = self.planner.visibility(grid, npos)
             if visible_next is not None:
                 m_next = m_next * visible_next[bi, a_next[:, 0], a_next[:, 1]]
+            if self.planner.config.reach_map:
+                log_q_t = self.target.reachability.log_passability(ugrid)[gidx]
+                m_next = m_next * self.target.reachability.at(grid, npos, a_next, log_q_t).exp()
             q_next = hz * (m_next * (1.0 + v_tgt[bi, a_next[:, 0], a_next[:, 1]]) - 1.0)
             y = (reward + (1.0 - done) * cfg.gamma * q_next).clamp(-hz, 0.0)
 
@@ -145,6 +159,16 @@ class PlannerLearner:
                 nll = win_s.nll(torch.where(ok[:, None], disp, torch.zeros_like(disp)))[ok].mean()
                 loss = loss + cfg.likelihood_weight * nll
                 metrics["nll"] = float(nll.detach())
+
+        if log_r is not None and "reached" in batch:
+            label = batch["reached"].float()
+            known = torch.isfinite(label)
+            if known.any():
+                y = label[known]
+                bce = self.planner.reachability.cross_entropy(log_r[known], y)
+                loss = loss + cfg.reach_weight * bce
+                metrics["reach_bce"] = float(bce.detach())
+                metrics["reach_pos"] = float(y.mean())
 
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -207,13 +231,15 @@ class PlannerReplay:
 
     All grids share one shape (a batch needs one), fixed by the first grid added.
     ``achieved_disp`` (px, the displacement the controller achieved from the start position) is NaN
-    where unknown; the likelihood loss skips those rows.
+    where unknown; the likelihood loss skips those rows. ``reached`` (1 / 0: the controller did / did not
+    get to the action pixel from the start position within H steps) is NaN where unknown (and in buffers
+    checkpointed before the field existed); the reachability loss skips those rows.
     """
 
     FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
         "grid_id": ((), np.int64), "goal_rc": ((2,), np.int64), "pos_rc": ((2,), np.float32),
         "action_rc": ((2,), np.int64), "reward": ((), np.float32), "next_pos_rc": ((2,), np.float32),
-        "done": ((), np.float32), "achieved_disp": ((2,), np.float32),
+        "done": ((), np.float32), "achieved_disp": ((2,), np.float32), "reached": ((), np.float32),
     }
 
     def __init__(self, capacity: int) -> None:
@@ -249,7 +275,7 @@ class PlannerReplay:
         return self._grid_index[key]
 
     def add(self, grid: np.ndarray | int, goal_rc, pos_rc, action_rc, reward: float, next_pos_rc,
-            done: bool, achieved_disp=None) -> None:
+            done: bool, achieved_disp=None, reached: bool | None = None) -> None:
         """Store one transition; ``grid`` is an occupancy image or an id from :meth:`add_grid`."""
         gid = grid if isinstance(grid, (int, np.integer)) else self.add_grid(grid)
         if not 0 <= gid < len(self._grids):
@@ -257,7 +283,8 @@ class PlannerReplay:
         i = self.ptr
         row = {"grid_id": gid, "goal_rc": goal_rc, "pos_rc": pos_rc, "action_rc": action_rc, "reward": reward,
                "next_pos_rc": next_pos_rc, "done": float(done),
-               "achieved_disp": (np.nan, np.nan) if achieved_disp is None else achieved_disp}
+               "achieved_disp": (np.nan, np.nan) if achieved_disp is None else achieved_disp,
+               "reached": np.nan if reached is None else float(reached)}
         for k, v in row.items():
             self.data[k][i] = v
         self.ptr = (i + 1) % self.capacity
@@ -290,6 +317,9 @@ class PlannerReplay:
         if capacity != self.capacity:
             raise ValueError(f"checkpoint capacity {capacity} != buffer capacity {self.capacity}")
         for k in self.FIELDS:
+            if k == "reached" and f"data.{k}" not in d:  # checkpointed before the field existed
+                self.data[k][:size] = np.nan
+                continue
             arr = d[f"data.{k}"].numpy()
             if arr.shape[0] != size:
                 raise ValueError(f"field {k} has {arr.shape[0]} rows, meta says {size}")

@@ -22,6 +22,7 @@ from agents.grid import GridFrame, check_plan_call
 from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.mvprop import MVProp
+from planners.reachability import ReachabilityMap
 from planners.visibility import VisibilityCache
 from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
 
@@ -68,6 +69,14 @@ class PlannerConfig:
     obstacle-blind, so a subgoal behind a wall is unreachable however close it is."""
     clearance: float = 0.45
     """Half width (px) of the straight corridor a line of sight needs (about the body's radius)."""
+    reach_map: bool = False
+    """Multiply the window by a **learned** reachability map (:mod:`planners.reachability`): the
+    transmittance of a learned passability along the straight segment to each pixel, trained on which
+    subgoals the controller reached (subgoal testing, hindsight actions) — the learned counterpart of
+    ``line_of_sight``. Off in every planner published before it existed."""
+    reach_hidden: int = 8
+    reach_samples: int = 12
+    reach_q_init: float = 0.97
     absolute_bound: float = 50.0
     """Declared ± bound (m) of absolute subgoals / unwindowed relative ones: the half extent of the
     largest grid the planner is meant for (the grid itself is free-sized)."""
@@ -186,6 +195,21 @@ class HiDePlanner(nn.Module):
             temperature=c.ellipse_temperature, truncate=c.truncate)
         self._visibility = (VisibilityCache(c.clearance, reach_px=self.attention.reach_px) if c.line_of_sight
                             else None)
+        if c.reach_map:
+            self.reachability = ReachabilityMap(c.reach_hidden, c.reach_samples, c.reach_q_init)
+        self.reach_half = self._reach_half()
+
+    def _reach_half(self) -> int | None:
+        """Half side (px) of the square around the agent where the window can be non-negligible: the
+        reachability map is computed there only. Ellipse: ``radius · sigma_max`` + 2 px (beyond it the mask is
+        below 1e-4 of its peak and the argmax never lands there while any pixel inside has 1 + V > 1e-4);
+        Gaussian: the truncation; fixed: the square; ``none``: everywhere (None)."""
+        c = self.config
+        if c.window == "learned":
+            extent = c.ellipse_radius * c.sigma_max + 3 if c.mask_shape == "ellipse" else c.truncate * c.sigma_max
+            return int(math.ceil(extent))
+        reach = self.attention.reach_px
+        return int(math.ceil(reach)) if math.isfinite(reach) else None
 
     # ---- batched torch API ------------------------------------------------------------------------
 
@@ -194,8 +218,10 @@ class HiDePlanner(nn.Module):
         _check_batch(grid, goal_rc, None)
         return self.mvprop(grid, goal_rc)
 
-    def window(self, grid: torch.Tensor, value: torch.Tensor, pos_rc: torch.Tensor) -> WindowOutput:
-        """The window around continuous pixel positions ``pos_rc`` (B, 2), given the value map."""
+    def window(self, grid: torch.Tensor, value: torch.Tensor, pos_rc: torch.Tensor,
+               log_q: torch.Tensor | None = None) -> WindowOutput:
+        """The window around continuous pixel positions ``pos_rc`` (B, 2), given the value map (and, for a
+        learned reachability map, optionally its log passability (B, H, W) of ``grid``, to reuse it)."""
         _check_batch(grid, None, pos_rc)
         b, h, w = grid.shape
         # the window net reads a detached V: Σ learns from its own loss terms, the propagation convs
@@ -205,6 +231,8 @@ class HiDePlanner(nn.Module):
         visible = self.visibility(grid, pos_rc)
         if visible is not None:
             mask = mask * visible
+        if self.config.reach_map:
+            mask = mask * self.reachability.map(grid, pos_rc.float(), log_q=log_q, half=self.reach_half)
         cov = params.covariance() if params is not None else self.attention.fixed_covariance(b, h, w, grid.device)
         return WindowOutput(params, cov, mask)
 
@@ -340,5 +368,6 @@ class HiDePlanner(nn.Module):
             extra={"window": c.window, "mask_shape": c.mask_shape,
                    "reach_px": reach if math.isfinite(reach) else None,
                    "subgoal_point": "pixel centre",
-                   **({"learned": list(c.learned)} if c.learned else {})},
+                   **({"learned": list(c.learned)} if c.learned else {}),
+                   **({"reach_map": "learned", "line_of_sight": c.line_of_sight} if c.reach_map else {})},
         )

@@ -17,13 +17,17 @@ BODIES = ("ball", "ant", "arm")
 def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
     """``key=value`` texts → typed overrides of a training config dataclass: ``key`` is a field of
     ``config_cls`` (its declared type parses the value; text that does not parse is rejected) or
-    ``controller.KNOB`` / ``planner.KNOB`` for a field of that layer's learner config. ``ValueError``
+    ``controller.KNOB`` / ``planner.KNOB`` for a field of that layer's learner config, ``planner_layer.KNOB`` for
+    one of the planner layer's own config (:class:`~planners.planner.PlannerConfig`). ``ValueError``
     names the item and what was expected."""
     from controllers.ddpg import DDPGConfig
     from hide_registry.training.export import LEARNER_PREFIX
     from planners.learner import PlannerLearnerConfig
+    from planners.planner import PlannerConfig
 
-    learners = {prefix: (name, {"controller_learner": DDPGConfig, "planner_learner": PlannerLearnerConfig}[name])
+    classes = {"controller_learner": DDPGConfig, "planner_learner": PlannerLearnerConfig,
+               "planner_config": PlannerConfig}
+    learners = {prefix: (name, classes[name])
                 for name, prefix in LEARNER_PREFIX.items() if name in field_types(config_cls)}
     plain = sorted(k for k in field_types(config_cls) if k not in LEARNER_PREFIX)
     out: dict[str, Any] = {}
@@ -63,8 +67,9 @@ def register(app: typer.Typer) -> None:
     def train(
         body: str = typer.Argument(..., help="Body to train: ball or ant (planner and controller, jointly), "
                                                  "or arm (the push controller, on the empty table)."),
-        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, or arena "
-                                                 "(controller pre-training)."),
+        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, arena "
+                                                 "(controller pre-training) or random (a new random layout "
+                                                 "every episode)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
         episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),

@@ -31,7 +31,7 @@ def train_command(config: Any) -> str:
     return " ".join(parts)
 
 
-LEARNER_PREFIX = {"controller_learner": "controller", "planner_learner": "planner"}
+LEARNER_PREFIX = {"controller_learner": "controller", "planner_learner": "planner", "planner_config": "planner_layer"}
 """Config fields holding a learner's overrides → their ``--set PREFIX.knob=value`` prefix."""
 
 

@@ -50,7 +50,9 @@ class TrainConfig:
     maze: str = "complex"
     """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
     10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
-    with ``planner_random_prob=1`` so subgoals are random, and ``planner_updates=0``)."""
+    with ``planner_random_prob=1`` so subgoals are random, and ``planner_updates=0``), or ``random``: a
+    fresh random layout every episode (:func:`agents.generator.random_layout`, ``random_size`` cells a
+    side, free with probability ``random_p_free``), drawn from the run's seed — never an evaluation set's."""
     seed: int = 0
     """Seeds numpy, torch, the environment resets and exploration."""
     episodes: int = 300
@@ -115,6 +117,20 @@ class TrainConfig:
     """Training episodes start with extra uniform velocity noise ``U(−n, n)`` per degree of freedom (the paper's
     RRT-S+LL*: more start noise for more robust controllers); evaluation never adds it."""
     controller_init: str = ""
+    controller_from: str = ""
+    """A published controller (registry ref, e.g. ``controller/ball@2``) that the planner is trained on
+    top of, **frozen**: it is not updated, acts greedily, and stores no transitions — every subgoal is a
+    test (HAC's subgoal testing): a subgoal it misses in H steps is penalised (−H) whatever it believed."""
+    random_size: int = 8
+    """``maze=random``: cells a side (the wall fence included)."""
+    random_p_free: float = 0.75
+    """``maze=random``: probability that an interior cell is free."""
+    random_min_distance: int = 3
+    """``maze=random``: shortest start-goal path (moves + 1) a layout needs."""
+    planner_config: dict[str, Any] = field(default_factory=dict)
+    """Any other :class:`~planners.planner.PlannerConfig` field of the trained planner (``--set
+    planner_layer.line_of_sight=false``, ``--set planner_layer.reach_map=true``); ``body``, ``horizon``,
+    ``window``, ``cell_size`` and ``subgoal_threshold`` come from this config."""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
     starts this run — e.g. an ``arena`` pre-training run; the hierarchy is then trained jointly."""
     torch_threads: int = 1
@@ -133,11 +149,18 @@ class TrainConfig:
 
         if self.body not in BODIES:
             raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
-        mazes = (*SUITES, ARENA)
+        mazes = (*SUITES, ARENA, RANDOM)
         if self.maze not in mazes:
             raise ValueError(f"unknown maze {self.maze!r}; expected one of {', '.join(mazes)}")
         check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=CONTROLLER_SET_HERE)
         check_overrides("planner_learner", self.planner_learner, PlannerLearnerConfig, set_here=PLANNER_SET_HERE)
+        from planners.planner import PlannerConfig
+
+        check_overrides("planner_config", self.planner_config, PlannerConfig, set_here=PLANNER_LAYER_SET_HERE)
+        if self.maze == RANDOM:
+            from agents.generator import _check_args
+
+            _check_args(self.random_size, self.random_p_free, self.random_min_distance)
 
     def controller_learner_config(self) -> DDPGConfig:
         """The controller learner's :class:`~controllers.ddpg.DDPGConfig`."""
@@ -163,6 +186,12 @@ class TrainConfig:
 
 BODIES = ("ball", "ant")
 ARENA = "arena"
+RANDOM = "random"
+PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_threshold")
+"""PlannerConfig fields that TrainConfig sets itself."""
+RANDOM_LAYOUT_SEED = 900_000
+"""``maze=random`` draws its layouts from ``default_rng([RANDOM_LAYOUT_SEED + seed, ...])``: other streams
+than the bundled sets' generator seeds (2000-8000)."""
 CONTROLLER_SET_HERE = ("batch_size",)
 """DDPGConfig fields that TrainConfig sets itself (``controller_batch``)."""
 PLANNER_SET_HERE = ("batch_size", "window_loss", "min_buffer")
@@ -232,6 +261,17 @@ def _training_layout(maze: str) -> Layout:
     return arena_layout() if maze == ARENA else get_layout(maze, "training")
 
 
+def random_training_layout(config: TrainConfig, index: int, evaluation: bool = False) -> Layout:
+    """Layout ``index`` of a ``maze=random`` run: episode ``index``'s, or (``evaluation``) greedy evaluation
+    layout ``index`` — a pure function of (seed, index), so a resumed run draws the same layouts."""
+    from agents.generator import random_layout
+
+    rng = np.random.default_rng([RANDOM_LAYOUT_SEED + config.seed, int(evaluation), index])
+    kind = "eval" if evaluation else "train"
+    return random_layout(rng, config.random_size, config.random_p_free, config.random_min_distance,
+                         name=f"random-{kind}-s{config.seed}-{index}")
+
+
 class Trainer(TrainingLoop):
     """Owns the environment, both layers, their learners and buffers; the loop is :class:`TrainingLoop`'s."""
 
@@ -251,15 +291,15 @@ class Trainer(TrainingLoop):
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
 
-        self.layout = _training_layout(c.maze)
+        self.layout = random_training_layout(c, 0) if c.maze == RANDOM else _training_layout(c.maze)
         self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
                            random_start_goal=c.maze == ARENA, start_noise=c.start_noise)
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
 
-        self.planner = HiDePlanner(PlannerConfig(body=c.body, horizon=c.horizon, window=c.window,
-                                                 cell_size=self.cell_size,
-                                                 subgoal_threshold=c.subgoal_threshold))
+        self.planner = HiDePlanner(PlannerConfig.from_dict({
+            **c.planner_config, "body": c.body, "horizon": c.horizon, "window": c.window,
+            "cell_size": self.cell_size, "subgoal_threshold": c.subgoal_threshold}))
         self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
         self.ppc = self.planner.config.pixels_per_cell
         self.grid = occupancy(self.layout, self.ppc)
@@ -282,6 +322,8 @@ class Trainer(TrainingLoop):
             from controllers.symmetry import SymmetryAugmentation
 
             augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
+        if c.controller_from:
+            self.controller = self._published_controller(c.controller_from)
         self.controller_learner = DDPGLearner(self.controller, c.controller_learner_config(), augment=augment)
         self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
         self.counters = Counters()
@@ -330,8 +372,13 @@ class Trainer(TrainingLoop):
         env = self._arena.env if rehearsal else self.env
         H = c.horizon
         k = self.counters
+        frozen = bool(c.controller_from)
         episode_seed = int(c.seed * 1_000_003 + (2_000_000_000 + k.rehearsal_episodes if rehearsal else k.episode))
-        obs, _ = env.reset(seed=episode_seed)
+        if c.maze == RANDOM and not rehearsal:
+            self._use_layout(random_training_layout(c, k.episode))
+            obs, _ = env.reset(seed=episode_seed, options={"layout": self.layout})
+        else:
+            obs, _ = env.reset(seed=episode_seed)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
         attempts: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []  # (xy0, subgoal, xy1, reached)
@@ -340,12 +387,14 @@ class Trainer(TrainingLoop):
         for _attempt in range(H):
             subgoal = self.propose_subgoal(xy, goal, rehearsal)
             xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
-            believed = self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
+            believed = 0.0 if frozen else self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
             seg = _Segment(obs=[obs0], xy=[xy0])
             reached = flipped = False
             for _ in range(H):
                 rel = (subgoal - xy).astype(np.float32)
-                action = self.controller_learner.explore(self.controller.act(seg.obs[-1], rel), self.rng)
+                action = self.controller.act(seg.obs[-1], rel)
+                if not frozen:
+                    action = self.controller_learner.explore(action, self.rng)
                 obs, _, terminated, truncated, info = env.step(action)
                 steps += 1
                 xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
@@ -357,11 +406,12 @@ class Trainer(TrainingLoop):
                 success = not flipped and bool(info.get("is_success", False))
                 if reached or success or flipped or truncated or steps >= c.episode_step_cap:
                     break
-            self._store_controller_segment(seg, subgoal, fell=flipped)
+            if not frozen:
+                self._store_controller_segment(seg, subgoal, fell=flipped)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             failed_all_steps = not reached and len(seg.actions) >= H
             if not rehearsal and failed_all_steps and believed >= -H + c.penalty_margin:
-                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True)
+                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True, reached=False)
             if success or flipped or steps >= c.episode_step_cap:
                 break
         if not rehearsal:
@@ -381,11 +431,35 @@ class Trainer(TrainingLoop):
                               fell=float(self.config.horizon) if fell else None)
 
     def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
-                       reward: float, done: bool) -> None:
+                       reward: float, done: bool, reached: bool | None = None) -> None:
+        """One planner transition; ``reached``: whether the controller got to ``action_xy``'s pixel from
+        ``xy0`` within H steps (the reachability map's label; ``None``: no label)."""
         to_rc = self.frame.world_to_pixel
         self.planner_replay.add(self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
                                 action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
-                                done=done, achieved_disp=to_rc(xy1) - to_rc(xy0))
+                                done=done, achieved_disp=to_rc(xy1) - to_rc(xy0), reached=reached)
+
+    def _use_layout(self, layout: Layout) -> None:
+        """Make ``layout`` the current training layout (``maze=random``: a new one every episode)."""
+        self.layout = layout
+        self.grid = occupancy(layout, self.ppc)
+        self.grid_t = torch.from_numpy(self.grid)[None]
+        self.frame = GridFrame.for_layout(layout, self.cell_size, self.ppc)
+        self.grid_id = self.planner_replay.add_grid(self.grid)
+
+    def _published_controller(self, ref: str) -> Any:
+        """The frozen controller of ``controller_from`` (``$HIDE_REGISTRY`` or the bundled registry)."""
+        from hide_registry.store import Registry
+
+        controller = Registry().load_layer(ref, kind="controller")
+        iface = controller.interface()
+        c = self.config
+        if iface.body != c.body or iface.horizon != c.horizon or iface.subgoal.threshold != c.subgoal_threshold:
+            raise ValueError(f"controller_from: {ref} is body={iface.body} H={iface.horizon} threshold="
+                             f"{iface.subgoal.threshold}; this run needs body={c.body} H={c.horizon} "
+                             f"threshold={c.subgoal_threshold}")
+        controller.eval()
+        return controller
 
     def _store_planner_attempts(self, attempts: list, goal: np.ndarray) -> None:
         """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
@@ -395,14 +469,16 @@ class Trainer(TrainingLoop):
             goals = [goal, attempts[int(self.rng.integers(k, n))][2]]
             if n > 1:
                 goals.append(attempts[-1][2])
-            for g in goals:
+            for j, g in enumerate(goals):
                 hit = bool(np.max(np.abs(g - xy1)) <= c.goal_threshold)
-                self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit)
+                # the action pixel was reached (the subgoal, or where the body got): one label per attempt
+                self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit,
+                                    reached=True if j == 0 else None)
 
     # --- learning ----------------------------------------------------------------------------
     def update(self, controller_only: bool = False) -> dict[str, float]:
         c, out = self.config, {}
-        if len(self.controller_replay) >= c.warmup_transitions:
+        if not c.controller_from and len(self.controller_replay) >= c.warmup_transitions:
             stats = self.controller_learner.updates(self.controller_replay, c.controller_updates, self.rng)
             self.counters.controller_updates += c.controller_updates
             out.update({f"controller/{k}": v for k, v in stats.items()})
@@ -422,6 +498,8 @@ class Trainer(TrainingLoop):
 
         c = self.config
         agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)
+        if layouts is None and c.maze == RANDOM:
+            layouts = [random_training_layout(c, i, evaluation=True) for i in range(episodes or c.eval_episodes)]
         env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
                       random_start_goal=layouts is None and c.maze == ARENA)
         return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,

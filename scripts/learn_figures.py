@@ -1,0 +1,124 @@
+"""The window and the value maps of ball planners, measured and drawn (docs/results/learning.md).
+
+* ``sigma`` — Σ at every free cell centre of the first ``--layouts`` validation layouts of ``random-8x8``,
+  goal = the layout's goal, split by surroundings: **corridor** (a cell with walls on two opposite sides and
+  free cells on the other two) and **open** (all 8 neighbouring cells free). Reports the median of Σ's large
+  eigenvalue per class and their ratio (open / corridor; issue #19's window target: >= 2).
+* pictures — value map, window and subgoal (``planners.plots.plot_plan``) at a position next to a wall, for each
+  planner given (with and without the mask: the published planner both ways, the learned one).
+
+    python scripts/learn_figures.py --planner "published=planner/ball@2" \
+        --planner "published, no mask=planner/ball@2?line_of_sight=false" \
+        --planner "learned reach (s0)=run:runs/learn-reach-s0" --out results/learn/figures
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def load_planner(spec: str) -> Any:
+    """``planner/NAME@V[?line_of_sight=false]`` (registry) or ``run:PATH`` (a run's exported planner)."""
+    from hide_registry.store import Registry
+    from planners.planner import HiDePlanner
+
+    if spec.startswith("run:"):
+        from hide_registry.comparison import load_run_agent
+
+        return load_run_agent(Path(spec[4:]))[0].planner
+    ref, _, query = spec.partition("?")
+    planner = Registry().load_layer(ref, kind="planner")
+    if query:
+        key, _, value = query.partition("=")
+        if key != "line_of_sight" or value not in ("true", "false"):
+            raise SystemExit(f"{spec}: only ?line_of_sight=true|false is understood")
+        other = HiDePlanner(dataclasses.replace(planner.config, line_of_sight=value == "true"))
+        other.load_state_dict(planner.state_dict())
+        planner = other
+    planner.eval()
+    return planner
+
+
+def surroundings(layout: Any, r: int, c: int) -> str | None:
+    """``corridor``, ``open`` or None for free cell (r, c) of ``layout``."""
+    def free(i: int, j: int) -> bool:
+        return 0 <= i < layout.n_rows and 0 <= j < layout.n_cols and layout.rows[i][j] != "#"
+
+    n, s, w, e = free(r - 1, c), free(r + 1, c), free(r, c - 1), free(r, c + 1)
+    if (n and s and not w and not e) or (w and e and not n and not s):
+        return "corridor"
+    if all(free(r + dr, c + dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)):
+        return "open"
+    return None
+
+
+def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
+    from agents.grid import GridFrame, occupancy
+
+    cfg = planner.config
+    big: dict[str, list[float]] = {"corridor": [], "open": []}
+    for layout in layouts:
+        grid, frame = occupancy(layout, cfg.pixels_per_cell), GridFrame.for_layout(layout, cfg.cell_size,
+                                                                                     cfg.pixels_per_cell)
+        goal = layout.cell_center(*layout.goal, cfg.cell_size)
+        for r in range(layout.n_rows):
+            for c in range(layout.n_cols):
+                kind = surroundings(layout, r, c) if (r, c) != tuple(layout.goal) else None
+                if kind is None:
+                    continue
+                res = planner.plan(grid, frame, layout.cell_center(r, c, cfg.cell_size), goal)
+                big[kind].append(float(np.linalg.eigvalsh(res.covariance_px)[-1]))
+    med = {k: float(np.median(v)) if v else float("nan") for k, v in big.items()}
+    return {"positions": {k: len(v) for k, v in big.items()}, "median_large_eigenvalue_px2": med,
+            "ratio_open_over_corridor": med["open"] / med["corridor"] if med["corridor"] else float("nan")}
+
+
+def picture(planner: Any, label: str, path: Path) -> Path:
+    from agents.grid import GridFrame, occupancy
+    from agents.layouts import SUITES
+    from planners.plots import plot_plan
+
+    cfg = planner.config
+    layout = SUITES["complex"]["training"]
+    grid, frame = occupancy(layout, cfg.pixels_per_cell), GridFrame.for_layout(layout, cfg.cell_size,
+                                                                                 cfg.pixels_per_cell)
+    pos, goal = layout.cell_center(*layout.start, cfg.cell_size), layout.cell_center(*layout.goal, cfg.cell_size)
+    res = planner.plan(grid, frame, pos, goal)
+    return plot_plan(grid, res, path, frame.world_to_pixel(pos), frame.world_to_pixel(goal), title=label)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--planner", action="append", required=True, help="LABEL=SPEC (repeatable)")
+    ap.add_argument("--layouts", type=int, default=50)
+    ap.add_argument("--out", type=Path, required=True, help="output stem (.json and -N.png)")
+    args = ap.parse_args()
+    import torch
+
+    from agents.eval_sets import get_set
+    from hide_registry.artifact import write_text_atomic
+
+    torch.set_num_threads(1)
+    layouts = get_set("random-8x8").layouts("validation")[: args.layouts]
+    out: dict[str, Any] = {"layouts": f"random-8x8 validation, first {len(layouts)}", "planners": {}}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for i, item in enumerate(args.planner):
+        label, _, spec = item.partition("=")
+        planner = load_planner(spec)
+        entry = {"spec": spec, "window": planner.config.window,
+                 "picture": str(picture(planner, label, args.out.with_name(f"{args.out.name}-{i}.png")))}
+        if planner.config.window == "learned":
+            entry["sigma"] = sigma_stats(planner, layouts)
+        out["planners"][label] = entry
+        print(label, json.dumps(entry), flush=True)
+    write_text_atomic(args.out.with_suffix(".json"), json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
