@@ -268,3 +268,32 @@ def test_arena_rehearsal_trains_the_controller_only(tmp_path: Path) -> None:
     assert on._arena.env.unwrapped.layout.name != trainer.layout.name   # in the open arena
     done = on.train(progress=False)
     assert done.episode == 4 and done.rehearsal_episodes == 1           # after maze episode 4
+
+
+def test_planner_on_a_frozen_published_controller_over_random_layouts(tmp_path: Path) -> None:
+    """``maze=random`` + ``controller_from``: a new layout every episode, the controller never changes, every
+    attempt is labelled for the reachability map, and a paused run resumes on the same layouts."""
+    from hide_registry.store import Registry
+    from hide_registry.training.hac import random_training_layout
+
+    published = Registry().load_layer("controller/ball@2", kind="controller").state_dict()
+    config = TrainConfig(body="ball", maze="random", seed=5, episodes=3, planner_updates=2, planner_batch=32,
+                         warmup_transitions=20, eval_every=3, eval_episodes=1, episode_step_cap=200,
+                         planner_buffer=5_000, controller_from="controller/ball@2", window_loss="bellman",
+                         planner_config={"line_of_sight": False, "reach_map": True})
+    trainer = Trainer(config, tmp_path)
+    assert trainer.planner.config.reach_map and not trainer.planner.config.line_of_sight
+    assert trainer.train(progress=False, until_episode=2).episode == 2
+    assert trainer.counters.planner_updates > 0 and trainer.counters.controller_updates == 0
+    assert len(trainer.controller_replay) == 0
+    for name, weight in trainer.controller.state_dict().items():
+        assert np.array_equal(weight.numpy(), published[name].numpy()), name
+    labels = trainer.planner_replay.data["reached"][: len(trainer.planner_replay)]
+    assert np.isfinite(labels).sum() > 0 and set(np.unique(labels[np.isfinite(labels)])) <= {0.0, 1.0}
+    assert len(trainer.planner_replay._grids) == 2  # one grid per episode's layout
+    assert random_training_layout(config, 1) == random_training_layout(config, 1) != random_training_layout(config, 2)
+    resumed = Trainer(config, tmp_path)
+    assert resumed.train(progress=False).episode == 3
+    assert len(resumed.planner_replay._grids) == 3
+    with pytest.raises(ValueError, match="needs body=ball H=10"):
+        Trainer(TrainConfig.from_dict({**config.to_dict(), "horizon": 10}), tmp_path / "other")
