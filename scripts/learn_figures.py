@@ -58,11 +58,26 @@ def surroundings(layout: Any, r: int, c: int) -> str | None:
     return None
 
 
+def reach_covariance(planner: Any, grid: np.ndarray, pos_rc: np.ndarray) -> np.ndarray:
+    """(2, 2) px² second moment, about the position, of the learned reachability map over free pixels: the
+    spread of where the planner believes the controller gets from here (planners with ``reach_map`` only)."""
+    import torch
+
+    g = torch.from_numpy(grid)[None]
+    with torch.no_grad():
+        r = planner.reachability.map(g, torch.from_numpy(pos_rc).float()[None], half=planner.reach_half)[0].numpy()
+    w = r * (grid > 0.5)
+    rr, cc = np.mgrid[0:grid.shape[0], 0:grid.shape[1]]
+    d = np.stack([rr + 0.5 - pos_rc[0], cc + 0.5 - pos_rc[1]], -1)
+    return np.einsum("hw,hwi,hwj->ij", w, d, d) / max(float(w.sum()), 1e-9)
+
+
 def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
     from agents.grid import GridFrame, occupancy
 
     cfg = planner.config
     big: dict[str, list[float]] = {"corridor": [], "open": []}
+    reach_big: dict[str, list[float]] = {"corridor": [], "open": []}
     for layout in layouts:
         grid, frame = occupancy(layout, cfg.pixels_per_cell), GridFrame.for_layout(layout, cfg.cell_size,
                                                                                      cfg.pixels_per_cell)
@@ -72,11 +87,22 @@ def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
                 kind = surroundings(layout, r, c) if (r, c) != tuple(layout.goal) else None
                 if kind is None:
                     continue
-                res = planner.plan(grid, frame, layout.cell_center(r, c, cfg.cell_size), goal)
+                pos = np.asarray(layout.cell_center(r, c, cfg.cell_size))
+                res = planner.plan(grid, frame, pos, goal)
                 big[kind].append(float(np.linalg.eigvalsh(res.covariance_px)[-1]))
-    med = {k: float(np.median(v)) if v else float("nan") for k, v in big.items()}
-    return {"positions": {k: len(v) for k, v in big.items()}, "median_large_eigenvalue_px2": med,
-            "ratio_open_over_corridor": med["open"] / med["corridor"] if med["corridor"] else float("nan")}
+                if cfg.reach_map:
+                    cov = reach_covariance(planner, grid, frame.world_to_pixel(pos))
+                    reach_big[kind].append(float(np.linalg.eigvalsh(cov)[-1]))
+
+    def summary(values: dict[str, list[float]]) -> dict[str, Any]:
+        med = {k: float(np.median(v)) if v else float("nan") for k, v in values.items()}
+        return {"positions": {k: len(v) for k, v in values.items()}, "median_large_eigenvalue_px2": med,
+                "ratio_open_over_corridor": med["open"] / med["corridor"] if med["corridor"] else float("nan")}
+
+    out = {"window": summary(big)}
+    if cfg.reach_map:
+        out["reachability_map"] = summary(reach_big)
+    return out
 
 
 def picture(planner: Any, label: str, path: Path) -> Path:
