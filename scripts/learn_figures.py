@@ -1,9 +1,11 @@
 """The window and the value maps of ball planners, measured and drawn (docs/results/learning.md).
 
-* ``sigma`` — Σ at every free cell centre of the first ``--layouts`` validation layouts of ``random-8x8``,
-  goal = the layout's goal, split by surroundings: **corridor** (a cell with walls on two opposite sides and
-  free cells on the other two) and **open** (all 8 neighbouring cells free). Reports the median of Σ's large
-  eigenvalue per class and their ratio (open / corridor; issue #19's window target: >= 2).
+* ``sigma`` — Σ (and, for a planner with a learned reachability map, the second moment of that map) at every
+  free cell centre of the first ``--layouts`` validation layouts of ``random-8x8``, goal = the layout's goal,
+  split by surroundings: **corridor** (a cell with walls on two opposite sides and free cells on the other two)
+  and **open** (all 8 neighbouring cells free). Reports the median of Σ's large eigenvalue per class and their
+  ratio (open / corridor; issue #19's window target: >= 2), and the same for the small eigenvalue (across a
+  corridor).
 * pictures — value map, window and subgoal (``planners.plots.plot_plan``) at a position next to a wall, for each
   planner given (with and without the mask: the published planner both ways, the learned one).
 
@@ -76,8 +78,8 @@ def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
     from agents.grid import GridFrame, occupancy
 
     cfg = planner.config
-    big: dict[str, list[float]] = {"corridor": [], "open": []}
-    reach_big: dict[str, list[float]] = {"corridor": [], "open": []}
+    big: dict[str, list[np.ndarray]] = {"corridor": [], "open": []}
+    reach_big: dict[str, list[np.ndarray]] = {"corridor": [], "open": []}
     for layout in layouts:
         grid, frame = occupancy(layout, cfg.pixels_per_cell), GridFrame.for_layout(layout, cfg.cell_size,
                                                                                      cfg.pixels_per_cell)
@@ -89,15 +91,19 @@ def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
                     continue
                 pos = np.asarray(layout.cell_center(r, c, cfg.cell_size))
                 res = planner.plan(grid, frame, pos, goal)
-                big[kind].append(float(np.linalg.eigvalsh(res.covariance_px)[-1]))
+                big[kind].append(np.linalg.eigvalsh(res.covariance_px))
                 if cfg.reach_map:
                     cov = reach_covariance(planner, grid, frame.world_to_pixel(pos))
-                    reach_big[kind].append(float(np.linalg.eigvalsh(cov)[-1]))
+                    reach_big[kind].append(np.linalg.eigvalsh(cov))
 
-    def summary(values: dict[str, list[float]]) -> dict[str, Any]:
-        med = {k: float(np.median(v)) if v else float("nan") for k, v in values.items()}
-        return {"positions": {k: len(v) for k, v in values.items()}, "median_large_eigenvalue_px2": med,
-                "ratio_open_over_corridor": med["open"] / med["corridor"] if med["corridor"] else float("nan")}
+    def summary(values: dict[str, list[np.ndarray]]) -> dict[str, Any]:
+        large = {k: float(np.median([e[-1] for e in v])) if v else float("nan") for k, v in values.items()}
+        small = {k: float(np.median([e[0] for e in v])) if v else float("nan") for k, v in values.items()}
+        return {"positions": {k: len(v) for k, v in values.items()}, "median_large_eigenvalue_px2": large,
+                "ratio_open_over_corridor": large["open"] / large["corridor"] if large["corridor"] else float("nan"),
+                "median_small_eigenvalue_px2": small,
+                "small_ratio_open_over_corridor":
+                    small["open"] / small["corridor"] if small["corridor"] else float("nan")}
 
     out = {"window": summary(big)}
     if cfg.reach_map:
