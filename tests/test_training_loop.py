@@ -30,13 +30,16 @@ TINY = dict(episodes=6, controller_updates=4, planner_updates=2, controller_batc
 PINNED = "ce77b4d8f754c88741dfb83adeccf1ac59f7b7352bf27f70087126a89d5a8d21"
 """sha256 of the final checkpoint tensors of :func:`_tiny_run`, computed with the hand-written loop
 before the shared one replaced it (commit 531d374), torch 2.13.0 CPU."""
+ADDED_SINCE = ("planner_replay/data.reached",)
+"""Checkpoint tensors added after the digest was pinned (the reachability labels, all 0/1/NaN of a run without a
+learned reachability map); left out of the digest, which still covers every tensor that existed then."""
 
 
 def _digest(run_dir: Path) -> str:
     state = json.loads((run_dir / "checkpoint.json").read_text())
     tensors = load_file(str(run_dir / state["weights"]))
     h = hashlib.sha256()
-    for key in sorted(tensors):
+    for key in sorted(k for k in tensors if k not in ADDED_SINCE):
         h.update(key.encode())
         h.update(tensors[key].contiguous().numpy().tobytes())
     return h.hexdigest()
