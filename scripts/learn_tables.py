@@ -1,4 +1,4 @@
-"""One ``hide report`` record from several (same split): rows with the same label are joined into one row whose
+"""One ``hide report`` record from several (same split): the first row of each record is joined into one row whose
 members are all of theirs (seeds evaluated in separate runs), summarised as ``hide report`` does; rows of other
 records (``--with``, e.g. the baselines' record) are appended, optionally only some labels. Prints the markdown
 tables per group and writes the joined record.
@@ -20,9 +20,9 @@ from hide_registry.comparison import markdown_table, summarise_row
 
 
 def join(records: list[dict[str, Any]], label: str) -> tuple[dict[str, Any], list[str]]:
-    """The members of every row of ``records`` as one row called ``label``, on the sets all records share."""
+    """The members of the first row of each of ``records`` as one row called ``label``, on the sets all share."""
     sets = [s for s in records[0]["sets"] if all(s in r["sets"] for r in records)]
-    members = [m for r in records for row in r["rows"] for m in row["members"]]
+    members = [m for r in records for m in r["rows"][0]["members"]]
     return {"label": label, "members": members, "summary": summarise_row(members, sets)}, sets
 
 
