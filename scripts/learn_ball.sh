@@ -24,22 +24,38 @@ train() {  # seed
 for s in 0 1 2; do train "$s"; done
 $PY scripts/learn_diagnose.py --skip-published --run runs/learn-reach-s0 --out results/learn/diagnosis-replay.json
 
-# 3. Validation (choices): the three seeds and the published agent.
-$HIDE report --out results/learn/ball-validation --sets complex,simple,harder --split validation \
-  --row "learned reach (3 seeds)=run:runs/learn-reach-s0,run:runs/learn-reach-s1,run:runs/learn-reach-s2" \
-  --row "published planner/ball@2 (mask)=planner/ball@2+controller/ball@2"
+# 3. Validation (choices): each seed in its own record (they ran beside the training of the next seed), the
+#    published planner in seed 0's; joined into one table. Rule for the seed to publish: results/learn/choices.md.
+report() {  # seed split
+  $HIDE report --out "results/learn/ball-$2-s$1" --sets complex,simple,harder --split "$2" \
+    --row "learned reach s$1=run:runs/learn-reach-s$1" "${@:3}"
+}
+report 0 validation --row "published planner/ball@2 (mask)=planner/ball@2+controller/ball@2"
+report 1 validation
+report 2 validation
+$PY scripts/learn_tables.py results/learn/ball-validation-s{0,1,2}.json --label "learned reachability, no mask (3 seeds)" \
+  --with results/learn/ball-validation-s0.json --only "published planner/ball@2 (mask)" \
+  --out results/learn/ball-validation.json > results/learn/ball-validation.md
+$PY scripts/learn_window_ablation.py runs/learn-reach-s0 --split validation \
+  --out results/learn/window-ablation-validation-s0.json
 
-# 4. Test (once, after results/learn/choices.md was committed).
-seeds() { local spec="$1" out=""; for v in 1 2 3; do out="$out,${spec//@V/@$v}"; done; echo "${out#,}"; }
-$HIDE report --out results/learn/ball-test --sets complex,simple,harder --split test \
-  --row "learned reach, no mask (3 seeds)=run:runs/learn-reach-s0,run:runs/learn-reach-s1,run:runs/learn-reach-s2" \
-  --row "published planner/ball@2 (mask)=planner/ball@2+controller/ball@2" \
-  --row "untrained planner (mask)=$(seeds 'planner/ball-init@V+controller/ball@2')" \
-  --row "shortest path=planner/shortest-path+controller/ball@2" \
-  --row "no planner=planner/direct+controller/ball@2"
-$PY scripts/baselines_tables.py results/learn/ball-test.json results/baselines/ball-test.json --groups complex,simple,harder
+# 4. Test (once, after results/learn/choices.md was committed). The baseline rows are the baselines' own test run
+#    (results/baselines/ball-test.json: controller/ball@1 = controller/ball@2 byte for byte, same episodes).
+for s in 0 1 2; do report "$s" test; done
+$PY scripts/learn_tables.py results/learn/ball-test-s{0,1,2}.json --label "learned reachability, no mask (3 seeds)" \
+  --with results/baselines/ball-test.json --with results/baselines/ball-rrt-s-star-test.json \
+  --out results/learn/ball-test.json > results/learn/ball-test.md
 
 # 5. The window and the value maps.
 $PY scripts/learn_figures.py --planner "published planner/ball@2 (mask)=planner/ball@2" \
   --planner "published, mask off=planner/ball@2?line_of_sight=false" \
   --planner "learned reach s0=run:runs/learn-reach-s0" --out results/learn/figures
+
+# 6. Publish the chosen seed (it won on validation; choices.md): planner/ball@3 and agent/ball-ball@3, not promoted.
+if [ "${PUBLISH:-0}" = 1 ]; then
+  $PY scripts/learn_export.py runs/learn-reach-s0 --results results/learn/ball-validation-s0.json \
+    --results results/learn/ball-test-s0.json --out runs/learn-reach-s0/publish/planner
+  $HIDE import runs/learn-reach-s0/publish/planner --name ball
+  $HIDE compose --planner planner/ball@3 --controller controller/ball@2
+  $PY scripts/write_model_cards.py
+fi
