@@ -59,3 +59,13 @@ if [ "${PUBLISH:-0}" = 1 ]; then
   $HIDE compose --planner planner/ball@3 --controller controller/ball@2
   $PY scripts/write_model_cards.py
 fi
+
+# 7. The likelihood window with the same recipe (diagnosis of its stall; validation only, not published).
+nice -n 5 $HIDE train ball --maze random --seed 0 --episodes 100 --run-dir runs/learn-reachlik-s0 \
+  --set controller_from=controller/ball@2 --set planner_layer.line_of_sight=false \
+  --set planner_layer.reach_map=true --set planner_updates=20 --set planner_batch=128 --set eval_every=25 \
+  --set window_loss=likelihood --no-progress
+$HIDE report --out results/learn/ball-validation-likelihood-s0 --sets complex,simple,harder --split validation \
+  --row "learned reach, likelihood window s0=run:runs/learn-reachlik-s0"
+$PY scripts/learn_figures.py --planner "learned reach, likelihood window s0=run:runs/learn-reachlik-s0" \
+  --out results/learn/figures-likelihood
