@@ -297,3 +297,20 @@ def test_planner_on_a_frozen_published_controller_over_random_layouts(tmp_path: 
     assert len(resumed.planner_replay._grids) == 3
     with pytest.raises(ValueError, match="needs body=ball H=10"):
         Trainer(TrainConfig.from_dict({**config.to_dict(), "horizon": 10}), tmp_path / "other")
+
+
+def test_planner_layer_knobs_are_typed_and_guarded() -> None:
+    from hide_registry.cli.train import parse_overrides
+    from hide_registry.training.export import train_command
+
+    parsed = parse_overrides(["planner_layer.reach_map=true", "planner_layer.line_of_sight=false", "maze=random",
+                              "controller_from=controller/ball@2"], TrainConfig)
+    assert parsed["planner_config"] == {"reach_map": True, "line_of_sight": False}
+    config = TrainConfig(**parsed)
+    assert "--set planner_layer.reach_map=True" in train_command(config)
+    sets = train_command(config).split(" --set ")[1:]  # the command reproduces the config (--maze is an option)
+    assert TrainConfig(maze="random", **parse_overrides(sets, TrainConfig)) == config
+    for bad, why in (("planner_layer.horizon=3", "cannot be set here"), ("planner_layer.nosuch=1", "no field"),
+                     ("random_p_free=0", "p_free")):
+        with pytest.raises(ValueError, match=why):
+            TrainConfig(maze="random", **parse_overrides([bad], TrainConfig))

@@ -75,7 +75,8 @@ def register(app: typer.Typer) -> None:
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
         set_: list[str] = typer.Option([], "--set", help="Override a config field, typed by its declaration: "
                                        "--set planner_updates=20, --set flip_ends_episode=true; learner knobs "
-                                       "as --set controller.lr_actor=3e-4 or --set planner.lr=3e-4."),
+                                       "as --set controller.lr_actor=3e-4 or --set planner.lr=3e-4; the planner "
+                                       "layer's own config as --set planner_layer.reach_map=true."),
         stop_after: float = typer.Option(None, help="Stop (after checkpointing) after this many minutes."),
         until_episode: int = typer.Option(None, min=1, help="Pause (after checkpointing) at this episode; run "
                                                             "again with a larger value, or without, to go on."),
