@@ -69,3 +69,7 @@ $HIDE report --out results/learn/ball-validation-likelihood-s0 --sets complex,si
   --row "learned reach, likelihood window s0=run:runs/learn-reachlik-s0"
 $PY scripts/learn_figures.py --planner "learned reach, likelihood window s0=run:runs/learn-reachlik-s0" \
   --out results/learn/figures-likelihood
+
+# 8. Check of the reused baseline rows: shortest path with controller/ball@2 (identical to the baselines' record).
+$HIDE report --out results/learn/ball-test-shortest-path-ball2 --sets harder,complex/random --split test \
+  --row "shortest path (controller/ball@2)=planner/shortest-path+controller/ball@2"
