@@ -6,6 +6,7 @@ and the composer's compatibility checks. Everything here is plain JSON-able data
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -36,18 +37,77 @@ class SubgoalSpec:
     """Reach test |subgoal − position|∞ ≤ threshold, in ``units``."""
 
 
+GRID_DEFAULTS: dict[str, Any] = {"rank": 2, "cell_sizes": None, "units": "m"}
+"""The fields :class:`GridSpec` gained for N-D grids, at the values every 2-D manifest means by leaving them out."""
+
+
 @dataclass(frozen=True)
 class GridSpec:
-    """How a planner reads its occupancy grid."""
+    """How a planner reads its occupancy grid.
+
+    2-D grids (``rank`` 2, the mazes): ``cell_size`` metres per maze cell at ``pixels_per_cell`` image pixels
+    per cell. N-D grids (``rank`` 3: a joint-space voxel map): ``cell_sizes`` is one voxel's size along each
+    axis in ``units`` (radians for joint angles), ``pixels_per_cell`` is 1 and ``cell_size`` the first axis's
+    voxel size. A manifest written before N-D grids existed has no ``rank``/``cell_sizes``/``units``: it means
+    rank 2 in metres (:data:`GRID_DEFAULTS`), and :meth:`InterfaceSpec.to_dict` leaves them out at those values,
+    so a 2-D interface serialises exactly as before.
+    """
 
     cell_size: float = 4.0
-    """Metres per maze cell the planner was trained on."""
+    """Metres per maze cell the planner was trained on (rank 2); the first axis's voxel size (rank > 2)."""
     pixels_per_cell: int = 4
-    """Image pixels per maze cell (the paper: 1 pixel per metre with 4 m cells)."""
+    """Image pixels per maze cell (the paper: 1 pixel per metre with 4 m cells); 1 for rank > 2."""
+    rank: int = 2
+    """Number of grid axes: 2 (an image, rows × columns) or 3 (voxels)."""
+    cell_sizes: tuple[float, ...] | None = None
+    """Rank > 2: one voxel's size per axis in ``units``; ``None`` for rank 2 (square pixels of
+    ``metres_per_pixel``)."""
+    units: str = "m"
+    """Units of the grid's axes (and of ``cell_size``/``cell_sizes``): ``m``, or ``rad`` for joint angles."""
+
+    def __post_init__(self) -> None:
+        if self.rank not in (2, 3):
+            raise ValueError(f"grid rank must be 2 or 3, got {self.rank!r}")
+        if self.rank == 2 and self.cell_sizes is not None:
+            raise ValueError("a rank-2 grid has square pixels: give cell_size and pixels_per_cell, not cell_sizes")
+        if self.rank > 2:
+            sizes = self.cell_sizes
+            if sizes is None or len(sizes) != self.rank or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+                    for v in sizes):
+                raise ValueError(f"a rank-{self.rank} grid needs cell_sizes: {self.rank} positive finite numbers, "
+                                 f"got {sizes!r}")
+            object.__setattr__(self, "cell_sizes", tuple(float(v) for v in sizes))
+        if not isinstance(self.units, str) or not self.units:
+            raise ValueError(f"grid units must be a non-empty string, got {self.units!r}")
 
     @property
     def metres_per_pixel(self) -> float:
         return self.cell_size / self.pixels_per_cell
+
+    def axis_sizes(self) -> tuple[float, ...]:
+        """One grid step per axis in ``units`` (rank 2: the square pixel's size twice)."""
+        return self.cell_sizes if self.cell_sizes is not None else (self.metres_per_pixel,) * 2
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON, leaving out the N-D fields at their 2-D defaults (so 2-D manifests stay as published)."""
+        out = _jsonable(asdict(self))
+        for key, default in GRID_DEFAULTS.items():
+            if out.get(key) == default:
+                del out[key]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GridSpec:
+        """From a manifest; absent N-D fields mean rank 2 in metres."""
+        known = {"cell_size", "pixels_per_cell", *GRID_DEFAULTS}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"grid: unknown fields {sorted(unknown)}")
+        sizes = data.get("cell_sizes")
+        return cls(cell_size=float(data["cell_size"]), pixels_per_cell=int(data["pixels_per_cell"]),
+                   rank=int(data.get("rank", 2)), cell_sizes=None if sizes is None else tuple(sizes),
+                   units=str(data.get("units", "m")))
 
 
 @dataclass(frozen=True)
@@ -97,7 +157,10 @@ class InterfaceSpec:
         return sum(f.size for f in self.observation)
 
     def to_dict(self) -> dict[str, Any]:
-        return _jsonable(asdict(self))
+        out = _jsonable(asdict(self))
+        if self.grid is not None:
+            out["grid"] = self.grid.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> InterfaceSpec:
@@ -107,7 +170,7 @@ class InterfaceSpec:
             subgoal = SubgoalSpec(dims=tuple(sub["dims"]), frame=sub["frame"], units=sub["units"],
                                   bounds=tuple(tuple(float(v) for v in b) for b in sub["bounds"]),
                                   threshold=float(sub["threshold"]))
-            grid = GridSpec(**data["grid"]) if data.get("grid") else None
+            grid = GridSpec.from_dict(data["grid"]) if data.get("grid") else None
             action = ActionSpec(**data["action"]) if data.get("action") else None
             return cls(
                 kind=data["kind"], body=data["body"], subgoal=subgoal,

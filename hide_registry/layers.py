@@ -47,6 +47,8 @@ _BUILTIN: dict[str, str] = {
     "hide.planner.mvprop": "planners.planner:HiDePlanner",
     "hide.controller.ddpg": "controllers.ddpg:Controller",
     "hide.planner.classical": "planners.classical:ClassicalPlanner",
+    "hide.planner.mvprop3d": "planners.planner3d:HiDePlanner3D",
+    "hide.planner.classical3d": "planners.classical3d:ClassicalPlanner3D",
     "hide.controller.scripted_pusher": "agents.arm.scripted:PusherController",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}

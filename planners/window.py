@@ -72,6 +72,16 @@ class WindowParams:
                 + 0.5 * torch.log1p(-self.rho * self.rho))
 
 
+def soft_mask(q: torch.Tensor, shape: MaskShape, radius: float, temperature: float, truncate: float) -> torch.Tensor:
+    """The window's value at squared Mahalanobis distances ``q`` (any rank): ``ellipse`` or ``gaussian`` (see
+    the module docstring), zero beyond ``truncate`` σ."""
+    if shape == "ellipse":
+        m = torch.sigmoid((radius ** 2 - q) / temperature)
+    else:
+        m = torch.exp(-0.5 * q)
+    return torch.where(q <= truncate ** 2, m, torch.zeros_like(m))
+
+
 def crop_patches(maps: torch.Tensor, pos_rc: torch.Tensor, size: int, fill: float = 0.0) -> torch.Tensor:
     """Crop (B, C, size, size) patches of ``maps`` (B, C, H, W) centred on the pixels containing ``pos_rc``."""
     b, c, h, w = maps.shape
@@ -148,11 +158,7 @@ class AttentionWindow(nn.Module):
         return WindowParams(sr, sc, self.rho_max * torch.tanh(z[:, 2]))
 
     def _soft(self, q: torch.Tensor) -> torch.Tensor:
-        if self.shape == "ellipse":
-            m = torch.sigmoid((self.radius ** 2 - q) / self.temperature)
-        else:
-            m = torch.exp(-0.5 * q)
-        return torch.where(q <= self.truncate ** 2, m, torch.zeros_like(m))
+        return soft_mask(q, self.shape, self.radius, self.temperature, self.truncate)
 
     def mask(self, params: WindowParams | None, pos_rc: torch.Tensor, h: int, w: int) -> torch.Tensor:
         """(B, H, W) mask in [0, 1] around ``pos_rc`` (differentiable in Σ for the learned window)."""
