@@ -148,6 +148,15 @@ def check_compatibility(planner: InterfaceSpec, controller: InterfaceSpec,
                             "a planner must declare the grid it reads (cell size, pixels)"))
     if controller.action is None:
         out.append(Mismatch("action", "-", None, "a controller must declare its action (dim, bounds)"))
+    rank = planner.grid.rank if planner.grid is not None else None
+    if rank is not None and rank != len(cs.dims):
+        p_units, c_units = planner.grid.units, cs.units
+        out.append(Mismatch("grid.rank", rank, len(cs.dims),
+                            f"a {rank}-D planner (a {rank}-D grid in {p_units}) emits {rank}-component subgoals "
+                            f"({', '.join(ps.dims)}); this controller takes {len(cs.dims)}-component goals "
+                            f"({', '.join(cs.dims)} in {c_units}); compose it with a controller of a "
+                            f"{rank}-D goal space"))
+        return out  # dims, units and bounds differ too, for the same reason
     if tuple(ps.dims) != tuple(cs.dims):
         out.append(Mismatch("subgoal.dims", list(ps.dims), list(cs.dims),
                             "the controller's goal must have the components the planner's subgoal has"))

@@ -23,11 +23,12 @@ from typing import Any, Literal
 import numpy as np
 from torch import nn
 
+from agents.bodies.reacher3 import GRID_CELL_SIZES
 from agents.voxels import VoxelFrame, check_voxel_plan_call, nearest_free_voxel, segments_free
 from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 from planners.planner import PlanResult
-from planners.planner3d import JOINT_DIMS
+from planners.planner3d import JOINT_DIMS, VOXEL_GRID_DOC
 
 Method3D = Literal["shortest_path", "direct"]
 METHODS_3D = ("shortest_path", "direct")
@@ -41,7 +42,7 @@ class Classical3DConfig:
     method: Method3D = "shortest_path"
     reach_vox: float = 3.0
     """Farthest subgoal from the agent, in voxels along any axis (the controller's reach)."""
-    cell_sizes: tuple[float, float, float] = (0.3927, 0.2618, 0.3491)
+    cell_sizes: tuple[float, float, float] = GRID_CELL_SIZES  # type: ignore[assignment]
     units: str = "rad"
     subgoal_threshold: float = 0.15
     horizon: int = 40
@@ -50,7 +51,8 @@ class Classical3DConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS_3D:
             raise ValueError(f"method must be one of {', '.join(METHODS_3D)}, got {self.method!r}")
-        if not (isinstance(self.reach_vox, (int, float)) and math.isfinite(self.reach_vox) and 0.5 <= self.reach_vox <= 64):
+        reach = self.reach_vox
+        if not (isinstance(reach, (int, float)) and math.isfinite(reach) and 0.5 <= reach <= 64):
             raise ValueError(f"reach_vox must be a number in [0.5, 64], got {self.reach_vox!r}")
         sizes = tuple(float(v) for v in self.cell_sizes)
         if len(sizes) != 3 or not all(math.isfinite(v) and v > 0 for v in sizes):
@@ -189,7 +191,7 @@ class ClassicalPlanner3D(nn.Module):
             kind="planner", body=c.body,
             subgoal=SubgoalSpec(dims=JOINT_DIMS, frame="relative", units=c.units, bounds=bounds,
                                 threshold=c.subgoal_threshold),
-            inputs=(TensorSpec("grid", (-1, -1, -1), "float32", "voxel occupancy, 1 free / 0 occupied, axes q1, q2, q3"),
+            inputs=(TensorSpec("grid", (-1, -1, -1), "float32", VOXEL_GRID_DOC),
                     TensorSpec("pose", (3,), "float32", f"agent configuration ({c.units})"),
                     TensorSpec("goal", (3,), "float32", f"goal configuration ({c.units})")),
             outputs=(TensorSpec("subgoal", (3,), "float32", f"relative subgoal ({c.units})"),),

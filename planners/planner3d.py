@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents.bodies.reacher3 import GRID_CELL_SIZES
 from agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
 from hide_registry.configs import config_from_dict
 from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
@@ -33,6 +34,7 @@ from planners.window import MaskShape
 from planners.window3d import FIXED_SIZES_3D, AttentionWindow3D, Window3DKind
 
 JOINT_DIMS = ("q1", "q2", "q3")
+VOXEL_GRID_DOC = "voxel occupancy, 1 free / 0 occupied, axes q1, q2, q3"
 
 
 @dataclass(frozen=True)
@@ -42,8 +44,8 @@ class Planner3DConfig:
     window: Window3DKind = "learned"
     horizon: int = 40
     """H: the Q scale (primitive steps per subgoal of the controller below)."""
-    cell_sizes: tuple[float, float, float] = (0.3927, 0.2618, 0.3491)
-    """One voxel per axis, in ``units`` (the reacher's default 16 × 12 × 15 grid over its joint ranges)."""
+    cell_sizes: tuple[float, float, float] = GRID_CELL_SIZES  # type: ignore[assignment]
+    """One voxel per axis, in ``units`` (default: the reacher's 16 × 12 × 15 map of its joint ranges)."""
     units: str = "rad"
     dims: tuple[str, str, str] = JOINT_DIMS
     subgoal_threshold: float = 0.15
@@ -263,7 +265,7 @@ class HiDePlanner3D(nn.Module):
             kind="planner", body=c.body,
             subgoal=SubgoalSpec(dims=c.dims, frame="relative", units=c.units, bounds=bounds,
                                 threshold=c.subgoal_threshold),
-            inputs=(TensorSpec("grid", (-1, -1, -1), "float32", "voxel occupancy, 1 free / 0 occupied, axes q1, q2, q3"),
+            inputs=(TensorSpec("grid", (-1, -1, -1), "float32", VOXEL_GRID_DOC),
                     TensorSpec("pose", (3,), "float32", f"agent configuration ({c.units})"),
                     TensorSpec("goal", (3,), "float32", f"goal configuration ({c.units})")),
             outputs=(TensorSpec("subgoal", (3,), "float32", f"relative subgoal ({c.units})"),),

@@ -103,6 +103,57 @@ def parse_grid(rows: list[str], max_side: int, field_name: str = "grid") -> Pars
     return ParsedGrid(key, Layout(key), digest)
 
 
+@dataclass(frozen=True)
+class ParsedVoxelGrid:
+    """A validated 3-D grid: its occupancy (float32 (D, H, W), 1 free / 0 occupied)."""
+
+    occupancy: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(n) for n in self.occupancy.shape)  # type: ignore[return-value]
+
+    def locate(self, q: list[float], frame: Any, what: str) -> tuple[int, int, int]:
+        """The voxel holding ``q`` in ``frame``; :class:`InputError` if outside the grid or occupied."""
+        qa = np.asarray(q, dtype=np.float64)
+        if qa.shape != (3,):
+            raise InputError(f"{what} must be 3 numbers [q1, q2, q3] on a 3-D grid, got {len(q)}", what,
+                             "invalid_value")
+        if not bool(frame.contains(qa)):
+            raise InputError(f"{what} {qa.tolist()} is outside the grid: {list(self.shape)} voxels of "
+                             f"{list(frame.cell_sizes)} from origin {list(frame.low)} span up to "
+                             f"{frame.high.tolist()}", what, "outside_grid")
+        idx = tuple(int(v) for v in frame.voxel_index(qa))
+        if self.occupancy[idx] < 0.5:
+            raise InputError(f"{what} {qa.tolist()} lies in an occupied voxel {list(idx)}", what, "inside_wall")
+        return idx  # type: ignore[return-value]
+
+
+def parse_voxel_grid(slices: list[list[str]], max_voxels: int, field_name: str = "grid") -> ParsedVoxelGrid:
+    """Validate a 3-D grid sent by a client: equal slices of equal rows of '#'/'.', at most ``max_voxels``."""
+    depth, height, width = len(slices), len(slices[0]), len(slices[0][0])
+    if depth * height * width > max_voxels:
+        raise InputError(f"grid is {depth}×{height}×{width} = {depth * height * width} voxels; this server accepts "
+                         f"at most {max_voxels}", field_name, "grid_too_large")
+    for i, rows in enumerate(slices):
+        if len(rows) != height:
+            raise InputError(f"grid slice {i} has {len(rows)} rows, slice 0 has {height}", f"{field_name}[{i}]",
+                             "invalid_grid")
+        for j, row in enumerate(rows):
+            if len(row) != width:
+                raise InputError(f"grid slice {i}, row {j} has {len(row)} voxels, the first row has {width}",
+                                 f"{field_name}[{i}][{j}]", "invalid_grid")
+            bad = row.strip(".#")
+            if bad:
+                raise InputError(f"grid slice {i}, row {j}: unknown symbol {bad[0]!r} (expected '#' or '.')",
+                                 f"{field_name}[{i}][{j}]", "invalid_grid")
+    occ = (np.frombuffer("".join("".join(rows) for rows in slices).encode(), dtype=np.uint8) == ord(".")
+           ).astype(np.float32).reshape(depth, height, width)
+    if not occ.any():
+        raise InputError("grid has no free voxel", field_name, "invalid_grid")
+    return ParsedVoxelGrid(occ)
+
+
 class GridCache:
     """Parsed grids keyed by their rows (LRU bounded in bytes)."""
 
@@ -171,6 +222,11 @@ class LoadedPlanner:
     cell_size: float
     pixels_per_cell: int
     threshold: float
+    rank: int = 2
+    """Axes of the grid it plans on (2: a maze image; 3: voxels)."""
+    cell_sizes: tuple[float, ...] | None = None
+    """Rank 3: the voxel size per axis, in ``units``."""
+    units: str = "m"
 
     @property
     def key(self) -> PlannerKey:
@@ -271,7 +327,8 @@ class ModelCache:
                 raise ArtifactError(f"{resolved.ref} declares no grid in its interface; it cannot plan on a grid")
             return self._planners.put(key, LoadedPlanner(resolved, layer, float(spec.grid.cell_size),
                                                          int(spec.grid.pixels_per_cell),
-                                                         float(spec.subgoal.threshold)))
+                                                         float(spec.subgoal.threshold), spec.grid.rank,
+                                                         spec.grid.cell_sizes, spec.grid.units))
 
     def agent(self, text: str) -> LoadedAgent:
         resolved = self.resolve(text, "agent")
@@ -284,6 +341,12 @@ class ModelCache:
             if hit is not None:
                 return hit
             template = self.registry.load_agent(resolved.ref)
+            rank = template.planner.interface().grid.rank
+            if rank != 2:
+                from hide_registry.artifact import ArtifactError
+
+                raise ArtifactError(f"{resolved.ref} plans on {rank}-D grids; sessions and /v1/act serve maze "
+                                    "agents (2-D grids); use POST /v1/subgoal with a 3-D grid for its planner")
             spec = template.controller.interface()
             fields = [(f.name, f.size) for f in spec.observation]
             action_dim = spec.action.dim if spec.action is not None else -1

@@ -36,6 +36,20 @@ Grid = Annotated[
           description="maze rows, north row first; '#' wall, '.' free, 'S'/'G' free (start/goal markers)",
           examples=[["#####", "#S..#", "###.#", "#G..#", "#####"]]),
 ]
+MAX_VOXEL_SIDE_HARD = 256
+"""Hard cap on each side of a 3-D grid (parsing cost); the configured voxel limit is checked afterwards."""
+VoxelRow = Annotated[str, StringConstraints(min_length=1, max_length=MAX_VOXEL_SIDE_HARD)]
+Grid3D = Annotated[
+    list[Annotated[list[VoxelRow], Field(min_length=1, max_length=MAX_VOXEL_SIDE_HARD)]],
+    Field(min_length=1, max_length=MAX_VOXEL_SIDE_HARD,
+          description="3-D grid (a joint-space voxel map): slices along axis 0, each a list of rows (axis 1) of "
+                      "characters (axis 2); grid[i][j][k] is voxel (i, j, k); '#' occupied, '.' free",
+          examples=[[["...", ".#."], ["...", "..."]]]),
+]
+Position = Annotated[list[Finite], Field(min_length=2, max_length=3,
+                                         description="world [x, y] in metres (2-D grids) or a configuration "
+                                                     "[q1, q2, q3] in the planner's units (3-D grids)")]
+Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Ref = Annotated[str, StringConstraints(min_length=1, max_length=MAX_REF_LENGTH)]
 CellSize = Annotated[float, Field(gt=0.0, le=1.0e4, allow_inf_nan=False,
                                   description="metres per grid cell in the caller's world")]
@@ -75,12 +89,20 @@ class SubgoalRequest(_Strict):
     """``POST /v1/subgoal`` (contract)."""
 
     planner: Ref = Field("ball", description="planner reference: name, planner/name, name@3 or name@alias")
-    grid: Grid
+    grid: Grid | Grid3D = Field(description="a maze (rows of cells) for a 2-D planner, or slices of voxel rows "
+                                            "for a 3-D planner (its voxel size is the planner's)")
     cell_size: CellSize = 4.0
-    pose: XY = Field(description="the agent's world [x, y] (metres, origin at the grid centre, +y north)")
-    goal: XY = Field(description="the goal's world [x, y]")
-    return_value_map: bool = Field(False, description="include the planner's value map (pixels, north row first)")
-    return_covariance: bool = Field(True, description="include the attention window's covariance (m²)")
+    pose: Position = Field(description="2-D: the agent's world [x, y] (metres, origin at the grid centre, +y "
+                                       "north); 3-D: its configuration [q1, q2, q3]")
+    goal: Position = Field(description="the goal's world [x, y], or its configuration [q1, q2, q3]")
+    origin: Vector3 | None = Field(None, description="3-D grids only (required there): the configuration at "
+                                                     "the lower corner of voxel (0, 0, 0), planner units")
+    cell_sizes: Vector3 | None = Field(None, description="3-D grids only (optional): the voxel size per axis "
+                                                         "the caller assumes; refused unless the planner's")
+    return_value_map: bool = Field(False, description="include the planner's value map (pixels, north row first; "
+                                                      "3-D: slices of rows)")
+    return_covariance: bool = Field(True, description="include the attention window's covariance (m², or the "
+                                                      "planner's units² for 3-D)")
 
 
 class ModelInfo(BaseModel):
@@ -132,8 +154,10 @@ class SubgoalResponse(BaseModel):
     model: ModelInfo
     scale: ScaleInfo
     covariance: list[list[float]] | None = Field(None, description="window covariance in world x/y, m²")
-    value_map: list[list[float]] | None = Field(None, description="value per pixel, north row first")
+    value_map: list[list[float]] | list[list[list[float]]] | None = Field(
+        None, description="value per pixel, north row first (3-D: per voxel, slices of rows)")
     pixels_per_cell: int
+    units: str | None = Field(None, description="3-D grids: the units of subgoal, absolute and covariance")
 
 
 # --------------------------------------------------------------------------------------------------

@@ -26,6 +26,8 @@ class ServerConfig:
     default_planner: str = "ball"
     max_grid_side: int = 128
     """Largest accepted grid side in cells."""
+    max_voxels: int = 32_768
+    """Largest accepted 3-D grid in voxels (32³; ``agents.voxels.MAX_VOXELS`` is the planners' own cap)."""
     max_plan_work: int = 1 << 22
     """``/v1/plan_path``: ``max_steps`` × planner pixels at most (422 above; 16 steps on a 128×128 grid at 4 px
     per cell, 256 on 32×32)."""

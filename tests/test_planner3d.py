@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.bodies.reacher3 import GRID_CELL_SIZES, GRID_SHAPE, JOINT_HIGH, JOINT_LOW
 from agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
 from hide_registry.interface import GridSpec, InterfaceSpec
 from planners.classical3d import Classical3DConfig, ClassicalPlanner3D, geodesic_distance_3d
@@ -23,8 +24,8 @@ from planners.mvprop3d import (
 from planners.planner3d import HiDePlanner3D, Planner3DConfig
 from planners.window3d import AttentionWindow3D, Window3DParams
 
-CELLS = (0.3927, 0.2618, 0.3491)
-FRAME = VoxelFrame((16, 12, 15), (-np.pi, -np.pi / 2, -2.618), CELLS)
+CELLS = GRID_CELL_SIZES
+FRAME = VoxelFrame.spanning(JOINT_LOW, JOINT_HIGH, GRID_SHAPE)
 
 
 def _brute_max_product_3d(p: np.ndarray, goal: tuple[int, int, int]) -> np.ndarray:
@@ -133,10 +134,21 @@ def test_window3d_gradients_reach_the_covariance_network():
     assert win.head.weight.grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("planner", [HiDePlanner3D(), ClassicalPlanner3D(),
-                                     ClassicalPlanner3D(Classical3DConfig(method="direct"))])
-def test_planners_reach_the_goal_and_learned_ones_avoid_the_wall(planner):
+def occupancy_propagation(planner: HiDePlanner3D) -> HiDePlanner3D:
+    """Set the propagation convs so that p ≈ occupancy (free 0.99995, occupied 5e-5): what training is for."""
+    with torch.no_grad():
+        for conv, (centre, bias) in ((planner.mvprop.conv_h, (1.0, 0.0)), (planner.mvprop.conv_p, (20.0, -10.0))):
+            conv.weight.zero_()
+            conv.weight[0, 0, 1, 1, 1] = centre
+            conv.bias.fill_(bias)
+    return planner
+
+
+@pytest.mark.parametrize("make", [lambda: occupancy_propagation(HiDePlanner3D()), ClassicalPlanner3D,
+                                  lambda: ClassicalPlanner3D(Classical3DConfig(method="direct"))])
+def test_planners_reach_the_goal_and_only_the_straight_line_crosses_the_wall(make):
     torch.manual_seed(0)
+    planner = make()
     occ = _wall_grid()
     free = occ > 0.5
     q, goal = FRAME.voxel_center(np.array([3, 3, 7])), FRAME.voxel_center(np.array([13, 3, 7]))
@@ -183,7 +195,7 @@ def test_voxel_plan_call_is_strict():
 
 
 def test_voxel_frame_round_trips():
-    q = np.array([[0.1, -0.2, 1.3], [-3.0, 1.5, -2.5]])
+    q = np.array([[0.1, -0.2, 1.3], [-3.0, 1.9, -2.5]])
     np.testing.assert_allclose(FRAME.from_voxel(FRAME.to_voxel(q)), q)
     assert FRAME.contains(q).all()
     assert not FRAME.contains(np.array([4.0, 0, 0]))

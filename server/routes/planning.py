@@ -6,6 +6,7 @@ cache plugged into its ``value_map`` hook, in the worker pool under the request'
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import partial
 from typing import Any, Literal
@@ -80,10 +81,75 @@ def _prepare(state: ServerState, req: SubgoalRequest | PlanPathRequest) -> tuple
     grid = state.grids.get(req.grid)
     grid.locate(req.pose, req.cell_size, "pose")
     grid.locate(req.goal, req.cell_size, "goal")
-    return grid, loaded_planner(state, req.planner)
+    lp = loaded_planner(state, req.planner)
+    if lp.rank != 2:
+        raise InputError(f"{lp.resolved.ref} plans on {lp.rank}-D grids ({lp.units}); this grid is a 2-D maze: "
+                         "send slices of voxel rows with an origin", "grid", "rank_mismatch")
+    return grid, lp
+
+
+def is_3d(grid: list[Any]) -> bool:
+    """Whether a request's grid is 3-D (slices of rows) rather than a maze (rows)."""
+    return isinstance(grid[0], list)
+
+
+def grid_cells(grid: list[Any]) -> int:
+    """Cells (2-D) or voxels (3-D) a request's grid declares (as sent; validated later): the work to plan on it."""
+    if is_3d(grid):
+        return len(grid) * len(grid[0]) * len(grid[0][0])
+    return len(grid) * len(grid[0])
+
+
+def _subgoal_3d(state: ServerState, req: SubgoalRequest) -> bytes:
+    """``/v1/subgoal`` on a 3-D grid: the voxel map in the planner's own units and voxel size."""
+    from agents.voxels import VoxelFrame
+    from server.models import parse_voxel_grid
+
+    lp = loaded_planner(state, req.planner)
+    if lp.rank != 3:
+        raise InputError(f"{lp.resolved.ref} plans on 2-D grids (mazes); this grid is 3-D (slices of rows): "
+                         "use a 3-D planner such as planner/reacher3d", "grid", "rank_mismatch")
+    if req.origin is None:
+        raise InputError("a 3-D grid needs origin: the configuration at the lower corner of voxel (0, 0, 0)",
+                         "origin", "missing_field")
+    if req.cell_sizes is not None and not all(
+            math.isclose(a, b, rel_tol=1e-6) for a, b in zip(req.cell_sizes, lp.cell_sizes, strict=True)):
+        raise InputError(f"cell_sizes {req.cell_sizes}: {lp.resolved.ref} plans on voxels of {list(lp.cell_sizes)} "
+                         f"{lp.units}; resample the grid to that size", "cell_sizes", "cell_size_mismatch")
+    grid = parse_voxel_grid(req.grid, state.config.max_voxels)
+    frame = VoxelFrame(grid.shape, tuple(req.origin), lp.cell_sizes)
+    grid.locate(req.pose, frame, "pose")
+    grid.locate(req.goal, frame, "goal")
+    pose, goal = np.asarray(req.pose, dtype=np.float64), np.asarray(req.goal, dtype=np.float64)
+    try:
+        res = lp.planner.plan(grid.occupancy, frame, pose, goal)
+    except ValueError as exc:
+        raise InputError(f"the planner refused this grid: {exc}", "grid", "invalid_grid") from exc
+    absolute = finite_list(res.absolute, "subgoal", "pose")
+    out: dict[str, Any] = {
+        "subgoal": finite_list(np.asarray(absolute) - pose, "subgoal", "pose"), "frame": "relative",
+        "absolute": absolute, "pixel": [int(v) for v in res.pixel], "model": lp.info,
+        "scale": {"request_cell_size": lp.cell_size, "planner_cell_size": lp.cell_size, "factor": 1.0},
+        "pixels_per_cell": 1, "units": lp.units,
+    }
+    if req.return_covariance:
+        out["covariance"] = [finite_list(row, "covariance", "pose") for row in res.covariance]
+    extra = {}
+    if req.return_value_map:
+        extra["value_map"] = b"[" + b",".join(value_map_json(s) for s in res.value_map) + b"]"
+    return encode_with(out, extra)
 
 
 def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> bytes:
+    if is_3d(req.grid):
+        return _subgoal_3d(state, req)
+    for name in ("pose", "goal"):
+        if len(getattr(req, name)) != 2:
+            raise InputError(f"{name} must be [x, y] on a 2-D grid, got {len(getattr(req, name))} numbers", name,
+                             "invalid_value")
+    for name in ("origin", "cell_sizes"):
+        if getattr(req, name) is not None:
+            raise InputError(f"{name} is for 3-D grids only; a maze is placed by cell_size", name, "invalid_value")
     grid, lp = _prepare(state, req)
     pose, goal = np.asarray(req.pose, dtype=np.float64), np.asarray(req.goal, dtype=np.float64)
     plan = plan_in_world(state, lp, grid, req.cell_size, pose, goal)
@@ -100,7 +166,7 @@ def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> bytes:
 @router.post("/v1/subgoal", response_model=SubgoalResponse, responses=ERROR_RESPONSES)
 async def subgoal(req: SubgoalRequest, state: State) -> Response:
     """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
-    pool = state.pool_for(len(req.grid) * len(req.grid[0]))
+    pool = state.pool_for(grid_cells(req.grid))
     return json_bytes(await pool.run(partial(_subgoal, state, req)))
 
 
