@@ -6,7 +6,8 @@ module load when an env is made):
 * ``hide/BallMaze-{suite}-{variant}-v0``, ``hide/AntMaze-{suite}-{variant}-v0`` for suite
   ``simple``/``complex`` and variant ``training``/``backward``/``flipped``/``rotated``;
   ``hide/BallMaze-{suite}-v0`` / ``hide/AntMaze-{suite}-v0`` alias the training variant;
-* ``hide/BallArena-v0``, ``hide/AntArena-v0``: an open 10×10-cell room with random start and goal.
+* ``hide/BallArena-v0``, ``hide/AntArena-v0``: an open 10×10-cell room with random start and goal;
+* ``hide/Reacher3D-v0``: the 3-DoF reacher among random obstacles (``agents.reacher3d``), 300 steps.
 
 Each id is registered with ``max_episode_steps=1000``: gymnasium adds a ``TimeLimit`` (change it with
 ``gymnasium.make(id, max_episode_steps=N)``) and the env itself sets no limit unless ``max_steps=`` is
@@ -44,6 +45,12 @@ def _register_envs() -> None:
                 add(f"hide/{title}Maze-{suite}-{variant}-v0", "agents.maze_env:make_maze_env",
                     body=body, suite=suite, variant=variant)
         add(f"hide/{title}Arena-v0", "agents.maze_env:make_arena_env", body=body)
+
+    if "hide/Reacher3D-v0" not in registry:
+        from agents.reacher3d.env import EPISODE_STEPS as REACHER_STEPS  # noqa: PLC0415 - plain constants
+
+        register(id="hide/Reacher3D-v0", entry_point="agents.reacher3d.env:make_reacher_env",
+                 disable_env_checker=True, max_episode_steps=REACHER_STEPS)
 
     from agents.arm import register_arm_envs  # robosuite itself loads only when an arm env is made
 

@@ -60,6 +60,11 @@ class GridFrame:
         """Integer pixel index (..., 2) → world (..., 2) of that pixel's centre."""
         return self.pixel_to_world(np.asarray(rc_index, dtype=np.float64) + 0.5)
 
+    def clip_inside(self, xy: np.ndarray, margin_pixels: float = 0.25) -> np.ndarray:
+        """``xy`` moved onto the grid if it lies outside (``margin_pixels`` inside the edge)."""
+        half = np.array(self.half_extent) - margin_pixels * self.metres_per_pixel
+        return np.clip(xy, -half, half)
+
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """Whether world points lie inside the grid."""
         rc = self.world_to_pixel(xy)

@@ -48,8 +48,8 @@ class PlanStep:
     """One planner decision, kept for pictures and the REST API."""
 
     step: int
-    position: tuple[float, float]
-    subgoal: tuple[float, float]
+    position: tuple[float, ...]
+    subgoal: tuple[float, ...]
     covariance: list[list[float]] | None = None
 
 
@@ -75,12 +75,14 @@ class HierarchicalAgent:
         self.threshold = float(threshold if threshold is not None else ctrl_iface.subgoal.threshold)
         self.scale = float(adapter.scale) if adapter is not None else 1.0
         offset = getattr(adapter, "offset", None)
-        self.offset = np.zeros(2) if offset is None else np.asarray(offset, dtype=np.float64)
+        dims = len(planner.interface().subgoal.dims)
+        self.offset = np.zeros(dims) if offset is None else np.asarray(offset, dtype=np.float64)
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
         self.margin = int(getattr(adapter, "margin", 0) or 0)
         self._grid: np.ndarray | None = None
-        self._frame: GridFrame | None = None
+        self._frame: Any = None
+        """A :class:`~agents.grid.GridFrame` (mazes) or :class:`~agents.voxels.VoxelFrame` (joint-space maps)."""
         self.subgoal: np.ndarray | None = None
         self.plans: list[PlanStep] = []
         self._since_plan = 0
@@ -101,6 +103,18 @@ class HierarchicalAgent:
         self._since_plan = 0
         self._steps = 0
 
+    def reset_grid(self, grid: np.ndarray, frame: Any) -> None:
+        """Start an episode on a planning grid the environment provides (a 3-D joint-space voxel map with its
+        :class:`~agents.voxels.VoxelFrame`), in the planner's own units: no scale, clearance or margin apply."""
+        if self.scale != 1.0 or self.clearance or self.margin:
+            raise ValueError("an adapter's scale, clearance and margin apply to mazes; a grid given by the "
+                             "environment is planned on as it is")
+        self._grid, self._frame = grid, frame
+        self.subgoal = None
+        self.plans = []
+        self._since_plan = 0
+        self._steps = 0
+
     def episode_state(self) -> dict[str, Any]:
         """The running episode's state as JSON values (current subgoal, steps on it, steps in all), for
         :meth:`restore_episode` — e.g. a server that keeps no session state between requests."""
@@ -111,7 +125,7 @@ class HierarchicalAgent:
         """Continue an episode from :meth:`episode_state` (after :meth:`reset` on the same layout; the list
         of past ``plans`` starts empty)."""
         sub = state.get("subgoal")
-        self.subgoal = None if sub is None else np.asarray(sub, dtype=np.float64).reshape(2)
+        self.subgoal = None if sub is None else np.asarray(sub, dtype=np.float64).reshape(len(self.offset))
         self._since_plan, self._steps = int(state["since_plan"]), int(state["steps"])
 
     def replan(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -122,8 +136,7 @@ class HierarchicalAgent:
                                    self._inside(self.to_planner(goal)))
         self.subgoal = (np.asarray(result.absolute, dtype=np.float64) - self.offset) / self.scale
         cov = getattr(result, "covariance", None)
-        self.plans.append(PlanStep(self._steps, (float(xy[0]), float(xy[1])),
-                                   (float(self.subgoal[0]), float(self.subgoal[1])),
+        self.plans.append(PlanStep(self._steps, tuple(float(v) for v in xy), tuple(float(v) for v in self.subgoal),
                                    None if cov is None else np.asarray(cov).tolist()))
         self._since_plan = 0
         return self.subgoal
@@ -134,8 +147,7 @@ class HierarchicalAgent:
 
     def _inside(self, xy: np.ndarray) -> np.ndarray:
         """``xy`` (planner world) moved onto the grid if it lies outside (a quarter pixel inside the edge)."""
-        half = np.array(self._frame.half_extent) - 0.25 * self._frame.metres_per_pixel
-        return np.clip(xy, -half, half)
+        return self._frame.clip_inside(xy)
 
     def needs_plan(self, xy: np.ndarray) -> bool:
         """True at the start, after ``horizon`` steps on one subgoal, or once the subgoal is reached."""
@@ -163,7 +175,7 @@ class EpisodeRecord:
     cause: str
     """``success``, ``timeout``, ``flipped`` (ant on its back at the end), ``stuck`` (barely moved);
     for the arm also ``cube_off_table`` (knocked off) and ``ee_stuck`` (the end effector was stuck
-    against an obstacle during the episode)."""
+    against an obstacle during the episode); for the reacher ``collision`` (the arm touched the world)."""
     final_distance: float
     trajectory: list[tuple[float, float]] = field(default_factory=list, repr=False)
     subgoals: list[tuple[float, float]] = field(default_factory=list, repr=False)
@@ -216,9 +228,14 @@ def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, m
                 keep_trajectory: bool = False, on_step: Callable[[Any], None] | None = None) -> EpisodeRecord:
     """One greedy episode of ``agent`` in ``env`` on ``layout``; ``on_step(env)`` runs after the reset and
     after every step (e.g. to render frames)."""
-    obs, info = env.reset(seed=seed, options={"layout": layout})
     base = env.unwrapped
-    agent.reset(layout, base.cell_size)
+    planning_grid = getattr(base, "planning_grid", None)
+    if planning_grid is not None:  # the env maps its own task to the planner's grid (the reacher's joint map)
+        obs, info = env.reset(seed=seed, options={"task": layout})
+        agent.reset_grid(*planning_grid())
+    else:
+        obs, info = env.reset(seed=seed, options={"layout": layout})
+        agent.reset(layout, base.cell_size)
     if on_step is not None:
         on_step(env)
     start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
@@ -243,6 +260,8 @@ def run_episode(env: Any, agent: HierarchicalAgent, layout: Layout, seed: int, m
         cause = "success"
     elif info.get("cube_off_table", False):
         cause = "cube_off_table"
+    elif info.get("collision", False):
+        cause = "collision"
     elif flipped:
         cause = "flipped"
     elif ee_stuck:

@@ -50,6 +50,7 @@ _BUILTIN: dict[str, str] = {
     "hide.planner.mvprop3d": "planners.planner3d:HiDePlanner3D",
     "hide.planner.classical3d": "planners.classical3d:ClassicalPlanner3D",
     "hide.controller.scripted_pusher": "agents.arm.scripted:PusherController",
+    "hide.controller.joint_pd": "controllers.joint_pd:JointPDController",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}
 ENTRY_POINT_GROUP = "hide.layers"

@@ -72,11 +72,10 @@ class Classical3DConfig:
         return config_from_dict(cls, data)
 
 
-def geodesic_distance_3d(free: np.ndarray, goal: tuple[int, int, int]) -> np.ndarray:
-    """(D, H, W) path length (voxels) to ``goal`` over free voxels, 26-connected, a diagonal step only where
-    its whole unit cube is free; ``inf`` where unreachable."""
+def voxel_graph(free: np.ndarray) -> Any:
+    """The sparse graph (CSR, N × N) of free voxels: 26-connected, edge length the step's Euclidean length in
+    voxels, a diagonal step only where every voxel of its unit cube is free (the 3-D "no corner cutting")."""
     from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
 
     shape = free.shape
     index = np.arange(free.size).reshape(shape)
@@ -84,7 +83,6 @@ def geodesic_distance_3d(free: np.ndarray, goal: tuple[int, int, int]) -> np.nda
     for step in _STEPS:
         src_sl = tuple(slice(max(0, -s), n - max(0, s)) for s, n in zip(step, shape, strict=True))
         ok = free[src_sl].copy()
-        # every voxel of the unit cube spanned by the step must be free (the step itself included)
         for sub in itertools.product(*[(0, s) if s else (0,) for s in step]):
             if any(sub):
                 sl = tuple(slice(a.start + o, a.stop + o) for a, o in zip(src_sl, sub, strict=True))
@@ -94,9 +92,16 @@ def geodesic_distance_3d(free: np.ndarray, goal: tuple[int, int, int]) -> np.nda
         rows.append(src)
         cols.append(index[dst_sl][ok])
         weights.append(np.full(src.size, math.sqrt(sum(s * s for s in step))))
-    graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(free.size, free.size)).tocsr()
-    return dijkstra(graph, directed=False, indices=int(index[goal])).reshape(shape)
+    return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(free.size, free.size)).tocsr()
+
+
+def geodesic_distance_3d(free: np.ndarray, goal: tuple[int, int, int]) -> np.ndarray:
+    """(D, H, W) path length (voxels) to ``goal`` over :func:`voxel_graph`; ``inf`` where unreachable."""
+    from scipy.sparse.csgraph import dijkstra
+
+    index = int(np.ravel_multi_index(goal, free.shape))
+    return dijkstra(voxel_graph(free), directed=False, indices=index).reshape(free.shape)
 
 
 def descend_3d(dist: np.ndarray, start: tuple[int, int, int], limit: int = 100_000) -> list[np.ndarray]:

@@ -227,7 +227,7 @@ class HiDePlanner3D(nn.Module):
         c = self.config
         occ, pos, goal = check_voxel_plan_call(occupancy, frame, pos, goal, c.cell_sizes)
         device = next(self.parameters()).device
-        grid = torch.from_numpy(occ).to(device)[None]
+        grid = torch.tensor(occ, device=device)[None]  # a copy: callers' grids may be read-only (cached)
         pos_v = torch.from_numpy(frame.to_voxel(pos)).float().to(device)[None]
         goal_ijk = torch.from_numpy(frame.voxel_index(goal)).to(device)[None]
         value = (value_map or self.value_map)(grid, goal_ijk)

@@ -3,7 +3,8 @@
 Geometry (metres): a pedestal (cylinder r 0.05, top at z 0.5) on the floor; the shoulder at z 0.6.
 Joint ``q1`` turns the whole arm about z (range ±π); ``q2`` pitches the upper arm (0 = horizontal, + up,
 from −0.5 to 2.0 rad: past vertical, leaning back); ``q3`` bends the elbow (±150°). Upper arm and forearm
-are capsules of 0.5 m (radii 0.04, 0.035); sites ``elbow`` and ``tip`` mark the points whose targets Fig. 4c draws (green and yellow spheres).
+are capsules of 0.5 m (radii 0.04, 0.035); sites ``elbow`` and ``tip`` mark the points whose targets Fig. 4c
+draws (green and yellow spheres).
 
 Dynamics: torque motors (gear 2 N·m, ``ctrlrange [−1, 1]``) on damped joints (damping 0.5, armature 0.05),
 gravity compensated on the arm bodies (``gravcomp``; the controller learns reaching, not gravity), RK4 at
