@@ -17,6 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from hide_registry.refs import RefError
 from hide_registry.store import NotFoundError
 from server.models import InputError
+from server.schemas import GRID_TAGS
 from server.sessions import SessionError
 
 
@@ -42,7 +43,7 @@ def error_response(status: int, code: str, message: str, field: str | None = Non
 
 
 def _field_of(loc: tuple[Any, ...]) -> str | None:
-    parts = [p for p in loc if p not in ("body", "query", "path")]
+    parts = [p for p in loc if p not in ("body", "query", "path") and p not in GRID_TAGS]
     out = ""
     for p in parts:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))

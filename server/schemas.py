@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, StringConstraints, Tag
 
 # Hard caps that bound parsing cost whatever the server's configured limits are; the configured,
 # usually smaller, grid limit is checked afterwards with a message naming it (see server.app).
@@ -46,6 +46,16 @@ Grid3D = Annotated[
                       "characters (axis 2); grid[i][j][k] is voxel (i, j, k); '#' occupied, '.' free",
           examples=[[["...", ".#."], ["...", "..."]]]),
 ]
+GRID_TAGS = ("maze", "voxels")
+"""The members of a request's ``grid`` union; :func:`server.errors.validation_error` leaves them out of field names."""
+
+
+def _grid_kind(value: Any) -> str:
+    """``voxels`` for a list whose first item is a list (slices of rows), else ``maze``."""
+    return "voxels" if isinstance(value, list) and value and isinstance(value[0], list) else "maze"
+
+
+AnyGrid = Annotated[Annotated[Grid, Tag("maze")] | Annotated[Grid3D, Tag("voxels")], Discriminator(_grid_kind)]
 Position = Annotated[list[Finite], Field(min_length=2, max_length=3,
                                          description="world [x, y] in metres (2-D grids) or a configuration "
                                                      "[q1, q2, q3] in the planner's units (3-D grids)")]
@@ -89,7 +99,7 @@ class SubgoalRequest(_Strict):
     """``POST /v1/subgoal`` (contract)."""
 
     planner: Ref = Field("ball", description="planner reference: name, planner/name, name@3 or name@alias")
-    grid: Grid | Grid3D = Field(description="a maze (rows of cells) for a 2-D planner, or slices of voxel rows "
+    grid: AnyGrid = Field(description="a maze (rows of cells) for a 2-D planner, or slices of voxel rows "
                                             "for a 3-D planner (its voxel size is the planner's)")
     cell_size: CellSize = 4.0
     pose: Position = Field(description="2-D: the agent's world [x, y] (metres, origin at the grid centre, +y "

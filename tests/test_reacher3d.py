@@ -11,7 +11,7 @@ import pytest
 
 from agents.bodies.reacher3 import GRID_SHAPE, Obstacle, forward_kinematics, reacher_xml
 from agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
-from agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+from agents.reacher3d.env import evaluate_tasks
 from agents.reacher3d.layers import baseline_layers, publish
 from agents.reacher3d.tasks import TEST_FILE, VALIDATION_FILE, ReacherTask, generate_tasks, load_tasks, save_tasks
 from hide_registry.composer import check_compatibility, compose, load_agent
