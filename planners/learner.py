@@ -18,6 +18,7 @@ Checkpoints are flat ``dict[str, Tensor]`` (safetensors-ready, nothing pickled).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
@@ -78,15 +79,16 @@ class PlannerLearner:
 
     def _grids(self, batch: dict[str, torch.Tensor]
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(unique grids (U,H,W), unique goals (U,2), inverse (B,)) and per-sample grids (B,H,W)."""
+        """(unique grids (U,H,W), unique goals (U,2), inverse (B,)) and per-sample grids (B,H,W) — or one rank
+        up for voxel grids ((U,D,H,W), goals (U,3))."""
         goal = batch["goal_rc"].long()
         if "grids" in batch and "grid_id" in batch and self.config.dedup:
             table, gid = batch["grids"].float(), batch["grid_id"].long()
-            _, h, w = table.shape
-            key = gid * (h * w) + goal[:, 0] * w + goal[:, 1]
+            dims = table.shape[1:]
+            n = math.prod(dims)
+            key = gid * n + _ravel(goal, dims)
             uniq, inv = torch.unique(key, return_inverse=True)
-            flat = uniq % (h * w)
-            return table[uniq // (h * w)], torch.stack([flat // w, flat % w], 1), inv, table[gid]
+            return table[uniq // n], _unravel(uniq % n, dims), inv, table[gid]
         if "grids" in batch and "grid_id" in batch:
             grid = batch["grids"].float()[batch["grid_id"].long()]
         elif "grid" in batch:
@@ -102,11 +104,12 @@ class PlannerLearner:
             raise KeyError(f"planner batch is missing {missing}")
         cfg, hz = self.config, float(self.planner.config.horizon)
         ugrid, ugoal, inv, grid = self._grids(batch)
-        b, h, w = grid.shape
+        b, dims = grid.shape[0], tuple(grid.shape[1:])
         pos, npos = batch["pos_rc"].float(), batch["next_pos_rc"].float()
         act = batch["action_rc"].long()
-        if ((act[:, 0] < 0) | (act[:, 0] >= h) | (act[:, 1] < 0) | (act[:, 1] >= w)).any():
-            raise ValueError(f"action_rc outside the {h}×{w} grid")
+        if ((act < 0) | (act >= torch.tensor(dims))).any():
+            raise ValueError(f"action_rc outside the {'×'.join(map(str, dims))} grid")
+        at = tuple(act.unbind(1))  # the action's index per grid axis
         reward, done = batch["reward"].float(), batch["done"].float()
         bi = torch.arange(b, device=grid.device)
 
@@ -117,20 +120,21 @@ class PlannerLearner:
         m_a = self.planner.attention.mask_at(bell_params, pos, act)
         visible = self.planner.visibility(grid, pos)
         if visible is not None:  # a subgoal out of sight is out of the window (see planners.visibility)
-            m_a = m_a * visible[bi, act[:, 0], act[:, 1]]
+            m_a = m_a * visible[(bi, *at)]
         # index the unique maps directly: the backward scatters into (U,H,W), not a (B,H,W) copy
-        q = hz * (m_a * (1.0 + value_u[inv, act[:, 0], act[:, 1]]) - 1.0)
+        q = hz * (m_a * (1.0 + value_u[(inv, *at)]) - 1.0)
 
         with torch.no_grad():
             on_next = self.planner.window(grid, v_det, npos)
             a_next = self.planner.argmax_pixel(self.planner.q_from(v_det, on_next.mask), grid)
+            at_next = tuple(a_next.unbind(1))
             v_tgt = self.target.value_map(ugrid, ugoal)[inv]
             tgt_params = self.target.attention.params(v_tgt, grid, npos)
             m_next = self.target.attention.mask_at(tgt_params, npos, a_next)
             visible_next = self.planner.visibility(grid, npos)
             if visible_next is not None:
-                m_next = m_next * visible_next[bi, a_next[:, 0], a_next[:, 1]]
-            q_next = hz * (m_next * (1.0 + v_tgt[bi, a_next[:, 0], a_next[:, 1]]) - 1.0)
+                m_next = m_next * visible_next[(bi, *at_next)]
+            q_next = hz * (m_next * (1.0 + v_tgt[(bi, *at_next)]) - 1.0)
             y = (reward + (1.0 - done) * cfg.gamma * q_next).clamp(-hz, 0.0)
 
         loss_bellman = F.mse_loss(q, y)
@@ -153,7 +157,9 @@ class PlannerLearner:
         self.updates += 1
         metrics.update(loss=float(loss.detach()), bellman=float(loss_bellman.detach()), q_mean=float(q.detach().mean()),
                        target_mean=float(y.mean()))
-        if win_s is not None:
+        if win_s is not None and hasattr(win_s, "chol"):  # the 3-D window: Σ's mean diagonal
+            metrics.update(sigma=float(torch.diagonal(win_s.chol.detach(), dim1=-2, dim2=-1).mean()))
+        elif win_s is not None:
             metrics.update(sigma_row=float(win_s.sigma_row.detach().mean()),
                            sigma_col=float(win_s.sigma_col.detach().mean()), rho=float(win_s.rho.detach().mean()))
         return metrics
@@ -202,25 +208,51 @@ class PlannerLearner:
         self.updates = int(tensors["learner.updates"]) if "learner.updates" in tensors else 0
 
 
+def replay_fields(rank: int) -> dict[str, tuple[tuple[int, ...], Any]]:
+    """The columns of a :class:`PlannerReplay` over grids of ``rank`` axes (2: images, 3: voxels)."""
+    return {
+        "grid_id": ((), np.int64), "goal_rc": ((rank,), np.int64), "pos_rc": ((rank,), np.float32),
+        "action_rc": ((rank,), np.int64), "reward": ((), np.float32), "next_pos_rc": ((rank,), np.float32),
+        "done": ((), np.float32), "achieved_disp": ((rank,), np.float32),
+    }
+
+
+def _ravel(index: torch.Tensor, dims: tuple[int, ...]) -> torch.Tensor:
+    """Flat indices of (B, rank) grid indices in a grid of ``dims`` (row-major)."""
+    flat = index[:, 0]
+    for axis in range(1, len(dims)):
+        flat = flat * dims[axis] + index[:, axis]
+    return flat
+
+
+def _unravel(flat: torch.Tensor, dims: tuple[int, ...]) -> torch.Tensor:
+    """(B, rank) grid indices of flat indices (the inverse of :func:`_ravel`)."""
+    out = []
+    for n in reversed(dims[1:]):
+        out.append(flat % n)
+        flat = flat // n
+    return torch.stack([flat, *reversed(out)], 1)
+
+
 class PlannerReplay:
     """Ring buffer of planner transitions; grids are stored once in a table and referenced by id.
 
-    All grids share one shape (a batch needs one), fixed by the first grid added.
+    All grids share one shape (a batch needs one), fixed by the first grid added; ``rank`` is their number of
+    axes (2: the mazes' images; 3: voxel maps, then every ``*_rc`` column holds 3 indices).
     ``achieved_disp`` (px, the displacement the controller achieved from the start position) is NaN
     where unknown; the likelihood loss skips those rows.
     """
 
-    FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
-        "grid_id": ((), np.int64), "goal_rc": ((2,), np.int64), "pos_rc": ((2,), np.float32),
-        "action_rc": ((2,), np.int64), "reward": ((), np.float32), "next_pos_rc": ((2,), np.float32),
-        "done": ((), np.float32), "achieved_disp": ((2,), np.float32),
-    }
+    FIELDS: dict[str, tuple[tuple[int, ...], Any]] = replay_fields(2)
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, rank: int = 2) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
-        self.capacity = capacity
-        self.data = {k: np.zeros((capacity, *shape), dtype) for k, (shape, dtype) in self.FIELDS.items()}
+        if rank not in (2, 3):
+            raise ValueError(f"rank must be 2 or 3, got {rank}")
+        self.capacity, self.rank = capacity, rank
+        self.fields = replay_fields(rank)
+        self.data = {k: np.zeros((capacity, *shape), dtype) for k, (shape, dtype) in self.fields.items()}
         self.size = 0
         self.ptr = 0
         self._grids: list[np.ndarray] = []
@@ -237,8 +269,8 @@ class PlannerReplay:
     def add_grid(self, grid: np.ndarray) -> int:
         """Id of ``grid`` in the table (added once; identical grids share an id)."""
         g = np.ascontiguousarray(grid, dtype=np.float32)
-        if g.ndim != 2:
-            raise ValueError(f"grid must be (H, W), got shape {g.shape}")
+        if g.ndim != self.rank:
+            raise ValueError(f"grid must have {self.rank} axes, got shape {g.shape}")
         if self._grids and g.shape != self._grids[0].shape:
             raise ValueError(f"grid shape {g.shape} differs from the buffer's {self._grids[0].shape}")
         key = g.tobytes()
@@ -257,7 +289,7 @@ class PlannerReplay:
         i = self.ptr
         row = {"grid_id": gid, "goal_rc": goal_rc, "pos_rc": pos_rc, "action_rc": action_rc, "reward": reward,
                "next_pos_rc": next_pos_rc, "done": float(done),
-               "achieved_disp": (np.nan, np.nan) if achieved_disp is None else achieved_disp}
+               "achieved_disp": (np.nan,) * self.rank if achieved_disp is None else achieved_disp}
         for k, v in row.items():
             self.data[k][i] = v
         self.ptr = (i + 1) % self.capacity
@@ -289,7 +321,7 @@ class PlannerReplay:
         size, ptr, capacity = (int(x) for x in d["meta"])
         if capacity != self.capacity:
             raise ValueError(f"checkpoint capacity {capacity} != buffer capacity {self.capacity}")
-        for k in self.FIELDS:
+        for k in self.fields:
             arr = d[f"data.{k}"].numpy()
             if arr.shape[0] != size:
                 raise ValueError(f"field {k} has {arr.shape[0]} rows, meta says {size}")

@@ -194,6 +194,9 @@ class HiDePlanner3D(nn.Module):
         flat = q.flatten(1).argmax(1)
         return torch.stack([flat // (h * w), (flat // w) % h, flat % w], 1)
 
+    argmax_pixel = argmax_voxel
+    """The name :class:`planners.learner.PlannerLearner` calls (it trains 2-D and 3-D planners alike)."""
+
     @torch.no_grad()
     def select(self, grid: torch.Tensor, goal_ijk: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         """Greedy subgoal voxels (B, 3) long."""

@@ -46,9 +46,15 @@ class Window3DParams:
         return Window3DParams(self.chol.detach())
 
     def mahalanobis2(self, d: torch.Tensor) -> torch.Tensor:
-        """Squared Mahalanobis distances of offsets ``d`` (B, N, 3) → (B, N)."""
-        y = torch.linalg.solve_triangular(self.chol, d.transpose(1, 2), upper=False)
-        return (y * y).sum(1)
+        """Squared Mahalanobis distances of offsets ``d`` (B, N, 3) → (B, N): ``|L⁻¹d|²`` by forward
+        substitution, element-wise (``torch.linalg.solve_triangular`` on (B, 3, N) is ~50× slower on CPU)."""
+        lo = self.chol
+        a, b, c = lo[:, 0, 0, None], lo[:, 1, 0, None], lo[:, 1, 1, None]
+        e, f, g = lo[:, 2, 0, None], lo[:, 2, 1, None], lo[:, 2, 2, None]
+        y0 = d[..., 0] / a
+        y1 = (d[..., 1] - b * y0) / c
+        y2 = (d[..., 2] - e * y0 - f * y1) / g
+        return y0 * y0 + y1 * y1 + y2 * y2
 
     def nll(self, disp: torch.Tensor) -> torch.Tensor:
         """Negative log-likelihood (B,) of displacements (B, 3) in voxels under N(0, Σ)."""

@@ -162,8 +162,10 @@ class Reacher3DEnv(gym.Env):
         if self.render_mode != "rgb_array" or self.model is None:
             return None
         if self._renderer is None:
+            from agents.render import make_renderer
+
             w, h = self.render_size
-            self._renderer = self._mj.Renderer(self.model, height=h, width=w)
+            self._renderer = make_renderer(self.model, height=h, width=w)
         cam = self._mj.MjvCamera()
         cam.lookat[:] = (0.0, 0.0, 0.5)
         cam.distance, cam.azimuth, cam.elevation = 3.2, 135.0, -25.0

@@ -427,15 +427,20 @@ def compat_cmd(
 # eval
 # ------------------------------------------------------------------------------------------------
 def eval_cmd(
-    mazes: Annotated[Path, typer.Option("--mazes", help=".maze file, maze_map JSON, ROS map_server YAML or "
-                                                        "OccupancyGrid JSON to evaluate on")],
+    mazes: Annotated[Path | None, typer.Option("--mazes", help=".maze file, maze_map JSON, ROS map_server YAML or "
+                                                               "OccupancyGrid JSON to evaluate on (maze agents)")]
+    = None,
+    tasks_file: Annotated[Path | None, typer.Option("--tasks", help="reacher task file (3-D agents; e.g. "
+                                                                    "agents/data/validation/reacher3d.json)")]
+    = None,
     ref: Annotated[str | None, typer.Argument(help="a composed agent, e.g. agent/ball-ant "
                                                    "(or give --planner and --controller)")] = None,
     episodes: Annotated[int | None, typer.Option("--episodes", min=1,
                                                  help="episodes, one per layout in turn (default: one each)")]
     = None,
     seed: Annotated[int, typer.Option("--seed", help="base seed; episode i uses seed + i")] = 0,
-    max_steps: Annotated[int, typer.Option("--max-steps", min=1, help="primitive steps per episode")] = 1000,
+    max_steps: Annotated[int | None, typer.Option("--max-steps", min=1, help="primitive steps per episode "
+                                                  "(default: 1000 in mazes, 300 for the reacher)")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the results as JSON to this file")]
     = None,
     planner: Annotated[str | None, typer.Option("--planner", help="planner ref (instead of REF)")] = None,
@@ -454,7 +459,9 @@ def eval_cmd(
 ) -> None:
     """Greedy evaluation on a maze file: success rate, steps; --json writes the contract's record.
 
-    With --planner/--controller the adapter is derived from their interfaces as `hide compose` does."""
+    A 3-D (joint-space) agent such as agent/reacher3d runs on reacher tasks instead: --tasks FILE (the first
+    --episodes of it), or --episodes N tasks drawn from --seed. With --planner/--controller the adapter is derived
+    from their interfaces as `hide compose` does."""
     from hide_registry.composer import CompositionError, assemble, open_agent
 
     with _errors():
@@ -462,11 +469,11 @@ def eval_cmd(
             raise RefError("give either an agent REF or both --planner and --controller")
         if ref is None and (planner is None or controller is None):
             raise RefError("--planner and --controller go together")
-        if not mazes.is_file():
-            raise RefError(f"--mazes {mazes}: no such file")
-        from agents.layouts import read_layouts
-
-        layouts = read_layouts(mazes, map_cell)
+        if mazes is not None and tasks_file is not None:
+            raise RefError("give --mazes (maze agents) or --tasks (3-D agents), not both")
+        for option, path in (("--mazes", mazes), ("--tasks", tasks_file)):
+            if path is not None and not path.is_file():
+                raise RefError(f"{option} {path}: no such file")
         reg = Registry(registry)
         if ref is not None:
             agent, res, resolved = open_agent(reg, parse_ref(ref, "agent"))
@@ -483,13 +490,29 @@ def eval_cmd(
             label = f"{comp.planner.ref} + {comp.controller.ref}"
             _print_derivation(_console(), comp)
         body = agent.controller.interface().body
-        n = episodes or len(layouts)
-        result = _evaluate_with_progress(agent, body, layouts, n, seed, max_steps, label)
+        rank = agent.planner.interface().grid.rank
+        if max_steps is None:
+            from agents.reacher3d.env import EPISODE_STEPS
+
+            max_steps = EPISODE_STEPS if rank == 3 else 1000
+        if rank == 3:
+            result, source, count = _evaluate_tasks(agent, tasks_file, mazes, episodes, seed, max_steps, label)
+            where = {"tasks": source, "layouts": count}
+        else:
+            if mazes is None:
+                raise RefError(f"{label} plans on mazes: give --mazes FILE" + (" (--tasks is for 3-D agents)"
+                                                                              if tasks_file is not None else ""))
+            from agents.layouts import read_layouts
+
+            layouts = read_layouts(mazes, map_cell)
+            n = episodes or len(layouts)
+            result = _evaluate_with_progress(agent, body, layouts, n, seed, max_steps, label)
+            source, where = str(mazes), {"mazes": str(mazes), "layouts": len(layouts)}
     record = result.to_dict(with_records=True)
-    record.update({"seed": seed, "resolved": resolved, "mazes": str(mazes), "layouts": len(layouts),
+    record.update({"seed": seed, "resolved": resolved, **where,
                    "max_steps": max_steps, "body": body, "horizon": agent.horizon,
                    "adapter": getattr(agent.adapter, "to_dict", lambda: None)()})
-    table = Table(title=f"eval {label} on {mazes} ({body})", title_justify="left", show_header=False)
+    table = Table(title=f"eval {label} on {source} ({body})", title_justify="left", show_header=False)
     table.add_column("field", style="bold")
     table.add_column("value", overflow="fold")
     rate = record["success_rate"]
@@ -511,9 +534,18 @@ def eval_cmd(
 
 def _evaluate_with_progress(agent: Any, body: str, layouts: list, episodes: int, seed: int, max_steps: int,
                             label: str) -> Any:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from hide_registry.hierarchy import evaluate
+
+    with _progress_bar(label, episodes) as progress:
+        return evaluate(agent, body, layouts, episodes=episodes, seed=seed, max_steps=max_steps,
+                        progress=progress)
+
+
+@contextlib.contextmanager
+def _progress_bar(label: str, episodes: int) -> Any:
+    """A stderr progress bar (episodes done, success so far) yielding the ``progress(done, total, record)``
+    callback the evaluation loops call."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("success {task.fields[rate]}"), TimeElapsedColumn()]
@@ -526,8 +558,33 @@ def _evaluate_with_progress(agent: Any, body: str, layouts: list, episodes: int,
             wins[0] += bool(record.success)
             bar.update(task, completed=done, rate=f"{wins[0] / done:.2f}")
 
-        return evaluate(agent, body, layouts, episodes=episodes, seed=seed, max_steps=max_steps,
-                        progress=progress)
+        yield progress
+
+
+def _evaluate_tasks(agent: Any, tasks_file: Path | None, mazes: Path | None, episodes: int | None, seed: int,
+                    max_steps: int, label: str) -> tuple[Any, str, int]:
+    """A 3-D agent on reacher tasks: ``(EvalResult, where the tasks came from, how many)``."""
+    from agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+    from agents.reacher3d.tasks import generate_tasks, load_tasks
+
+    if mazes is not None:
+        raise RefError(f"{label} plans on 3-D joint-space grids: evaluate it on reacher tasks (--tasks FILE, or "
+                       "--episodes N --seed S), not --mazes")
+    if tasks_file is not None:
+        try:
+            tasks = load_tasks(tasks_file)
+        except ValueError as exc:
+            raise RefError(str(exc)) from None
+        tasks, source = tasks[:episodes] if episodes else tasks, str(tasks_file)
+    elif episodes:
+        Console(stderr=True).print(f"drawing {episodes} reacher tasks from seed {seed} (collision checks) ...")
+        tasks, source = generate_tasks(episodes, seed), f"generated from seed {seed}"
+    else:
+        raise RefError("a 3-D agent needs --tasks FILE or --episodes N (tasks drawn from --seed)")
+    with _progress_bar(label, len(tasks)) as progress:
+        result = evaluate_tasks(agent, tasks, seed=seed, max_steps=max_steps, env=Reacher3DEnv(max_steps=max_steps),
+                                progress=progress)
+    return result, source, len(tasks)
 
 
 def register(app: typer.Typer) -> None:

@@ -13,6 +13,8 @@ from hide_registry.layers import export_layer
 def train_command(config: Any) -> str:
     """The ``hide train`` command line that reproduces ``config`` (a TrainConfig or PushTrainConfig;
     defaults left out)."""
+    if hasattr(config, "train_command"):  # a trainer with its own command line (the reacher)
+        return config.train_command()
     default = type(config)().to_dict()
     c = config.to_dict()
     if "body" in c:
