@@ -24,6 +24,7 @@ Bellman + likelihood window loss) from a rank-3 :class:`planners.learner.Planner
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,12 +90,12 @@ class Reacher3DTrainConfig:
         return asdict(self)
 
     def train_command(self) -> str:
-        """The command that reproduces this run (fields other than seed and episodes at their defaults)."""
+        """The command that reproduces this run: seed, episodes and ``--set KEY=JSON`` for every other changed field."""
         default, mine = Reacher3DTrainConfig().to_dict(), self.to_dict()
-        changed = sorted(k for k in mine if mine[k] != default[k] and k not in ("seed", "episodes"))
-        if changed:
-            raise ValueError(f"no command line sets {changed}; construct Reacher3DTrainConfig in Python")
-        return f"python -m hide_registry.training.reacher3d RUN_DIR --seed {self.seed} --episodes {self.episodes}"
+        sets = [f"--set {k}={json.dumps(mine[k], separators=(',', ':'))}" for k in sorted(mine)
+                if mine[k] != default[k] and k not in ("seed", "episodes")]
+        return " ".join([f"python -m hide_registry.training.reacher3d RUN_DIR --seed {self.seed} "
+                         f"--episodes {self.episodes}", *sets])
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Reacher3DTrainConfig:
@@ -311,9 +312,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=Reacher3DTrainConfig.episodes)
     ap.add_argument("--stop-after-s", type=float, default=None, help="pause (checkpointed) after this many seconds")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="another config field, e.g. --set horizon=30 (repeatable)")
     ap.add_argument("--export", action="store_true")
     args = ap.parse_args(argv)
-    trainer = Reacher3DTrainer(Reacher3DTrainConfig(seed=args.seed, episodes=args.episodes), args.run_dir)
+    fields = {"seed": args.seed, "episodes": args.episodes}
+    for item in args.set:
+        key, sep, text = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            fields[key] = json.loads(text)
+        except json.JSONDecodeError:
+            fields[key] = text
+    try:
+        config = Reacher3DTrainConfig.from_dict({**Reacher3DTrainConfig().to_dict(), **fields})
+    except ValueError as exc:
+        ap.error(str(exc))
+    trainer = Reacher3DTrainer(config, args.run_dir)
     trainer.train(stop_after_s=args.stop_after_s)
     if args.export:
         print(export_run(trainer))

@@ -1,0 +1,91 @@
+"""``hide eval`` on reacher tasks (the mazes' JSON record) and the reacher's resumable joint training."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from agents.reacher3d.layers import baseline_layers, publish
+from agents.reacher3d.tasks import generate_tasks, save_tasks
+from hide_registry.cli import app
+from hide_registry.composer import compose
+from hide_registry.store import Registry
+
+
+@pytest.fixture(scope="module")
+def reg(tmp_path_factory):
+    reg = Registry(tmp_path_factory.mktemp("r3d") / "models")
+    for (kind, name), layer in baseline_layers().items():
+        publish(reg, kind, name, layer)
+    assert compose(reg, "planner/shortest-path-3d", "controller/reacher3d-pd", name="sp3d").ok
+    return reg
+
+
+def hide(reg, *args):
+    result = CliRunner().invoke(app, [*args, "--registry", str(reg.root)])
+    assert "Traceback" not in result.output, result.output
+    return result
+
+
+def test_eval_on_a_task_file_writes_the_maze_record(reg, tmp_path):
+    tasks = tmp_path / "tasks.json"
+    save_tasks(tasks, generate_tasks(3, seed=11), {"command": "test"})
+    out = tmp_path / "eval.json"
+    result = hide(reg, "eval", "agent/sp3d", "--tasks", str(tasks), "--episodes", "2", "--json", str(out))
+    assert result.exit_code == 0, result.output
+    record = json.loads(out.read_text())
+    for key in ("episodes", "successes", "success_rate", "success_ci95", "mean_steps_success", "causes", "records",
+                "resolved", "seed", "max_steps", "body", "horizon"):
+        assert key in record, key
+    assert record["episodes"] == 2 and record["tasks"] == str(tasks) and record["max_steps"] == 300
+    assert record["body"] == "reacher3" and [r["layout"] for r in record["records"]][0].startswith("s11-")
+
+
+def test_eval_draws_tasks_from_the_seed_with_planner_and_controller(reg, tmp_path):
+    out = tmp_path / "drawn.json"
+    result = hide(reg, "eval", "--planner", "planner/direct-3d", "--controller", "controller/reacher3d-pd",
+                  "--episodes", "2", "--seed", "5", "--json", str(out))
+    assert result.exit_code == 0, result.output
+    record = json.loads(out.read_text())
+    assert record["tasks"] == "generated from seed 5" and record["episodes"] == 2
+    assert [r["layout"] for r in record["records"]] == [t.name for t in generate_tasks(2, seed=5)]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["agent/sp3d"], ("--tasks", "--episodes")),
+    (["agent/sp3d", "--mazes", "agents/data/simple.maze"], ("3-D", "--tasks")),
+    (["agent/sp3d", "--tasks", "nope.json"], ("no such file",)),
+    (["agent/sp3d", "--tasks", "agents/data/simple.maze"], ("task file",)),
+])
+def test_eval_mistakes_get_one_clear_line(reg, args, words):
+    result = hide(reg, "eval", *args)
+    assert result.exit_code != 0
+    for word in words:
+        assert word in result.output, result.output
+
+
+@pytest.mark.slow
+def test_training_checkpoints_resumes_and_exports_layers_that_compose(tmp_path):
+    from hide_registry.artifact import load_artifact
+    from hide_registry.training.export import export_run
+    from hide_registry.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
+
+    config = dict(eval_every=2, eval_episodes=1, pool_sets=1, warmup_transitions=50, episode_step_cap=60,
+                  planner_batch=8, controller_batch=32)
+    run = tmp_path / "run"
+    trainer = Reacher3DTrainer(Reacher3DTrainConfig(episodes=2, **config), run)
+    trainer.train(progress=False)
+    assert (run / "checkpoint.json").is_file() and trainer.counters.episode == 2
+    steps = trainer.counters.env_steps
+    again = Reacher3DTrainer(Reacher3DTrainConfig(episodes=3, **config), run)
+    assert again.counters.episode == 2 and again.counters.env_steps == steps  # resumed
+    again.train(progress=False)
+    assert again.counters.episode == 3 and [r["episode"] for r in again.counters.history] == [2, 3]
+    exported = export_run(again)
+    reg = Registry(tmp_path / "reg")
+    for kind in ("planner", "controller"):
+        art = load_artifact(exported[kind])
+        reg.publish(kind, "reacher3d", art.tensors, art.manifest)
+    assert compose(reg, "planner/reacher3d", "controller/reacher3d").ok
