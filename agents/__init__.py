@@ -27,6 +27,8 @@ VARIANTS = ("training", "backward", "flipped", "rotated")
 _BODIES = {"ball": "Ball", "ant": "Ant"}
 EPISODE_STEPS = 1000
 """``max_episode_steps`` of the maze and arena ids (``MazeEnv``'s own ``max_steps`` default is the same)."""
+REACHER_EPISODE_STEPS = 300
+"""``max_episode_steps`` of ``hide/Reacher3D-v0`` (``agents.reacher3d.env.EPISODE_STEPS``)."""
 
 
 def _register_envs() -> None:
@@ -47,10 +49,8 @@ def _register_envs() -> None:
         add(f"hide/{title}Arena-v0", "agents.maze_env:make_arena_env", body=body)
 
     if "hide/Reacher3D-v0" not in registry:
-        from agents.reacher3d.env import EPISODE_STEPS as REACHER_STEPS  # noqa: PLC0415 - plain constants
-
         register(id="hide/Reacher3D-v0", entry_point="agents.reacher3d.env:make_reacher_env",
-                 disable_env_checker=True, max_episode_steps=REACHER_STEPS)
+                 disable_env_checker=True, max_episode_steps=REACHER_EPISODE_STEPS)
 
     from agents.arm import register_arm_envs  # robosuite itself loads only when an arm env is made
 

@@ -105,6 +105,10 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ant-ant": (1000, 0.5),     # 1.0 (@4: ant@3 layers, clearance 1 m; @3 without it: 0.9, 1 flipped)
     "ball-ant": (1000, 0.6),    # 1.0 (@4: reach 4.5 m, controller/ant@3)
     "ball-arm": (500, 0.6),     # 0.9375 (15 of 16; @3: controller/arm@3, margin 1, reach 8 cm)
+    # the reacher's baseline agents, on the first 8 validation tasks (docs/reacher3d.md)
+    "shortest-path-3d-pd": (300, 0.75),  # 8 of 8
+    "reacher3d-init-pd": (300, 0.6),     # 8 of 8 (untrained 3-D planner)
+    "direct-3d-pd": (300, 0.25),         # 4 of 8: every second task is blocked on the straight line
 }
 
 
@@ -129,7 +133,13 @@ def test_published_agent_reaches_goals(name: str) -> None:
     max_steps, minimum = CHECKS[name]
     agent, resolved, _ = open_agent(REGISTRY, f"agent/{name}")
     body = agent.controller.interface().body
-    result = evaluate(agent, body, _check_layouts(body), seed=0, max_steps=max_steps)
+    if body == "reacher3":
+        from agents.reacher3d.env import evaluate_tasks
+        from agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+
+        result = evaluate_tasks(agent, load_tasks(VALIDATION_FILE)[:8], seed=0, max_steps=max_steps)
+    else:
+        result = evaluate(agent, body, _check_layouts(body), seed=0, max_steps=max_steps)
     assert result.success_rate >= minimum, (resolved.ref, result.success_rate, result.causes)
 
 

@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents import REACHER_EPISODE_STEPS
 from agents.bodies.reacher3 import FRAME_SKIP, GRID_SHAPE, JOINT_HIGH, JOINT_LOW, SPEC, reacher_xml
 from agents.reacher3d.cspace import joint_frame, occupancy_grid
 from agents.reacher3d.tasks import ReacherTask, generate_tasks
@@ -32,7 +33,7 @@ from agents.voxels import VoxelFrame
 
 SUCCESS_THRESHOLD = 0.1
 """rad, ∞-norm over the three joints."""
-EPISODE_STEPS = 300
+EPISODE_STEPS = REACHER_EPISODE_STEPS
 """Primitive steps per episode (6 s at 0.02 s per step)."""
 
 
