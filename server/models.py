@@ -134,7 +134,7 @@ def parse_voxel_grid(slices: list[list[str]], max_voxels: int, field_name: str =
     depth, height, width = len(slices), len(slices[0]), len(slices[0][0])
     if depth * height * width > max_voxels:
         raise InputError(f"grid is {depth}×{height}×{width} = {depth * height * width} voxels; this server accepts "
-                         f"at most {max_voxels}", field_name, "grid_too_large")
+                         f"at most {max_voxels} (hide serve --max-voxels)", field_name, "grid_too_large")
     for i, rows in enumerate(slices):
         if len(rows) != height:
             raise InputError(f"grid slice {i} has {len(rows)} rows, slice 0 has {height}", f"{field_name}[{i}]",

@@ -210,6 +210,7 @@ def register(app: typer.Typer) -> None:
                                                           "(visible in the process list: prefer --token-env)")] = None,
         default_planner: Annotated[str, typer.Option(help="planner /readyz loads")] = "ball",
         max_grid: Annotated[int, typer.Option(help="largest grid side accepted, cells")] = 128,
+        max_voxels: Annotated[int, typer.Option(min=1, help="largest 3-D grid accepted, voxels")] = 32_768,
         max_sessions: Annotated[int, typer.Option(help="open /v1/act sessions at most")] = 64,
         session_ttl: Annotated[float, typer.Option(help="seconds a session lives without use")] = 600.0,
         session_min_idle: Annotated[float, typer.Option(help="a full session table evicts the least recently "
@@ -273,7 +274,7 @@ def register(app: typer.Typer) -> None:
 
             secret = secrets.token_hex(32)
         config = ServerConfig(registry=registry, token=token, default_planner=default_planner,
-                              max_grid_side=max_grid, max_sessions=max_sessions,
+                              max_grid_side=max_grid, max_voxels=max_voxels, max_sessions=max_sessions,
                               session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
                               max_body_bytes=max_body_kb * 1024,
                               max_upload_bytes=int(max_upload_mb * (1 << 20)), threads=threads,
