@@ -14,8 +14,8 @@ its forward kinematics. Generation (:func:`generate_tasks`), all from one seed:
    of the tasks need a planner that goes around.
 
 Files (``agents/data/reacher3d.json`` and ``agents/data/validation/reacher3d.json``) are JSON with a ``header``
-(the command that wrote them, the seed, the generator version) and the ``tasks``; :func:`load_tasks` validates
-every field.
+(the command that wrote them, the seed, the generator version), the ``obstacle_sets`` (each once) and the
+``tasks`` (one per line, naming their set by index); :func:`load_tasks` validates every field.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 
 from agents.bodies.reacher3 import GRID_SHAPE, JOINT_HIGH, JOINT_LOW, Obstacle, forward_kinematics
 
-GENERATOR = "hide.reacher3d.tasks/2"
+GENERATOR = "hide.reacher3d.tasks/3"
 DATA = Path(__file__).resolve().parents[1] / "data"
 TEST_FILE = DATA / "reacher3d.json"
 VALIDATION_FILE = DATA / "validation" / "reacher3d.json"
@@ -135,12 +135,22 @@ def generate_tasks(n: int, seed: int, *, per_set: int = 5, min_separation: int =
 
 
 def save_tasks(path: Path, tasks: list[ReacherTask], header: dict[str, Any]) -> None:
-    """Write a task file atomically."""
+    """Write a task file atomically: each obstacle set once (``obstacle_sets``), then one task per line
+    naming its set by index."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    sets: dict[tuple[Obstacle, ...], int] = {}
+    for t in tasks:
+        sets.setdefault(t.obstacles, len(sets))
+    compact = (",", ":")
+    lines = ['{"header": ' + json.dumps({"generator": GENERATOR, **header}, separators=compact) + ",",
+             ' "obstacle_sets": [',
+             ",\n".join("  " + json.dumps([o.to_dict() for o in obs], separators=compact) for obs in sets) + "],",
+             ' "tasks": [',
+             ",\n".join("  " + json.dumps({**t.to_dict(), "obstacles": sets[t.obstacles]}, separators=compact)
+                        for t in tasks) + "]}"]
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps({"header": {"generator": GENERATOR, **header},
-                               "tasks": [t.to_dict() for t in tasks]}, indent=1) + "\n")
+    tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(path)
 
 
@@ -149,17 +159,26 @@ def load_tasks(path: str | Path) -> list[ReacherTask]:
     path = Path(path)
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: not a readable task file ({exc})") from exc
     if not isinstance(data, dict) or not isinstance(data.get("tasks"), list) or not data["tasks"]:
         raise ValueError(f"{path}: expected a JSON object with a non-empty 'tasks' list")
     gen = (data.get("header") or {}).get("generator")
     if gen != GENERATOR:
         raise ValueError(f"{path}: generator {gen!r}, this hide reads {GENERATOR!r}")
-    try:
-        return [ReacherTask.from_dict(t) for t in data["tasks"]]
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from exc
+    sets = data.get("obstacle_sets")
+    if not isinstance(sets, list):
+        raise ValueError(f"{path}: expected an 'obstacle_sets' list")
+    out = []
+    for i, t in enumerate(data["tasks"]):
+        try:
+            index = t["obstacles"]
+            if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(sets):
+                raise ValueError(f"task {i}: obstacles must index obstacle_sets (0..{len(sets) - 1}), got {index!r}")
+            out.append(ReacherTask.from_dict({**t, "obstacles": sets[index]}))
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(f"{path}: {exc}") from exc
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
