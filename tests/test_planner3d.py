@@ -226,3 +226,19 @@ def test_a_2d_grid_spec_serialises_as_before_and_old_manifests_mean_rank_2_metre
 def test_window3d_params_covariance_from_cholesky():
     chol = torch.tensor([[[2.0, 0, 0], [1.0, 1.0, 0], [0.5, -0.5, 1.5]]])
     np.testing.assert_allclose(Window3DParams(chol).covariance()[0].numpy(), (chol[0] @ chol[0].T).numpy())
+
+
+def test_fixed_3d_windows_are_cubes_and_none_lets_everything_through():
+    pos = torch.tensor([[4.5, 5.2, 5.7]])
+    for kind, side in (("fixed3", 3), ("fixed5", 5)):
+        win = AttentionWindow3D(kind)
+        mask = win.mask(None, pos, (9, 10, 11))[0]
+        idx = torch.nonzero(mask > 0)
+        assert len(idx) == side ** 3 and (idx - torch.tensor([4, 5, 5])).abs().max() == side // 2
+        assert win.mask_at(None, pos, torch.tensor([[4 + side // 2, 5, 5]])) == 1.0
+        assert win.mask_at(None, pos, torch.tensor([[4 + side // 2 + 1, 5, 5]])) == 0.0
+        torch.testing.assert_close(win.fixed_covariance(1, (9, 10, 11))[0], torch.eye(3) * side * side / 12.0)
+    win = AttentionWindow3D("none")
+    assert win.mask(None, pos, (9, 10, 11)).min() == 1.0 and win.reach_vox == float("inf")
+    with pytest.raises(ValueError, match="unknown 3-D window"):
+        AttentionWindow3D("fixed9")
