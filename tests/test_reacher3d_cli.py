@@ -53,6 +53,12 @@ def test_eval_draws_tasks_from_the_seed_with_planner_and_controller(reg, tmp_pat
     assert [r["layout"] for r in record["records"]] == [t.name for t in generate_tasks(2, seed=5)]
 
 
+def test_hide_train_reacher3d_refuses_an_unknown_key_without_a_traceback(tmp_path):
+    result = CliRunner().invoke(app, ["train", "reacher3d", "--set", "colour=3", "--run-dir", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "unknown key 'colour'" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "r").exists()
+
+
 @pytest.mark.parametrize("args, words", [
     (["agent/sp3d"], ("--tasks", "--episodes")),
     (["agent/sp3d", "--mazes", "agents/data/simple.maze"], ("3-D", "--tasks")),
@@ -83,6 +89,9 @@ def test_training_checkpoints_resumes_and_exports_layers_that_compose(tmp_path):
     assert again.counters.episode == 2 and again.counters.env_steps == steps  # resumed
     again.train(progress=False)
     assert again.counters.episode == 3 and [r["episode"] for r in again.counters.history] == [2, 3]
+    assert again.config.train_command() == ("hide train reacher3d --seed 0 --episodes 3 --set controller_batch=32 "
+                                            "--set episode_step_cap=60 --set eval_episodes=1 --set eval_every=2 "
+                                            "--set planner_batch=8 --set pool_sets=1 --set warmup_transitions=50")
     exported = export_run(again)
     reg = Registry(tmp_path / "reg")
     for kind in ("planner", "controller"):

@@ -11,7 +11,7 @@ import typer
 
 from hide_registry.configs import field_types, parse_field_value
 
-BODIES = ("ball", "ant", "arm")
+BODIES = ("ball", "ant", "arm", "reacher3d")
 
 
 def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
@@ -62,7 +62,8 @@ def register(app: typer.Typer) -> None:
     @app.command("train")
     def train(
         body: str = typer.Argument(..., help="Body to train: ball or ant (planner and controller, jointly), "
-                                                 "or arm (the push controller, on the empty table)."),
+                                                 "arm (the push controller, on the empty table), or reacher3d "
+                                                 "(3-D planner and joint-space controller, jointly)."),
         maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, or arena "
                                                  "(controller pre-training)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
@@ -86,10 +87,11 @@ def register(app: typer.Typer) -> None:
         from hide_registry.training.hac import TrainConfig, Trainer
         from hide_registry.training.progress import format_duration
         from hide_registry.training.push_training import PushTrainConfig, PushTrainer
+        from hide_registry.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
 
         if body not in BODIES:
             raise _fail(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
-        config_cls = PushTrainConfig if body == "arm" else TrainConfig
+        config_cls = {"arm": PushTrainConfig, "reacher3d": Reacher3DTrainConfig}.get(body, TrainConfig)
         try:
             overrides = parse_overrides(set_, config_cls)
             if episodes is not None:
@@ -97,11 +99,14 @@ def register(app: typer.Typer) -> None:
             if body == "arm":
                 config: Any = PushTrainConfig(seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"arm-table-s{seed}"
+            elif body == "reacher3d":
+                config = Reacher3DTrainConfig(seed=seed, **overrides)
+                run_dir = run_dir or Path("runs") / f"reacher3d-s{seed}"
             else:
                 config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
             # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
-            trainer: Any = PushTrainer(config, run_dir) if body == "arm" else Trainer(config, run_dir)
+            trainer: Any = {"arm": PushTrainer, "reacher3d": Reacher3DTrainer}.get(body, Trainer)(config, run_dir)
         except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
             raise _fail(str(exc).strip('"')) from None
         k = trainer.counters

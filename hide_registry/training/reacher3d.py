@@ -19,12 +19,11 @@ Bellman + likelihood window loss) from a rank-3 :class:`planners.learner.Planner
    obstacle-blind controller off the obstacles);
 4. ``controller_updates`` and ``planner_updates`` gradient steps.
 
-    hide train reacher3d --seed 0 --episodes 400         # (``python -m hide_registry.training.reacher3d``)
+    hide train reacher3d --seed 0 --episodes 400 [--stop-after MINUTES] [--set planner_updates=1]
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -90,12 +89,21 @@ class Reacher3DTrainConfig:
         return asdict(self)
 
     def train_command(self) -> str:
-        """The command that reproduces this run: seed, episodes and ``--set KEY=JSON`` for every other changed field."""
+        """The ``hide train reacher3d`` command line that reproduces this run (defaults left out)."""
+        from hide_registry.training.export import LEARNER_PREFIX
+
         default, mine = Reacher3DTrainConfig().to_dict(), self.to_dict()
-        sets = [f"--set {k}={json.dumps(mine[k], separators=(',', ':'))}" for k in sorted(mine)
-                if mine[k] != default[k] and k not in ("seed", "episodes")]
-        return " ".join([f"python -m hide_registry.training.reacher3d RUN_DIR --seed {self.seed} "
-                         f"--episodes {self.episodes}", *sets])
+        parts = [f"hide train reacher3d --seed {self.seed}"]
+        if self.episodes != default["episodes"]:
+            parts.append(f"--episodes {self.episodes}")
+        for key in sorted(mine):
+            if key in ("seed", "episodes") or mine[key] == default[key]:
+                continue
+            if key in LEARNER_PREFIX:
+                parts += [f"--set {LEARNER_PREFIX[key]}.{k}={v}" for k, v in mine[key].items()]
+            else:
+                parts.append(f"--set {key}={mine[key]}")
+        return " ".join(parts)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Reacher3DTrainConfig:
@@ -298,42 +306,3 @@ class Reacher3DTrainer(TrainingLoop):
         self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
         self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
         self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``python -m hide_registry.training.reacher3d RUN_DIR [--seed S] [--episodes N] [--stop-after-s T]``:
-    train (or resume) a run; ``--export`` writes ``RUN_DIR/export/{planner,controller}`` afterwards."""
-    import argparse
-
-    from hide_registry.training.export import export_run
-
-    ap = argparse.ArgumentParser(description="joint HiDe training on the 3-DoF reacher (resumable)")
-    ap.add_argument("run_dir", type=Path)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--episodes", type=int, default=Reacher3DTrainConfig.episodes)
-    ap.add_argument("--stop-after-s", type=float, default=None, help="pause (checkpointed) after this many seconds")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                    help="another config field, e.g. --set horizon=30 (repeatable)")
-    ap.add_argument("--export", action="store_true")
-    args = ap.parse_args(argv)
-    fields = {"seed": args.seed, "episodes": args.episodes}
-    for item in args.set:
-        key, sep, text = item.partition("=")
-        if not sep:
-            ap.error(f"--set {item!r}: expected KEY=VALUE")
-        try:
-            fields[key] = json.loads(text)
-        except json.JSONDecodeError:
-            fields[key] = text
-    try:
-        config = Reacher3DTrainConfig.from_dict({**Reacher3DTrainConfig().to_dict(), **fields})
-    except ValueError as exc:
-        ap.error(str(exc))
-    trainer = Reacher3DTrainer(config, args.run_dir)
-    trainer.train(stop_after_s=args.stop_after_s)
-    if args.export:
-        print(export_run(trainer))
-
-
-if __name__ == "__main__":
-    main()
