@@ -9,7 +9,7 @@ module load when an env is made):
   (``hide/HumanoidMaze-…`` likewise);
 * ``hide/BallArena-v0``, ``hide/AntArena-v0``, ``hide/HumanoidArena-v0``: an open 10×10-cell room with random
   start and goal;
-* ``hide/Reacher3D-v0``: the 3-DoF reacher among random obstacles (``agents.reacher3d``), 300 steps.
+* ``hide/Reacher3D-v0``: the 3-DoF reacher among random obstacles (``hide.agents.reacher3d``), 300 steps.
 
 Each id is registered with ``max_episode_steps=1000``: gymnasium adds a ``TimeLimit`` (change it with
 ``gymnasium.make(id, max_episode_steps=N)``) and the env itself sets no limit unless ``max_steps=`` is
@@ -34,7 +34,7 @@ _BODIES = {"ball": "Ball", "ant": "Ant", "humanoid": "Humanoid"}
 EPISODE_STEPS = 1000
 """``max_episode_steps`` of the maze and arena ids (``MazeEnv``'s own ``max_steps`` default is the same)."""
 REACHER_EPISODE_STEPS = 300
-"""``max_episode_steps`` of ``hide/Reacher3D-v0`` (``agents.reacher3d.env.EPISODE_STEPS``)."""
+"""``max_episode_steps`` of ``hide/Reacher3D-v0`` (``hide.agents.reacher3d.env.EPISODE_STEPS``)."""
 
 
 def _register_envs() -> None:
@@ -47,18 +47,18 @@ def _register_envs() -> None:
 
     for body, title in _BODIES.items():
         for suite in SUITES:
-            add(f"hide/{title}Maze-{suite}-v0", "agents.maze_env:make_maze_env",
+            add(f"hide/{title}Maze-{suite}-v0", "hide.agents.maze_env:make_maze_env",
                 body=body, suite=suite, variant="training")
             for variant in VARIANTS:
-                add(f"hide/{title}Maze-{suite}-{variant}-v0", "agents.maze_env:make_maze_env",
+                add(f"hide/{title}Maze-{suite}-{variant}-v0", "hide.agents.maze_env:make_maze_env",
                     body=body, suite=suite, variant=variant)
-        add(f"hide/{title}Arena-v0", "agents.maze_env:make_arena_env", body=body)
+        add(f"hide/{title}Arena-v0", "hide.agents.maze_env:make_arena_env", body=body)
 
     if "hide/Reacher3D-v0" not in registry:
-        register(id="hide/Reacher3D-v0", entry_point="agents.reacher3d.env:make_reacher_env",
+        register(id="hide/Reacher3D-v0", entry_point="hide.agents.reacher3d.env:make_reacher_env",
                  disable_env_checker=True, max_episode_steps=REACHER_EPISODE_STEPS)
 
-    from agents.arm import register_arm_envs  # robosuite itself loads only when an arm env is made
+    from hide.agents.arm import register_arm_envs  # robosuite itself loads only when an arm env is made
 
     register_arm_envs()
 

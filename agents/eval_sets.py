@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from agents.maze import Layout, load_maze_file
+from hide.agents.maze import Layout, load_maze_file
 
 Split = Literal["test", "validation"]
 SPLITS: tuple[str, ...] = ("test", "validation")
@@ -52,7 +52,7 @@ class EvalSet:
         _check_split(split)
         kind, _, rest = self.source.partition(":")
         if kind == "suite":
-            from agents.layouts import SUITES
+            from hide.agents.layouts import SUITES
 
             suite, variant = rest.split(":")
             return [SUITES[suite][variant]]
@@ -139,9 +139,9 @@ def _check_split(split: str) -> None:
 
 def line_of_sight_share(layouts: list[Layout], pixels_per_cell: int = 4, clearance: float = 0.45) -> float:
     """Share of ``layouts`` whose goal cell centre is in straight line of sight from the start cell centre
-    (:mod:`planners.visibility`, the planners' own test): where it is, no planning is needed."""
-    from agents.grid import occupancy
-    from planners.visibility import visible_from
+    (:mod:`hide.planners.visibility`, the planners' own test): where it is, no planning is needed."""
+    from hide.agents.grid import occupancy
+    from hide.planners.visibility import visible_from
 
     seen = 0
     for layout in layouts:

@@ -6,9 +6,9 @@ south-west cell and is flipped on reading), ``resolution`` metres per cell and t
 the south-west corner (``origin``). From there:
 
 * :func:`planner_grid` — the planner's occupancy image (1 free, 0 wall) at the planner's metres per pixel
-  and the :class:`~agents.grid.GridFrame` to go with it, plus the map-frame point the grid frame is
+  and the :class:`~hide.agents.grid.GridFrame` to go with it, plus the map-frame point the grid frame is
   centred on (a pure function, for ``POST /v1/subgoal`` and ``hide plan``-style callers);
-* :func:`map_layout` — a maze :class:`~agents.maze.Layout` for ``hide eval`` (bodies are simulated in
+* :func:`map_layout` — a maze :class:`~hide.agents.maze.Layout` for ``hide eval`` (bodies are simulated in
   layouts): cells of ``cell_metres`` map metres, walls wherever a cell holds an obstacle.
 
 ROS conventions (``map_server``): a pixel's occupancy probability is ``p = (max − v) / max`` (``negate: 0``)
@@ -30,8 +30,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agents.grid import GridFrame
-from agents.maze import FREE, GOAL, START, WALL, Layout, MazeError, validate
+from hide.agents.grid import GridFrame
+from hide.agents.maze import FREE, GOAL, START, WALL, Layout, MazeError, validate
 
 UNKNOWN = -1
 Unknown = Literal["wall", "free"]

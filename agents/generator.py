@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.maze import FREE, GOAL, START, WALL, Layout, validate
+from hide.agents.maze import FREE, GOAL, START, WALL, Layout, validate
 
 MAX_TRIES = 10_000
 
@@ -34,7 +34,7 @@ def random_layout(rng: np.random.Generator, size: int = 6, p_free: float = 0.8,
     """One random ``size × size`` layout (fence included) drawn from ``rng``.
 
     ``fence`` is the symbol of the outer ring: walls for mazes; ``FREE`` for a table top, where the
-    arm must be able to get behind the cube from every side (``agents.arm.table``).
+    arm must be able to get behind the cube from every side (``hide.agents.arm.table``).
 
     Raises ``ValueError`` for impossible arguments, or ``RuntimeError`` if no acceptable layout
     turns up within :data:`MAX_TRIES` draws (e.g. a tiny ``p_free`` with a large ``min_distance``).
@@ -71,7 +71,7 @@ def random_layouts(count: int, seed: int, size: int = 6, p_free: float = 0.8,
 def random_header(count: int, seed: int, size: int, p_free: float, min_distance: int, out_name: str) -> str:
     """The header ``hide maze random`` writes: the command that reproduces the file."""
     n = size - 2
-    return (f"{count} random mazes (agents.generator): interior {n}x{n} cells free with p={p_free},\n"
+    return (f"{count} random mazes (hide.agents.generator): interior {n}x{n} cells free with p={p_free},\n"
             f"wall fence, S/G on distinct free cells, BFS distance (moves+1) >= {min_distance}.\n"
             f"made by: hide maze random --count {count} --seed {seed} --size {size} --p-free {p_free} "
             f"--min-distance {min_distance} --out {out_name}")

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.maze import Layout
+from hide.agents.maze import Layout
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The paper's maze suites as :class:`~agents.maze.Layout`\\ s, bundled as ``.maze`` files.
+"""The paper's maze suites as :class:`~hide.agents.maze.Layout`\\ s, bundled as ``.maze`` files.
 
 Suites (``SUITES[suite][variant]``), cell size 4 m, world origin at the maze centre, +y north:
 
@@ -20,7 +20,7 @@ Orientation note: the reference lists rows with ``i = 0`` the *smallest* y (sout
 lists the north row first, so our rows are the reference rows reversed.
 
 Other bundled sets: ``complex-random.maze`` (the paper's "Maze Random", 500 layouts made by
-:mod:`agents.generator`; see its header) and ``scaling.maze`` (:func:`scaling_series`).
+:mod:`hide.agents.generator`; see its header) and ``scaling.maze`` (:func:`scaling_series`).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-from agents.maze import (
+from hide.agents.maze import (
     GOAL,
     START,
     Layout,
@@ -213,13 +213,13 @@ def read_layouts(path: str | Path, map_cell: float = 1.0) -> list[Layout]:
 
     The JSON may hold one map (a list of rows), a list of maps, or an object with a ``"maze_map"``
     key (one map) or ``"maze_maps"`` (several); a map with several goal candidates (the
-    ``*_DIVERSE_G``/``_GR`` maps) gives one layout per goal (:func:`agents.maze.maze_map_layouts`).
-    Outside maps (:mod:`agents.external_maps`): a ROS ``map_server`` YAML (``.yaml``/``.yml``) or an
+    ``*_DIVERSE_G``/``_GR`` maps) gives one layout per goal (:func:`hide.agents.maze.maze_map_layouts`).
+    Outside maps (:mod:`hide.agents.external_maps`): a ROS ``map_server`` YAML (``.yaml``/``.yml``) or an
     ``OccupancyGrid`` JSON (an object with ``data`` and ``info``) becomes one layout of ``map_cell``
-    map metres per cell (:func:`agents.external_maps.map_layout`).
+    map metres per cell (:func:`hide.agents.external_maps.map_layout`).
     Raises :class:`MazeError` on any bad content.
     """
-    from agents.external_maps import is_occupancy_grid, map_layout, occupancy_grid_from_dict, read_map_layouts
+    from hide.agents.external_maps import is_occupancy_grid, map_layout, occupancy_grid_from_dict, read_map_layouts
 
     path = Path(path)
     if path.suffix.lower() in (".yaml", ".yml"):
@@ -271,15 +271,15 @@ def write_bundled_files(folder: str | Path) -> list[Path]:
     header = {
         "simple": "HiDe simple maze (5x5 cells, 4 m each). Variants: training, backward,\n"
                   "flipped (mirrored in x), rotated (90 deg clockwise). North row first.\n"
-                  "Written by agents.layouts.write_bundled_files().",
+                  "Written by hide.agents.layouts.write_bundled_files().",
         "complex": "HiDe complex maze (6x6 cells, 4 m each). Variants: training, backward,\n"
                    "flipped (mirrored in y and start/goal swapped, as the reference code does),\n"
                    "rotated (90 deg clockwise). North row first.\n"
-                   "Written by agents.layouts.write_bundled_files().",
+                   "Written by hide.agents.layouts.write_bundled_files().",
         "scaling": "Scaling study: the complex maze with its 4x4 interior grown to 5x5, 6x6, 7x7, 8x8\n"
                    "(+56/+125/+206/+300 % floor area; nominal +50/+100/+200/+300 %), same diagonal\n"
                    "wedge, S in the north-west corner, G in the north row west of the east corridor.\n"
-                   "Written by agents.layouts.write_bundled_files().",
+                   "Written by hide.agents.layouts.write_bundled_files().",
     }
     suites = build_suites()
     written = []

@@ -140,7 +140,7 @@ class Layout:
 
 def grid_problem(rows: Sequence[str]) -> tuple[int, int, str] | None:
     """The first reason ``rows`` are not a rectangular grid of known symbols, as (row, column, message)
-    (0-based), or None. The one grid check: :func:`validate` and the REST server (``server.models``) use it."""
+    (0-based), or None. The one grid check: :func:`validate` and the REST server (``hide.server.models``) use it."""
     width = len(rows[0]) if rows else 0
     for i, row in enumerate(rows):
         if len(row) != width:

@@ -3,7 +3,7 @@
 Observations are dicts with strictly separated state spaces (the paper's premise):
 
 * ``"observation"`` — proprioception only (float64; ball ``(rot, vx, vy, ω)``, ant 27 values, see
-  :mod:`agents.bodies`): what the controller sees, together with a goal relative to its position;
+  :mod:`hide.agents.bodies`): what the controller sees, together with a goal relative to its position;
 * ``"achieved_goal"`` — the body's world xy (metres, origin at the maze centre, +y north);
 * ``"desired_goal"`` — the end goal's world xy.
 
@@ -39,9 +39,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from agents.bodies import BODY_NAMES, Body, get_body  # noqa: E402
-from agents.grid import GridFrame, occupancy  # noqa: E402
-from agents.maze import Layout, validate  # noqa: E402
+from hide.agents.bodies import BODY_NAMES, Body, get_body  # noqa: E402
+from hide.agents.grid import GridFrame, occupancy  # noqa: E402
+from hide.agents.maze import Layout, validate  # noqa: E402
 
 SUCCESS_THRESHOLD = 1.0
 """End-goal test: ``|goal − xy|∞ ≤ 1 m`` on both axes (reference §4.6)."""
@@ -66,12 +66,12 @@ class MazeEnv(gym.Env):
     """A body in a maze; see the module docstring for observations, reward and episode ends.
 
     Args:
-        body: ``"ball"`` or ``"ant"``, or a :class:`~agents.bodies.base.Body` instance.
+        body: ``"ball"`` or ``"ant"``, or a :class:`~hide.agents.bodies.base.Body` instance.
         layouts: one layout or several (one is drawn uniformly per episode unless ``reset`` names one).
         cell_size: metres per maze cell (4 m in the paper).
         max_steps: actions per episode before ``truncated``; ``None``: no limit of its own (the
             gymnasium ids leave truncation to the ``TimeLimit`` that ``max_episode_steps`` adds).
-        render_mode: ``None`` or ``"rgb_array"`` (top-down frames, :mod:`agents.render`).
+        render_mode: ``None`` or ``"rgb_array"`` (top-down frames, :mod:`hide.agents.render`).
         random_start_goal: draw the start uniformly among free cells (at the cell centre) and the goal
             in a different free cell, uniformly within ±0.4·S of its centre (the open-arena task for
             controller pre-training; also the reference's ``*Random`` variants).
@@ -255,7 +255,7 @@ class MazeEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        from agents.render import make_renderer, render_top_down
+        from hide.agents.render import make_renderer, render_top_down
 
         if self._renderer is None or self._renderer_model is not self.model:
             self._close_renderer()
@@ -327,7 +327,7 @@ def episode_layout(options: dict[str, Any], layouts: Sequence[Layout], rng: np.r
     if layout is None:
         return layouts[0] if len(layouts) == 1 else layouts[int(rng.integers(len(layouts)))]
     if not isinstance(layout, Layout):
-        raise TypeError(f"options['layout'] must be an agents.maze.Layout, got {type(layout).__name__}")
+        raise TypeError(f"options['layout'] must be a hide.agents.maze.Layout, got {type(layout).__name__}")
     return layout
 
 
@@ -368,7 +368,7 @@ def make_maze_env(body: str, suite: str, variant: str = "training", **kwargs: An
     Without ``max_steps`` the env sets no limit of its own: the registration's ``TimeLimit``
     (``max_episode_steps``, :data:`agents.EPISODE_STEPS` unless ``gymnasium.make`` is given another) truncates.
     """
-    from agents.layouts import get_layout  # lazy: only when an env is actually made
+    from hide.agents.layouts import get_layout  # lazy: only when an env is actually made
 
     kwargs.setdefault("max_steps", None)
     return MazeEnv(body=body, layouts=get_layout(suite, variant), **kwargs)

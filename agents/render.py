@@ -2,7 +2,7 @@
 
 Rendering is headless by default (``MUJOCO_GL=egl``, set before MuJoCo is first imported unless the
 caller chose a backend); shadows and reflections are off (~2–7 ms per frame here). Frames come from
-the model's orthographic camera ``top`` (see :func:`agents.bodies.base.maze_world_xml`), which shows
+the model's orthographic camera ``top`` (see :func:`hide.agents.bodies.base.maze_world_xml`), which shows
 the whole maze with north up, as the ``.maze`` text reads.
 """
 
@@ -21,7 +21,7 @@ from typing import Any  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.maze import Layout  # noqa: E402
+from hide.agents.maze import Layout  # noqa: E402
 
 _LIVE_RENDERERS: weakref.WeakSet[mujoco.Renderer] = weakref.WeakSet()
 _AT_EXIT_REGISTERED = False

@@ -1,8 +1,8 @@
-"""Voxel grids: the 3-D counterpart of :mod:`agents.grid` (for joint-space maps, in radians).
+"""Voxel grids: the 3-D counterpart of :mod:`hide.agents.grid` (for joint-space maps, in radians).
 
 A voxel grid is a float32 array ``(D, H, W)``: ``1.0`` free, ``0.0`` occupied. Voxel ``(i, j, k)`` covers
 ``low + [i, i+1)·cell_sizes[0] × …`` of the configuration space; continuous voxel coordinates put voxel
-``(i, j, k)``'s centre at ``(i + ½, j + ½, k + ½)``. Unlike :class:`agents.grid.GridFrame` (row 0 = north) the
+``(i, j, k)``'s centre at ``(i + ½, j + ½, k + ½)``. Unlike :class:`hide.agents.grid.GridFrame` (row 0 = north) the
 axes are the configuration's own, in order: axis 0 is ``q[0]``, axis 1 ``q[1]``, axis 2 ``q[2]``.
 
 Also here: the straight-segment test on a voxel grid (:func:`segments_free`), which the 3-D planners use
@@ -87,7 +87,7 @@ def check_voxel_plan_call(occupancy: np.ndarray, frame: VoxelFrame, pos: np.ndar
     ``ValueError`` naming the argument when the occupancy is not ``frame.shape`` (or over :data:`MAX_VOXELS`),
     holds values other than finite numbers, the frame's voxel sizes are not the planner's ``cell_sizes``
     (another resolution needs an explicit adapter), or a configuration is not 3 finite numbers or (with
-    ``inside``) lies outside the grid — the strictness of :func:`agents.grid.check_plan_call`, one rank up.
+    ``inside``) lies outside the grid — the strictness of :func:`hide.agents.grid.check_plan_call`, one rank up.
     """
     occ = np.asarray(occupancy, dtype=np.float32)
     if occ.ndim != 3 or occ.shape != frame.shape:

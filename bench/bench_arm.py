@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.arm.push_env import ArmPushEnv
-from agents.arm.scripted import ScriptedPusher
-from agents.arm.table import empty_table_layout, load_random_set
+from hide.agents.arm.push_env import ArmPushEnv
+from hide.agents.arm.scripted import ScriptedPusher
+from hide.agents.arm.table import empty_table_layout, load_random_set
 
 ROWS = (
     # label, ArmPushEnv kwargs (None: robosuite Lift)

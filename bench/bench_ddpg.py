@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from controllers import Controller, ControllerConfig, DDPGConfig, DDPGLearner, ReplayBuffer
+from hide.controllers import Controller, ControllerConfig, DDPGConfig, DDPGLearner, ReplayBuffer
 
 H = 40
 BODIES = {"ball": (4, 2), "ant": (27, 8)}

@@ -33,9 +33,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-import agents  # noqa: F401  (registers the hide/* ids)
-from agents.bodies.ant import Ant
-from agents.maze_env import MazeEnv, arena_layout
+import hide.agents  # noqa: F401  (registers the hide/* ids)
+from hide.agents.bodies.ant import Ant
+from hide.agents.maze_env import MazeEnv, arena_layout
 
 ENVS = (("ball (complex maze)", "hide/BallMaze-complex-v0"),
         ("ant (complex maze)", "hide/AntMaze-complex-v0"),

@@ -29,10 +29,10 @@ import numba
 import numpy as np
 import torch
 
-from agents.grid import occupancy_from_rows
-from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
-from planners.mvprop import MVProp
-from planners.planner import HiDePlanner, PlannerConfig
+from hide.agents.grid import occupancy_from_rows
+from hide.planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+from hide.planners.mvprop import MVProp
+from hide.planners.planner import HiDePlanner, PlannerConfig
 
 MAZE = ["######", "#S#..#", "#.#.##", "#...##", "##...#", "####G#"]  # 6×6 cells → 24×24 px
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +73,7 @@ def bench_forward(rounds: int, reps: int) -> dict[str, float]:
     goal = torch.tensor([[21, 17]])
     mv = MVProp()
     planner = HiDePlanner(PlannerConfig())
-    from agents.grid import GridFrame
+    from hide.agents.grid import GridFrame
 
     frame = GridFrame(24, 24, 1.0)
     occ = grid[0].numpy()

@@ -1,12 +1,12 @@
 """Benchmark: 3-D MVProp value propagation, the fast engines beside the naive ``F.max_pool3d`` loop.
 
 In one process, interleaved round by round (so machine load hits all engines alike), the fixed-point value
-map of random voxel grids (25 % occupied, ``p`` from an untrained :class:`~planners.mvprop3d.MVProp3D`):
+map of random voxel grids (25 % occupied, ``p`` from an untrained :class:`~hide.planners.mvprop3d.MVProp3D`):
 
 * ``naive``: the reference v-space loop of ``F.max_pool3d`` calls, iterated until nothing changes (what a
   straightforward 3-D port of MVProp does; a fixed k would leave far voxels at −1 on these grids);
-* ``torch``: the separable 3×3×3 max Jacobi iteration (:func:`~planners.mvprop3d.propagate_torch_3d`);
-* ``numba``: the 26-neighbour max-product search (:func:`~planners.mvprop3d.propagate_numba_3d`).
+* ``torch``: the separable 3×3×3 max Jacobi iteration (:func:`~hide.planners.mvprop3d.propagate_torch_3d`);
+* ``numba``: the 26-neighbour max-product search (:func:`~hide.planners.mvprop3d.propagate_numba_3d`).
 
 Every engine's values are checked against the numba ones in the same run.
 
@@ -28,7 +28,7 @@ import numba
 import numpy as np
 import torch
 
-from planners.mvprop3d import MVProp3D, propagate_naive_3d, propagate_numba_3d, propagate_torch_3d
+from hide.planners.mvprop3d import MVProp3D, propagate_naive_3d, propagate_numba_3d, propagate_torch_3d
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -44,7 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from server.testing import ServerProcess, free_port, make_tiny_registry  # noqa: E402
+from hide.server.testing import ServerProcess, free_port, make_tiny_registry  # noqa: E402
 
 GRID = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
 CELL = 4.0
@@ -82,7 +82,7 @@ class Call:
 
 def warm_calls(n: int, seed: int, path: str = "/v1/subgoal") -> list[Call]:
     """``n`` subgoal requests on the complex maze: uniform poses in free cells, goals from 4 free cells."""
-    from agents.maze import Layout
+    from hide.agents.maze import Layout
 
     lay = Layout(tuple(GRID))
     free = lay.free_cells()
@@ -101,7 +101,7 @@ def warm_calls(n: int, seed: int, path: str = "/v1/subgoal") -> list[Call]:
 
 def new_grid_calls(n: int, seed: int) -> list[Call]:
     """``n`` subgoal requests, each on its own random 12×12 maze (start to goal)."""
-    from agents.generator import random_layouts
+    from hide.agents.generator import random_layouts
 
     out = []
     for lay in random_layouts(n, seed, size=12):
@@ -240,9 +240,9 @@ def in_process(registry: Path, calls: list[Call], n: int) -> dict[str, float]:
     """The same decisions computed directly with ``HiDePlanner.plan`` (one thread), for the overhead ratio."""
     import torch
 
-    from agents.grid import GridFrame, occupancy
-    from agents.maze import Layout
-    from hide_registry.store import Registry
+    from hide.agents.grid import GridFrame, occupancy
+    from hide.agents.maze import Layout
+    from hide.registry import Registry
 
     torch.set_num_threads(1)
     planner = Registry(registry).load_layer("planner/ball")

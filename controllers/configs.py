@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hide_registry.configs import config_from_dict
+from hide.configs import config_from_dict
 
 
 def q_offset(horizon: int, q_init: float = 0.067) -> float:

@@ -1,7 +1,7 @@
 """Goal-conditioned DDPG control layer (HiDe's lowest level) — the public names, from their modules.
 
-Configs: :mod:`controllers.configs`; networks (the published :class:`Controller`, the critic):
-:mod:`controllers.networks`; the learner and its checkpoints: :mod:`controllers.learner`.
+Configs: :mod:`hide.controllers.configs`; networks (the published :class:`Controller`, the critic):
+:mod:`hide.controllers.networks`; the learner and its checkpoints: :mod:`hide.controllers.learner`.
 
 * :class:`Controller` is the published policy: an actor MLP ``[proprio obs, relative goal] → action``
   (ReLU hidden layers, ``tanh`` output scaled to the action bounds), optionally with a running input
@@ -22,8 +22,8 @@ batch 1 runs in numpy on views of the parameters (no autograd or dispatcher over
 
 from __future__ import annotations
 
-from controllers.configs import ControllerConfig, DDPGConfig, q_offset
-from controllers.learner import DDPGLearner
-from controllers.networks import MLP, Controller, Critic
+from hide.controllers.configs import ControllerConfig, DDPGConfig, q_offset
+from hide.controllers.learner import DDPGLearner
+from hide.controllers.networks import MLP, Controller, Critic
 
 __all__ = ["ControllerConfig", "Controller", "Critic", "DDPGConfig", "DDPGLearner", "MLP", "q_offset"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.replay import ReplayBuffer
+from hide.controllers.replay import ReplayBuffer
 
 CONTROLLER_FIELDS = ("obs", "goal", "action", "reward", "next_obs", "next_goal", "done")
 

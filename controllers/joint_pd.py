@@ -1,7 +1,7 @@
 """A joint-space PD controller as a controller layer (``controller/reacher3d-pd``): no weights, no learning.
 
 ``τ = clip(kp · g − kd · q̇, −1, 1)`` for a subgoal ``g`` relative to the current configuration (rad) and the
-joint velocities ``q̇`` read from the proprioception (``q``, ``q̇``; :data:`agents.bodies.reacher3.SPEC`). It sits
+joint velocities ``q̇`` read from the proprioception (``q``, ``q̇``; :data:`hide.agents.bodies.reacher3.SPEC`). It sits
 in the learned reacher controller's seat with the same interface, so the planners — learned and classical —
 can be compared under one controller that is not the thing being trained. Obstacle-blind, like the learned one.
 """
@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from agents.bodies.reacher3 import JOINT_NAMES, SPEC
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import ActionSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from hide.agents.bodies.reacher3 import JOINT_NAMES, SPEC
+from hide.configs import config_from_dict
+from hide.interface import ActionSpec, InterfaceSpec, SubgoalSpec, TensorSpec
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from controllers.configs import DDPGConfig
-from controllers.networks import Controller, Critic, mlp_backward, mlp_forward_saving
+from hide.controllers.configs import DDPGConfig
+from hide.controllers.networks import Controller, Critic, mlp_backward, mlp_forward_saving
 
 _BATCH_KEYS = ("obs", "goal", "action", "reward", "next_obs", "next_goal", "done")
 
@@ -27,7 +27,7 @@ class DDPGLearner:
         self.config = config = config or DDPGConfig()
         self.augment = augment
         """Applied to every batch drawn from the replay buffer (not to demonstrations), e.g. a
-        :class:`controllers.symmetry.SymmetryAugmentation`."""
+        :class:`hide.controllers.symmetry.SymmetryAugmentation`."""
         cc = controller.config
         hidden = config.critic_hidden or cc.hidden
         with torch.random.fork_rng(devices=[]):

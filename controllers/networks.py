@@ -12,8 +12,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from controllers.configs import ControllerConfig, q_offset
-from hide_registry.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
+from hide.controllers.configs import ControllerConfig, q_offset
+from hide.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
 
 
 class MLP(nn.Module):

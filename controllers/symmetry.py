@@ -1,7 +1,7 @@
 """Symmetry augmentation of controller batches.
 
 A body whose physics is invariant under a group of world reflections/rotations (the ant: the 8
-symmetries of the square, :meth:`agents.bodies.ant.Ant.symmetries`) gives, for every stored
+symmetries of the square, :meth:`hide.agents.bodies.ant.Ant.symmetries`) gives, for every stored
 transition ``(s, g, a, r, s', g')``, as many equally real ones ``(σs, σg, σa, r, σs', σg')`` — same
 reward and termination, since the reach test ``|g|∞ ≤ threshold`` is invariant too. Drawing a random
 group element for every row of every batch teaches the controller each heading as well as the one the
@@ -22,7 +22,7 @@ _FIELDS = (("obs", "obs"), ("next_obs", "obs"), ("goal", "xy"), ("next_goal", "x
 
 class SymmetryAugmentation:
     """``augment(batch, rng)``: every row replaced by its image under a uniformly drawn symmetry
-    (identity included) — ``symmetries`` as :class:`agents.bodies.base.Symmetry` (``obs``, ``action``,
+    (identity included) — ``symmetries`` as :class:`hide.agents.bodies.base.Symmetry` (``obs``, ``action``,
     ``xy`` signed permutations). The goal must be the planar relative subgoal (2 numbers)."""
 
     def __init__(self, symmetries: Sequence[Any]) -> None:

@@ -30,7 +30,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hide_registry.faults import pause_point
+from hide.faults import pause_point
 
 if TYPE_CHECKING:  # torch is imported lazily: `hide list/show/compose --check` never need it
     import torch
@@ -270,7 +270,7 @@ def parse_safetensors_header(data: bytes, source: str) -> tuple[dict[str, Any], 
     foreign = None if framed else sniff_foreign(data)
     if foreign:
         raise ArtifactError(f"{source} is {foreign}, not safetensors; refusing to load it (hide never "
-                            "unpickles). Re-export the weights with safetensors (hide_registry.layers."
+                            "unpickles). Re-export the weights with safetensors (hide.layers."
                             "export_layer + save_artifact).")
     if len(data) < 9:
         raise ArtifactError(f"{source} is truncated: {len(data)} bytes, too short for a safetensors header")

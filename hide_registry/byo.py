@@ -2,7 +2,7 @@
 serves like the built-in ones (guide: ``docs/bring-your-own.md``).
 
 A layer in a registry is code + data: the *code* is a class in a package you install (declared in the
-``hide.layers`` entry-point group, :mod:`hide_registry.layers`), the *data* is its JSON config and its
+``hide.layers`` entry-point group, :mod:`hide.layers`), the *data* is its JSON config and its
 float32 weights in safetensors. Nothing is pickled, so the class must be able to rebuild your network from
 the config alone. This module gives the base classes that do the rest:
 
@@ -14,7 +14,7 @@ the config alone. This module gives the base classes that do the rest:
   :meth:`GridPlanner.choose` (grid, frame, position, goal → absolute subgoal).
 * :func:`controller_interface` / :func:`planner_interface` — the :class:`InterfaceSpec` that the
   composer checks (state the truth: how the layer was trained).
-* :func:`publish_layer` — export + publish into a :class:`~hide_registry.store.Registry`.
+* :func:`publish_layer` — export + publish into a :class:`~hide.registry.Registry`.
 
 Then ``hide compose --planner ball --controller NAME``, ``hide eval`` and ``hide serve`` work as for any
 layer, in every process where your package is installed.
@@ -31,9 +31,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.grid import GridFrame, check_plan_call
-from hide_registry.artifact import ArtifactError
-from hide_registry.interface import (
+from hide.agents.grid import GridFrame, check_plan_call
+from hide.artifact import ArtifactError
+from hide.interface import (
     ActionSpec,
     GridSpec,
     InterfaceSpec,
@@ -53,17 +53,17 @@ def controller_interface(body: str, *, subgoal_bounds: Bounds = ((-10.0, 10.0), 
                          observation: Sequence[tuple[str, int]] | None = None, action_dim: int | None = None,
                          action_low: float | None = None, action_high: float | None = None,
                          control_period: float | None = None, extra: dict[str, Any] | None = None) -> InterfaceSpec:
-    """The interface of a controller for ``body`` (a body of ``agents.bodies``: observation, action and control
+    """The interface of a controller for ``body`` (a body of ``hide.agents.bodies``: observation, action and control
     period are read from the body; another name needs them given).
 
     ``subgoal_bounds`` is the range of relative subgoals (metres) the controller was *trained* on,
     ``threshold`` the reach test it was trained with (``|subgoal − xy|∞``), ``horizon`` H its primitive
     steps per subgoal, ``cell_size`` the maze cell size of its training task (``None``: not grid-bound).
     """
-    from agents.bodies import BODY_NAMES
+    from hide.agents.bodies import BODY_NAMES
 
     if body in BODY_NAMES:
-        from agents.bodies import get_body
+        from hide.agents.bodies import get_body
 
         spec = get_body(body).spec
         observation = tuple(spec.observation) if observation is None else observation
@@ -213,7 +213,7 @@ class PolicyController(nn.Module):
 
     def act(self, obs: Any, goal: Any) -> np.ndarray:
         """Greedy action(s), numpy in and out: ``obs (obs_dim,)`` + ``goal (2,)`` → ``(action_dim,)``, or
-        batched ``(B, ·)`` → ``(B, action_dim)`` (the call :class:`~hide_registry.hierarchy.HierarchicalAgent`
+        batched ``(B, ·)`` → ``(B, action_dim)`` (the call :class:`~hide.hierarchy.HierarchicalAgent`
         makes)."""
         spec = self._spec
         o = np.asarray(obs, dtype=np.float32)
@@ -300,7 +300,7 @@ def _sb3_policies() -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class GridPlan:
-    """A planner decision as :class:`~hide_registry.hierarchy.HierarchicalAgent` reads it."""
+    """A planner decision as :class:`~hide.hierarchy.HierarchicalAgent` reads it."""
 
     subgoal: np.ndarray
     """(2,) relative to the position, metres."""
@@ -314,7 +314,7 @@ class GridPlan:
 
 
 class GridPlanner(nn.Module):
-    """Your own planner on HiDe's occupancy grid (1 free, 0 wall, row 0 north; ``agents.grid.GridFrame``
+    """Your own planner on HiDe's occupancy grid (1 free, 0 wall, row 0 north; ``hide.agents.grid.GridFrame``
     converts world ↔ pixels).
 
     Subclass, set ``LAYER_TYPE`` and implement :meth:`choose`; override :meth:`build_module` if the
@@ -346,7 +346,7 @@ class GridPlanner(nn.Module):
         return self._spec
 
     def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray) -> GridPlan:
-        """One decision (the call :class:`~hide_registry.hierarchy.HierarchicalAgent` makes)."""
+        """One decision (the call :class:`~hide.hierarchy.HierarchicalAgent` makes)."""
         occ, pos, goal = check_plan_call(occupancy, frame, pos_xy, goal_xy, self._spec.grid.metres_per_pixel,
                                          inside=False)
         with torch.inference_mode():
@@ -364,10 +364,10 @@ class GridPlanner(nn.Module):
 def publish_layer(registry: Any, layer: nn.Module, name: str, *, training: dict[str, Any] | None = None,
                   results: dict[str, Any] | None = None) -> Any:
     """Export ``layer`` (weights → safetensors, config + interface + plugin package → manifest) and publish
-    it as ``<kind>/<name>`` in ``registry`` (a :class:`~hide_registry.store.Registry` or its root path);
-    returns the :class:`~hide_registry.store.Resolved` new version."""
-    from hide_registry.layers import export_layer
-    from hide_registry.store import Registry
+    it as ``<kind>/<name>`` in ``registry`` (a :class:`~hide.registry.Registry` or its root path);
+    returns the :class:`~hide.store.Resolved` new version."""
+    from hide.layers import export_layer
+    from hide.registry import Registry
 
     reg = registry if isinstance(registry, Registry) else Registry(registry)
     tensors, manifest = export_layer(layer, name=name, training=training, results=results)

@@ -18,7 +18,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hide_registry.stats import wilson_interval
+from hide.stats import wilson_interval
 
 CARD = "README.md"
 
@@ -144,13 +144,13 @@ def _usage_section(m: dict[str, Any]) -> list[str]:
         body = ((m.get("interface") or {}).get("controller") or {}).get("body", "")
         mazes = EVAL_MAZES.get(body, "agents/data/complex-random.maze")
         lines += [f"hide eval {ref} --mazes {mazes} --episodes 100 --max-steps 1000", "```",
-                  "", "```python", "from hide_registry.composer import open_agent",
-                  "from hide_registry.store import Registry",
+                  "", "```python", "from hide.composer import open_agent",
+                  "from hide.registry import Registry",
                   "", f'agent, resolved, _ = open_agent(Registry(), "{ref}")  # verified, ready to act', "```"]
     else:
         other = "controller" if kind == "planner" else "planner"
         lines += [f"hide compose --{kind} {m.get('name')}@{m.get('version')} --{other} NAME --check   # does it fit?",
-                  "```", "", "```python", "from hide_registry.store import Registry", "",
+                  "```", "", "```python", "from hide.registry import Registry", "",
                   f'layer = Registry().load_layer("{ref}")  # hash-checked, strict keys, never unpickled', "```"]
     return lines
 
@@ -171,7 +171,7 @@ def render_card(manifest: dict[str, Any]) -> str:
     n_params = sum(math.prod(t.get("shape", [])) for t in (m.get("tensors") or {}).values())
     out += ["## Files", "", f"- `model.safetensors`: {len(m.get('tensors') or {})} tensors, {n_params:,} parameters, "
             f"sha256 `{m.get('sha256')}`", f"- `manifest.json`: schema `{m.get('schema')}`, created {m.get('created')}",
-            "- `README.md`: this card, generated from the manifest (`hide_registry.cards`); not hashed", ""]
+            "- `README.md`: this card, generated from the manifest (`hide.cards`); not hashed", ""]
     return "\n".join(out)
 
 

@@ -8,7 +8,7 @@ A **row** is a label and one or more **members** (seeds of the same method). A m
   (``planner/shortest-path+controller/ball``) with **exactly** the adapter fields named (the others 0; the
   scale is derived when the cell sizes differ), so that every row of a table says its adapter.
 
-Every member runs every set of :mod:`agents.eval_sets` asked for, on one split (``test`` or ``validation``),
+Every member runs every set of :mod:`hide.agents.eval_sets` asked for, on one split (``test`` or ``validation``),
 with the set's episodes and seeds. A row's cell reports the mean ± std of the members' success rates, the
 pooled successes / episodes with its Wilson 95 % interval, and the mean steps of successful episodes.
 """
@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
 
-from agents.eval_sets import Split, get_set
-from hide_registry.stats import mean_std, wilson_interval
-from hide_registry.store import Registry
+from hide.agents.eval_sets import Split, get_set
+from hide.registry import Registry
+from hide.stats import mean_std, wilson_interval
 
 ADAPTER_KEYS = ("reach", "clearance", "margin")
 
@@ -46,7 +46,7 @@ def parse_row(text: str) -> Row:
 
 def build_member(registry: Registry, spec: str) -> tuple[Any, list[dict[str, Any]]]:
     """The agent a member spec names and the records (ref, version, sha256) of what it resolved to."""
-    from hide_registry.composer import assemble, open_agent
+    from hide.composer import assemble, open_agent
 
     if spec.startswith("agent/"):
         agent, resolved, layers = open_agent(registry, spec)
@@ -75,10 +75,10 @@ def load_run_agent(run_dir: Path, clearance: float = 0.0, reach: float = 0.0,
                    margin: int = 0) -> tuple[Any, dict[str, Any]]:
     """The hierarchical agent exported by a training run (``<run>/export/{planner,controller}``), with the
     composer's adapter fields (``clearance``: the planner's obstacles grown by that many metres, …)."""
-    from hide_registry.artifact import load_artifact
-    from hide_registry.composer import Adapter
-    from hide_registry.hierarchy import HierarchicalAgent
-    from hide_registry.layers import build_layer
+    from hide.artifact import load_artifact
+    from hide.composer import Adapter
+    from hide.hierarchy import HierarchicalAgent
+    from hide.layers import build_layer
 
     layers, manifests = {}, {}
     for kind in ("planner", "controller"):
@@ -90,7 +90,7 @@ def load_run_agent(run_dir: Path, clearance: float = 0.0, reach: float = 0.0,
 
 def evaluate_member(agent: Any, set_name: str, split: Split, episodes: int | None = None) -> dict[str, Any]:
     """One member on one set: the ``hide eval`` record (with ``success_ci95``) plus the set's name and split."""
-    from hide_registry.hierarchy import evaluate
+    from hide.hierarchy import evaluate
 
     eval_set = get_set(set_name)
     layouts = eval_set.layouts(split)
@@ -159,7 +159,7 @@ def _save_checkpoint(path: Path | None, split: str, episodes: int | None, done: 
         return
     import json
 
-    from hide_registry.artifact import write_text_atomic
+    from hide.artifact import write_text_atomic
 
     write_text_atomic(path, json.dumps({"split": split, "episodes": episodes, "done": done}))
 

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from hide_registry.artifact import Artifact, ArtifactError, load_artifact, make_manifest
-from hide_registry.interface import InterfaceSpec
-from hide_registry.refs import STABLE, Ref, RefError, validate_name
-from hide_registry.store import Resolved, Store
+from hide.artifact import Artifact, ArtifactError, load_artifact, make_manifest
+from hide.interface import InterfaceSpec
+from hide.refs import STABLE, Ref, RefError, validate_name
+from hide.store import Resolved, Store
 
 AGENT_LAYER_TYPE = "hide.agent.hierarchical"
 COMPOSITION_KEY = "hide.composition"
@@ -64,7 +64,7 @@ class Adapter:
 
     ``planner_xy = scale * controller_xy + offset``: ``scale`` is planner metres per controller metre
     (4 m maze cells planning for 0.05 m table cells: 80), as
-    :class:`hide_registry.hierarchy.HierarchicalAgent` expects. ``offset`` is in planner metres (0 when
+    :class:`hide.hierarchy.HierarchicalAgent` expects. ``offset`` is in planner metres (0 when
     both worlds are centred on the maze, our convention). ``clearance`` (controller metres) grows the
     planner's obstacles before it plans — the configuration space of a body that is not a point at the
     planner's scale (the arm's 5 cm cube under a planner trained for a ball in 4 m cells: 2.5 cm).
@@ -72,7 +72,7 @@ class Adapter:
     a farther one is shortened along its direction (the controller chases a point ``reach`` ahead on the
     way to it) — for a controller trained on nearer subgoals than the planner emits (the ant's, under the
     ball's planner). ``margin`` (cells) tells the planner about free floor around the layout: it plans on
-    the layout inside a ring of that many free cells (:meth:`agents.maze.Layout.padded`) — the arm's
+    the layout inside a ring of that many free cells (:meth:`hide.agents.maze.Layout.padded`) — the arm's
     table reaches 2.5 cells beyond its 9 × 9 grid, so a cube may pass along the grid's edge with room.
     """
 
@@ -566,7 +566,7 @@ def verify_agent(registry: Store, artifact: Artifact, *, build: bool = True) -> 
                                 f"but the registry's {ref} has sha256 {resolved.sha256}; recompose the agent")
         layer_artifact = load_artifact(resolved.path, expected_sha256=want)
         if build:
-            from hide_registry.layers import build_layer
+            from hide.layers import build_layer
 
             build_layer(layer_artifact)
         out.append(layer_artifact)
@@ -574,7 +574,7 @@ def verify_agent(registry: Store, artifact: Artifact, *, build: bool = True) -> 
 
 
 def _make_agent(planner: Any, controller: Any, adapter: Adapter | None, horizon: int | None) -> Any:
-    from hide_registry.hierarchy import HierarchicalAgent  # the lead's module; heavy deps stay lazy
+    from hide.hierarchy import HierarchicalAgent  # the lead's module; heavy deps stay lazy
 
     if adapter is not None and any(adapter.offset):
         # HierarchicalAgent applies the scale only; refuse rather than drop an offset silently.
@@ -584,7 +584,7 @@ def _make_agent(planner: Any, controller: Any, adapter: Adapter | None, horizon:
 
 def open_agent(registry: Store, ref: str | Ref) -> tuple[Any, Resolved, list[dict[str, Any]]]:
     """Load a composed agent: (``HierarchicalAgent``, the agent's resolved version, layer records)."""
-    from hide_registry.layers import build_layer
+    from hide.layers import build_layer
 
     resolved = registry.resolve(ref, "agent")
     artifact = registry.load(resolved.ref)
@@ -615,7 +615,7 @@ def assemble(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref,
                         scale)
     if not result.ok:
         raise CompositionError(result)
-    from hide_registry.layers import build_layer
+    from hide.layers import build_layer
 
     agent = _make_agent(build_layer(registry.load(result.planner.ref)),
                         build_layer(registry.load(result.controller.ref)), result.adapter, result.horizon)

@@ -15,9 +15,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agents.grid import GridFrame, grow_obstacles, occupancy
-from agents.maze import Layout
-from hide_registry.stats import wilson_interval
+from hide.agents.grid import GridFrame, grow_obstacles, occupancy
+from hide.agents.maze import Layout
+from hide.stats import wilson_interval
 
 
 class SubgoalAdapter(Protocol):
@@ -59,7 +59,7 @@ class HierarchicalAgent:
     ``adapter.scale`` and ``adapter.offset`` (if given) map the controller's world (metres) into the planner's
     world: the planner sees ``xy * scale + offset`` on a grid of its own cell size (centred on the maze in the
     planner's world); subgoals come back as ``(subgoal - offset) / scale``.
-    ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`agents.grid.grow_obstacles`);
+    ``adapter.clearance`` grows the obstacles of the planner's grid (:func:`hide.agents.grid.grow_obstacles`);
     ``adapter.reach`` caps how far ahead the controller is told to go (:func:`shorten`);
     ``adapter.margin`` adds free cells around the layout the planner may plan on.
     Positions outside the grid (a pushed cube can leave it) are planned from the nearest grid point.
@@ -82,7 +82,7 @@ class HierarchicalAgent:
         self.margin = int(getattr(adapter, "margin", 0) or 0)
         self._grid: np.ndarray | None = None
         self._frame: Any = None
-        """A :class:`~agents.grid.GridFrame` (mazes) or :class:`~agents.voxels.VoxelFrame` (joint-space maps)."""
+        """A :class:`~hide.agents.grid.GridFrame` (mazes) or :class:`~hide.agents.voxels.VoxelFrame` (joint-space maps)."""
         self.subgoal: np.ndarray | None = None
         self.plans: list[PlanStep] = []
         self._since_plan = 0
@@ -105,7 +105,7 @@ class HierarchicalAgent:
 
     def reset_grid(self, grid: np.ndarray, frame: Any) -> None:
         """Start an episode on a planning grid the environment provides (a 3-D joint-space voxel map with its
-        :class:`~agents.voxels.VoxelFrame`), in the planner's own units: no scale, clearance or margin apply."""
+        :class:`~hide.agents.voxels.VoxelFrame`), in the planner's own units: no scale, clearance or margin apply."""
         if self.scale != 1.0 or self.clearance or self.margin:
             raise ValueError("an adapter's scale, clearance and margin apply to mazes; a grid given by the "
                              "environment is planned on as it is")
@@ -278,10 +278,10 @@ def make_env(body: str, layouts: Sequence[Layout], max_steps: int, **kwargs: Any
     """The environment a ``body``'s agent is evaluated in: a maze, or the arm's table (obstacle pool
     sized for the largest of ``layouts``); ``kwargs`` go to the env (e.g. ``render_mode``)."""
     if body == "arm":
-        from agents.arm.push_env import ArmPushEnv
+        from hide.agents.arm.push_env import ArmPushEnv
 
         return ArmPushEnv(layouts=list(layouts), max_steps=max_steps, **kwargs)
-    from agents.maze_env import MazeEnv  # heavy import kept local: the registry CLI loads fast
+    from hide.agents.maze_env import MazeEnv  # heavy import kept local: the registry CLI loads fast
 
     return MazeEnv(body=body, layouts=layouts[0], max_steps=max_steps, **kwargs)
 

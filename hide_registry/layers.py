@@ -38,19 +38,19 @@ from typing import Any
 import torch
 from torch import nn
 
-from hide_registry.artifact import Artifact, ArtifactError, make_manifest
-from hide_registry.interface import InterfaceSpec
+from hide.artifact import Artifact, ArtifactError, make_manifest
+from hide.interface import InterfaceSpec
 
 # layer_type -> "module:attribute"; imported lazily so that the CLI starts fast and a missing optional
 # piece only fails when it is actually needed.
 _BUILTIN: dict[str, str] = {
-    "hide.planner.mvprop": "planners.planner:HiDePlanner",
-    "hide.controller.ddpg": "controllers.ddpg:Controller",
-    "hide.planner.classical": "planners.classical:ClassicalPlanner",
-    "hide.planner.mvprop3d": "planners.planner3d:HiDePlanner3D",
-    "hide.planner.classical3d": "planners.classical3d:ClassicalPlanner3D",
-    "hide.controller.scripted_pusher": "agents.arm.scripted:PusherController",
-    "hide.controller.joint_pd": "controllers.joint_pd:JointPDController",
+    "hide.planner.mvprop": "hide.planners.planner:HiDePlanner",
+    "hide.controller.ddpg": "hide.controllers.ddpg:Controller",
+    "hide.planner.classical": "hide.planners.classical:ClassicalPlanner",
+    "hide.planner.mvprop3d": "hide.planners.planner3d:HiDePlanner3D",
+    "hide.planner.classical3d": "hide.planners.classical3d:ClassicalPlanner3D",
+    "hide.controller.scripted_pusher": "hide.agents.arm.scripted:PusherController",
+    "hide.controller.joint_pd": "hide.controllers.joint_pd:JointPDController",
 }
 LAYER_TYPES: dict[str, type[nn.Module]] = {}
 ENTRY_POINT_GROUP = "hide.layers"
@@ -220,8 +220,8 @@ def layer_interface(layer: nn.Module) -> InterfaceSpec:
 
 def export_layer(layer: nn.Module, *, name: str = "", training: dict[str, Any] | None = None,
                  results: dict[str, Any] | None = None) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """The (tensors, manifest) pair that :func:`~hide_registry.artifact.save_artifact` or
-    :meth:`~hide_registry.store.Registry.publish` writes for ``layer``.
+    """The (tensors, manifest) pair that :func:`~hide.artifact.save_artifact` or
+    :meth:`~hide.registry.Registry.publish` writes for ``layer``.
 
     ``training`` should hold the training config, seed, env steps and wall-clock; ``results`` the eval.
     A plugin layer's manifest also names its package and version (:func:`plugin_record`).
@@ -293,7 +293,7 @@ def build_layer(artifact: Artifact) -> nn.Module:
     source = str(artifact.path or f"{manifest.get('kind')}/{manifest.get('name')}")
     if manifest["kind"] not in ("planner", "controller"):
         raise ArtifactError(f"{manifest['kind']} artifacts are not layers; load agents with "
-                            "hide_registry.composer.load_agent")
+                            "hide.composer.load_agent")
     if not isinstance(manifest.get("layer_type"), str):
         raise ArtifactError(f"{source}: layer_type must be a string, got {manifest.get('layer_type')!r}")
     check_plugin(manifest, source)

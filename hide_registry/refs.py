@@ -16,7 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from hide_registry.artifact import KINDS, ArtifactError
+from hide.artifact import KINDS, ArtifactError
 
 NAME_RE = re.compile(r"[a-z0-9][a-z0-9._-]{0,63}\Z")
 """ASCII only, matched to the very end (``\\Z``: ``$`` would also accept a trailing newline)."""

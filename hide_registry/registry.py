@@ -1,12 +1,12 @@
 """The registry as users, the CLI and the server use it: storage that loads and verifies running pieces.
 
-:class:`Registry` is the storage of :class:`hide_registry.store.Store` (files, hashes, references,
+:class:`Registry` is the storage of :class:`hide.store.Store` (files, hashes, references,
 aliases, atomic publishes) plus what only composition knows: how a stored planner or controller becomes an
-``nn.Module`` (:mod:`hide_registry.layers`) and a composed agent a ``HierarchicalAgent``
-(:mod:`hide_registry.composer`). The arrows run one way — this module imports the store, the layers and the
+``nn.Module`` (:mod:`hide.layers`) and a composed agent a ``HierarchicalAgent``
+(:mod:`hide.composer`). The arrows run one way — this module imports the store, the layers and the
 composer; none of them imports it (``docs/architecture.md``, tested by ``tests/test_import_layers.py``).
 
-    from hide_registry.registry import Registry
+    from hide.registry import Registry
 
     registry = Registry()                          # $HIDE_REGISTRY, else the bundled registry
     planner = registry.load_layer("planner/ball")  # hash-checked, strict keys, never unpickled
@@ -18,29 +18,29 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hide_registry.artifact import Artifact
-from hide_registry.refs import Ref
-from hide_registry.store import Resolved, Store
+from hide.artifact import Artifact
+from hide.refs import Ref
+from hide.store import Resolved, Store
 
 if TYPE_CHECKING:
     from torch import nn
 
-    from hide_registry.hierarchy import HierarchicalAgent
+    from hide.hierarchy import HierarchicalAgent
 
 
 class Registry(Store):
     """A registry rooted at a directory whose versions load as layers and agents; an import is verified by
-    rebuilding what it holds before anything is written (see :mod:`hide_registry.store` for the storage)."""
+    rebuilding what it holds before anything is written (see :mod:`hide.store` for the storage)."""
 
     def load_layer(self, ref: str | Ref, kind: str | None = None) -> nn.Module:
         """The planner/controller ``nn.Module`` a reference names, weights loaded strictly."""
-        from hide_registry.layers import build_layer  # torch loads when a layer is first built
+        from hide.layers import build_layer  # torch loads when a layer is first built
 
         return build_layer(self.load(ref, kind))
 
     def load_agent(self, ref: str | Ref) -> HierarchicalAgent:
         """The ``HierarchicalAgent`` a composed ``agent/...`` reference names (layer sha256s verified)."""
-        from hide_registry.composer import load_agent
+        from hide.composer import load_agent
 
         return load_agent(self, ref)
 
@@ -53,16 +53,16 @@ class Registry(Store):
 
     def verify_artifact(self, artifact: Artifact) -> None:
         """What an import checks beyond the files: a layer is rebuilt from its config and must declare the
-        manifest's kind and interface (``hide_registry.layers.build_layer``); an agent's layer references
+        manifest's kind and interface (``hide.layers.build_layer``); an agent's layer references
         must resolve to the recorded sha256s and build."""
         self._verify_built(artifact, build=True)
 
     def _verify_built(self, artifact: Artifact, *, build: bool) -> None:
         if artifact.manifest["kind"] == "agent":
-            from hide_registry.composer import verify_agent
+            from hide.composer import verify_agent
 
             verify_agent(self, artifact, build=build)
         elif build:
-            from hide_registry.layers import build_layer
+            from hide.layers import build_layer
 
             build_layer(artifact)

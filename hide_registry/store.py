@@ -1,7 +1,7 @@
 """Storage of the registry: ``<root>/<kind>/<name>/<version>/`` artifact directories plus aliases.
 
 :class:`Store` knows files, hashes, references and aliases, and nothing of what the artifacts become when
-they run: it never builds a layer or an agent. :class:`hide_registry.registry.Registry` (composition) adds
+they run: it never builds a layer or an agent. :class:`hide.registry.Registry` (composition) adds
 that — loading layers and agents, and verifying a version by rebuilding it (``docs/architecture.md``).
 
 Layout::
@@ -43,8 +43,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import hide_registry
-from hide_registry.artifact import (
+import hide
+from hide.artifact import (
     KINDS,
     MANIFEST,
     WEIGHTS,
@@ -56,9 +56,9 @@ from hide_registry.artifact import (
     write_artifact_files,
     write_manifest,
 )
-from hide_registry.cards import write_card
-from hide_registry.faults import pause_point
-from hide_registry.refs import LATEST, NAME_RE, STABLE, Ref, parse_ref, validate_alias, validate_name
+from hide.cards import write_card
+from hide.faults import pause_point
+from hide.refs import LATEST, NAME_RE, STABLE, Ref, parse_ref, validate_alias, validate_name
 
 if TYPE_CHECKING:
     import torch
@@ -80,7 +80,7 @@ def default_root() -> Path:
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    return (Path(hide_registry.__file__).parent / "bundled_models").resolve()
+    return (Path(hide.__file__).parent / "bundled_models").resolve()
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ def _pid_alive(pid: int) -> bool:
 class Store:
     """The registry's storage rooted at a directory (see the module docstring for the layout and guarantees).
 
-    Users and the CLI use its composition-side subclass :class:`hide_registry.registry.Registry`; a bare
+    Users and the CLI use its composition-side subclass :class:`hide.registry.Registry`; a bare
     :class:`Store` checks only files (framing, schema, sha256, location) on load and import.
     """
 
@@ -303,7 +303,7 @@ class Store:
 
     def verify_artifact(self, artifact: Artifact) -> None:
         """What an import checks beyond the files, before anything is written: nothing here (storage knows
-        no layer types); :class:`hide_registry.registry.Registry` rebuilds the layer or verifies the agent."""
+        no layer types); :class:`hide.registry.Registry` rebuilds the layer or verifies the agent."""
 
     @contextlib.contextmanager
     def staging(self) -> Iterator[Path]:

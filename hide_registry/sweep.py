@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from hide_registry.artifact import write_text_atomic
+from hide.artifact import write_text_atomic
 
 SWEEP_FORMAT = "hide-sweep/1"
 BACKENDS = ("sequential", "ray")
@@ -106,8 +106,8 @@ def _tensors_sha256(path: Path) -> str:
 
 def _run_train(p: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run and export it; the counters and the sha256 of the exported tensors."""
-    from hide_registry.training.export import export_run
-    from hide_registry.training.hac import TrainConfig, Trainer
+    from hide.training.export import export_run
+    from hide.training.hac import TrainConfig, Trainer
 
     config = TrainConfig(body=p["body"], maze=p["maze"], seed=p["seed"], **p["overrides"])
     trainer = Trainer(config, Path(p["run_dir"]))
@@ -125,11 +125,11 @@ def _run_train(p: dict[str, Any]) -> dict[str, Any]:
 
 def _run_eval(p: dict[str, Any]) -> dict[str, Any]:
     """``hide eval``'s record of one agent on one maze file with one seed (without its wall-clock time)."""
-    from agents.layouts import read_layouts
-    from hide_registry.composer import open_agent
-    from hide_registry.hierarchy import evaluate
-    from hide_registry.refs import parse_ref
-    from hide_registry.store import Registry
+    from hide.agents.layouts import read_layouts
+    from hide.composer import open_agent
+    from hide.hierarchy import evaluate
+    from hide.refs import parse_ref
+    from hide.registry import Registry
 
     layouts = read_layouts(p["mazes"])
     agent, _, resolved = open_agent(Registry(p["registry"]), parse_ref(p["agent"], "agent"))
@@ -253,7 +253,7 @@ class Sweep:
 def _run_on_ray(cells: list[Cell], num_cpus: int,
                 finished: Callable[[Cell, dict[str, Any] | BaseException], None]) -> None:
     """``cells`` as Ray tasks (one CPU each) on a local Ray of ``num_cpus`` CPUs; ``finished`` as each completes."""
-    from hide_registry.extras import require
+    from hide.extras import require
 
     ray = require("ray")
     started_here = not ray.is_initialized()

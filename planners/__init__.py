@@ -4,9 +4,9 @@ if __name__ != "hide.planners":  # one name per module: never a second copy unde
     raise ImportError(f"this is the package 'hide.planners', imported here as {__name__!r} (the folder's name, "
                       "from a checkout on sys.path); import hide.planners instead (docs/architecture.md)")
 
-from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
-from planners.mvprop import MVProp
-from planners.planner import HiDePlanner, PlannerConfig, PlanResult
+from hide.planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+from hide.planners.mvprop import MVProp
+from hide.planners.planner import HiDePlanner, PlannerConfig, PlanResult
 
 __all__ = ["HiDePlanner", "MVProp", "PlanResult", "PlannerConfig", "PlannerLearner", "PlannerLearnerConfig",
            "PlannerReplay"]

@@ -1,7 +1,7 @@
 """A thread-safe LRU map bounded in **bytes** (and optionally in entries).
 
 Used where a cache's values are arrays whose size depends on the input (line-of-sight maps in
-:mod:`planners.visibility`, the server's value maps and parsed grids): a count bound alone lets a
+:mod:`hide.planners.visibility`, the server's value maps and parsed grids): a count bound alone lets a
 client with large grids grow memory without limit.
 """
 

@@ -1,14 +1,14 @@
 """Classical planners: planning layers with no learned weights (the baselines every results table shows).
 
-Each is a planner layer like :class:`planners.planner.HiDePlanner` — same ``plan()`` call, same
-:class:`~planners.planner.PlanResult`, an :class:`~hide_registry.interface.InterfaceSpec` — so it composes,
+Each is a planner layer like :class:`hide.planners.planner.HiDePlanner` — same ``plan()`` call, same
+:class:`~hide.planners.planner.PlanResult`, an :class:`~hide.interface.InterfaceSpec` — so it composes,
 evaluates and serves like any planner. Its artifact holds no tensors: the manifest's config is the whole layer.
 
 Methods (:attr:`ClassicalConfig.method`):
 
 * ``shortest_path`` — geodesic distances to the goal pixel on the occupancy grid (8-connected, no corner
   cutting, Dijkstra); the path from the agent's pixel follows them down; the subgoal is the **farthest
-  pixel along that path** that is in line of sight (:mod:`planners.visibility`) and within ``radius_px``.
+  pixel along that path** that is in line of sight (:mod:`hide.planners.visibility`) and within ``radius_px``.
 * ``rrt`` — a rapidly-exploring random tree (LaValle 1998) in continuous pixel coordinates from the agent
   to the goal, edges checked against the (optionally grown) obstacles; the subgoal is the farthest tree
   node along the found path within ``radius_px`` and in line of sight. ``margin`` > 0 grows the obstacles
@@ -33,11 +33,11 @@ from typing import Any, Literal
 import numpy as np
 from torch import nn
 
-from agents.grid import GridFrame, check_plan_call, grow_obstacles
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
-from planners.planner import PlanResult
-from planners.visibility import visible_from
+from hide.agents.grid import GridFrame, check_plan_call, grow_obstacles
+from hide.configs import config_from_dict
+from hide.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from hide.planners.planner import PlanResult
+from hide.planners.visibility import visible_from
 
 Method = Literal["shortest_path", "rrt", "direct"]
 METHODS: tuple[str, ...] = ("shortest_path", "rrt", "direct")
@@ -56,7 +56,7 @@ class ClassicalConfig:
     line_of_sight: bool = True
     """The subgoal must be in line of sight (the controllers below are obstacle-blind)."""
     clearance: float = 0.45
-    """Half width (px) of the corridor a line of sight needs (as :class:`~planners.planner.PlannerConfig`)."""
+    """Half width (px) of the corridor a line of sight needs (as :class:`~hide.planners.planner.PlannerConfig`)."""
     rrt_iterations: int = 4000
     rrt_step_px: float = 2.0
     rrt_goal_bias: float = 0.1

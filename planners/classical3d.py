@@ -1,15 +1,15 @@
 """Classical 3-D planners (no weights): the baselines of the 3-D planning task.
 
-Layers like :class:`planners.planner3d.HiDePlanner3D` — same ``plan()`` call on a voxel grid, same
-:class:`~planners.planner.PlanResult`, a rank-3 :class:`~hide_registry.interface.InterfaceSpec`; the config is
-the whole layer (sealed in the weights file's metadata as for :mod:`planners.classical`).
+Layers like :class:`hide.planners.planner3d.HiDePlanner3D` — same ``plan()`` call on a voxel grid, same
+:class:`~hide.planners.planner.PlanResult`, a rank-3 :class:`~hide.interface.InterfaceSpec`; the config is
+the whole layer (sealed in the weights file's metadata as for :mod:`hide.planners.classical`).
 
 * ``shortest_path`` — geodesic distances to the goal voxel over free voxels, **26-connected** (step cost the
   Euclidean length of the step in voxels; a diagonal step only where every voxel of its unit cube is free, the
   3-D "no corner cutting"), Dijkstra (``scipy.sparse.csgraph``). The path from the agent's voxel follows the
   distances down; the subgoal is the **farthest point on that path within the controller's reach**
   (``reach_vox`` per axis) **whose straight segment from the agent is collision-free**
-  (:func:`agents.voxels.segments_free`), i.e. the classical "shortest path + line-of-sight shortcut".
+  (:func:`hide.agents.voxels.segments_free`), i.e. the classical "shortest path + line-of-sight shortcut".
 * ``direct`` — no planner: the subgoal is the goal, cut to ``reach_vox`` along the straight line.
 """
 
@@ -23,12 +23,12 @@ from typing import Any, Literal
 import numpy as np
 from torch import nn
 
-from agents.bodies.reacher3 import GRID_CELL_SIZES
-from agents.voxels import VoxelFrame, check_voxel_plan_call, nearest_free_voxel, segments_free
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
-from planners.planner import PlanResult
-from planners.planner3d import JOINT_DIMS, VOXEL_GRID_DOC
+from hide.agents.bodies.reacher3 import GRID_CELL_SIZES
+from hide.agents.voxels import VoxelFrame, check_voxel_plan_call, nearest_free_voxel, segments_free
+from hide.configs import config_from_dict
+from hide.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from hide.planners.planner import PlanResult
+from hide.planners.planner3d import JOINT_DIMS, VOXEL_GRID_DOC
 
 Method3D = Literal["shortest_path", "direct"]
 METHODS_3D = ("shortest_path", "direct")

@@ -29,8 +29,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from hide_registry.configs import config_from_dict
-from planners.planner import HiDePlanner
+from hide.configs import config_from_dict
+from hide.planners.planner import HiDePlanner
 
 WindowLoss = Literal["bellman", "likelihood", "both"]
 
@@ -125,7 +125,7 @@ class PlannerLearner:
         bell_params = win_s.detach() if (win_s is not None and cfg.window_loss == "likelihood") else win_s
         m_a = self.planner.attention.mask_at(bell_params, pos, act)
         visible = self.planner.visibility(grid, pos)
-        if visible is not None:  # a subgoal out of sight is out of the window (see planners.visibility)
+        if visible is not None:  # a subgoal out of sight is out of the window (see hide.planners.visibility)
             m_a = m_a * visible[(bi, *at)]
         log_r = None
         reach_map = getattr(self.planner.config, "reach_map", False)  # the 2-D planner's option

@@ -1,6 +1,6 @@
 """MVProp value propagation over 3-D voxel grids (paper eq. 4 with 3-D neighbourhoods).
 
-The same fixed point as :mod:`planners.mvprop`, one dimension up: with ``u = 1 + v``,
+The same fixed point as :mod:`hide.planners.mvprop`, one dimension up: with ``u = 1 + v``,
 ``u ← max(u, p ⊙ maxpool₃ₓ₃ₓ₃(u))`` from ``u⁰ = onehot(goal)``, i.e. at the fixed point ``u`` is the max
 over **26-connected** voxel paths to the goal of the product of ``p`` along the path (the goal's own ``p``
 excluded), and ``v = u − 1 ∈ [−1, 0]``.
@@ -8,7 +8,7 @@ excluded), and ``v = u − 1 ∈ [−1, 0]``.
 Engines (as in 2-D, all computing the same least fixed point of the same float32 products):
 
 * ``"numba"`` (CPU default): a max-product Dijkstra per grid over the 26-neighbourhood, parallel over the
-  batch, with the exact tree backward of :mod:`planners.mvprop` (it is written on flat indices, so the
+  batch, with the exact tree backward of :mod:`hide.planners.mvprop` (it is written on flat indices, so the
   same kernel serves 2-D and 3-D);
 * ``"torch"`` (any device): the Jacobi iteration with a separable 3×3×3 max (shifts along depth, rows,
   columns via slicing and ``torch.maximum``), stopped when an iteration changes nothing; autograd through;
@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from planners.mvprop import _PARALLEL_MIN_BATCH, Impl, backward_numba
+from hide.planners.mvprop import _PARALLEL_MIN_BATCH, Impl, backward_numba
 
 
 @numba.njit(cache=True, nogil=True)
@@ -163,7 +163,7 @@ def propagate_numba_3d(p: np.ndarray, goal_flat: np.ndarray) -> tuple[np.ndarray
         goal_flat: (B,) int goal voxel as flat index ``(i·H + j)·W + k``.
 
     Returns:
-        ``(u (B, D, H, W), order (B, N), parent (B, N))`` as :func:`planners.mvprop.propagate_numba`.
+        ``(u (B, D, H, W), order (B, N), parent (B, N))`` as :func:`hide.planners.mvprop.propagate_numba`.
     """
     p = np.ascontiguousarray(p, dtype=np.float32)
     if p.ndim != 4:

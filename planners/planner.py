@@ -18,13 +18,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.grid import GridFrame, check_plan_call
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
-from planners.mvprop import MVProp
-from planners.reachability import ReachabilityMap
-from planners.visibility import VisibilityCache
-from planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
+from hide.agents.grid import GridFrame, check_plan_call
+from hide.configs import config_from_dict
+from hide.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from hide.planners.mvprop import MVProp
+from hide.planners.reachability import ReachabilityMap
+from hide.planners.visibility import VisibilityCache
+from hide.planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
 
 SubgoalFrame = Literal["relative", "absolute"]
 ValueMapFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -65,12 +65,12 @@ class PlannerConfig:
     """Choose subgoals among free pixels only (the reference also allowed wall pixels, which are never
     reachable; their values are never corrected by hindsight actions and mislead the double-DQN target)."""
     line_of_sight: bool = True
-    """Multiply the window by a line-of-sight mask (planners.visibility): the controllers are
+    """Multiply the window by a line-of-sight mask (hide.planners.visibility): the controllers are
     obstacle-blind, so a subgoal behind a wall is unreachable however close it is."""
     clearance: float = 0.45
     """Half width (px) of the straight corridor a line of sight needs (about the body's radius)."""
     reach_map: bool = False
-    """Multiply the window by a **learned** reachability map (:mod:`planners.reachability`): the
+    """Multiply the window by a **learned** reachability map (:mod:`hide.planners.reachability`): the
     transmittance of a learned passability along the straight segment to each pixel, trained on which
     subgoals the controller reached (subgoal testing, hindsight actions) — the learned counterpart of
     ``line_of_sight``. Off in every planner published before it existed."""

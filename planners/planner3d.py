@@ -2,15 +2,15 @@
 
 The 3-D planning layer of the paper's "Representation of Priors and 3D-Planning": the grid is a map of the
 configuration space (for the 3-DoF reacher, joint angles in radians, occupied where the arm would collide),
-the value map comes from :class:`planners.mvprop3d.MVProp3D`, the window is
-:class:`planners.window3d.AttentionWindow3D` (full 3×3 covariance, eq. 5) times a straight-segment line of
-sight (:func:`agents.voxels.segments_free`), and
+the value map comes from :class:`hide.planners.mvprop3d.MVProp3D`, the window is
+:class:`hide.planners.window3d.AttentionWindow3D` (full 3×3 covariance, eq. 5) times a straight-segment line of
+sight (:func:`hide.agents.voxels.segments_free`), and
 
     Q(s, a) = H · (m(a) · (1 + V(a)) − 1)          over voxels a,
 
 the argmax voxel's **centre** is the subgoal, returned relative to the agent (paper eq. 6). It has the same
-layer protocol and ``plan()`` call as the 2-D :class:`planners.planner.HiDePlanner`, with a
-:class:`agents.voxels.VoxelFrame` in place of the image frame; its interface declares a rank-3 grid with its
+layer protocol and ``plan()`` call as the 2-D :class:`hide.planners.planner.HiDePlanner`, with a
+:class:`hide.agents.voxels.VoxelFrame` in place of the image frame; its interface declares a rank-3 grid with its
 per-axis voxel size and units, so the composer refuses it for a 2-D controller.
 """
 
@@ -24,14 +24,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.bodies.reacher3 import GRID_CELL_SIZES
-from agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
-from planners.mvprop3d import MVProp3D
-from planners.planner import PlanResult, WindowOutput
-from planners.window import MaskShape
-from planners.window3d import FIXED_SIZES_3D, AttentionWindow3D, Window3DKind
+from hide.agents.bodies.reacher3 import GRID_CELL_SIZES
+from hide.agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
+from hide.configs import config_from_dict
+from hide.interface import GridSpec, InterfaceSpec, SubgoalSpec, TensorSpec
+from hide.planners.mvprop3d import MVProp3D
+from hide.planners.planner import PlanResult, WindowOutput
+from hide.planners.window import MaskShape
+from hide.planners.window3d import FIXED_SIZES_3D, AttentionWindow3D, Window3DKind
 
 JOINT_DIMS = ("q1", "q2", "q3")
 VOXEL_GRID_DOC = "voxel occupancy, 1 free / 0 occupied, axes q1, q2, q3"
@@ -125,7 +125,7 @@ def visibility_3d(free: np.ndarray, pos: np.ndarray, reach_vox: float) -> np.nda
 
 def steepest_ascent_3d(free: np.ndarray, value: np.ndarray, voxel: np.ndarray) -> np.ndarray | None:
     """The free 26-neighbour of ``voxel`` with the highest value, if it beats ``voxel``'s own (the 3-D
-    :func:`planners.planner.steepest_ascent`: the escape when the window offers only the agent's voxel)."""
+    :func:`hide.planners.planner.steepest_ascent`: the escape when the window offers only the agent's voxel)."""
     shape = np.asarray(free.shape)
     nbrs = np.asarray(voxel) + np.asarray([s for s in np.ndindex(3, 3, 3) if s != (1, 1, 1)]) - 1
     nbrs = nbrs[np.all((nbrs >= 0) & (nbrs < shape), axis=1)]
@@ -195,7 +195,7 @@ class HiDePlanner3D(nn.Module):
         return torch.stack([flat // (h * w), (flat // w) % h, flat % w], 1)
 
     argmax_pixel = argmax_voxel
-    """The name :class:`planners.learner.PlannerLearner` calls (it trains 2-D and 3-D planners alike)."""
+    """The name :class:`hide.planners.learner.PlannerLearner` calls (it trains 2-D and 3-D planners alike)."""
 
     @torch.no_grad()
     def select(self, grid: torch.Tensor, goal_ijk: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 
-from planners.planner import PlanResult  # noqa: E402
+from hide.planners.planner import PlanResult  # noqa: E402
 
 
 def _ellipse(ax, centre_rc: np.ndarray, cov_px: np.ndarray, n_sigma: float, **kw) -> None:

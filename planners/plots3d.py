@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.voxels import VoxelFrame  # noqa: E402
+from hide.agents.voxels import VoxelFrame  # noqa: E402
 
 
 def plot_value_slices(value: np.ndarray, occupancy: np.ndarray, frame: VoxelFrame, path: str | Path,

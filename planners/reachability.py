@@ -1,7 +1,7 @@
 """A learned reachability map: which pixels the controller below gets to from here, learned from its outcomes.
 
 The controllers are obstacle-blind, so a subgoal behind a wall is unreachable however close it is. The hand
-answer is the line-of-sight mask (:mod:`planners.visibility`: a binary straight-line test with a hand-set
+answer is the line-of-sight mask (:mod:`hide.planners.visibility`: a binary straight-line test with a hand-set
 clearance). This module learns the answer instead, from HiDe's own signal: every subgoal the controller was
 given is a labelled example — reached within H steps (and every point it actually got to, the hindsight
 action), or missed (the subgoal-testing penalty).
@@ -20,7 +20,7 @@ pixels too, so it also carries how far the controller gets in H steps. At initia
 everywhere (walls included): the planner starts not knowing that walls block, and learns it.
 
 Trained by binary cross-entropy on the labelled (position, pixel, reached) examples
-(:class:`planners.learner.PlannerLearner`, ``reach_weight``); the Bellman term does not reach it.
+(:class:`hide.planners.learner.PlannerLearner`, ``reach_weight``); the Bellman term does not reach it.
 """
 
 from __future__ import annotations

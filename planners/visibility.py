@@ -26,7 +26,7 @@ import numba
 import numpy as np
 import torch
 
-from planners.cache import ByteLRU
+from hide.planners.cache import ByteLRU
 
 
 @numba.njit(cache=True, nogil=True)

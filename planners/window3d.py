@@ -9,7 +9,7 @@ definite by construction, whatever the weights:
     L_ij = c·σ_max·tanh(z_ij)                                 (i > j: the correlations; c = ``offdiag_max``)
 
 The mask at voxel centres, with d = centre − position and q = dᵀΣ⁻¹d = |L⁻¹d|², is the 2-D window's
-(:func:`planners.window.soft_mask`): ``ellipse`` ``sigmoid((r² − q)/T)`` or ``gaussian`` ``exp(−q/2)`` (eq. 5
+(:func:`hide.planners.window.soft_mask`): ``ellipse`` ``sigmoid((r² − q)/T)`` or ``gaussian`` ``exp(−q/2)`` (eq. 5
 normalised to a peak of 1), zero beyond ``truncate`` σ. Since ``Σ_ii = Σ_j L_ij² ≤ σ_max²(1 + 2c²)``, a
 selectable voxel is at most ``truncate·σ_max·√(1 + 2c²)`` voxels from the agent along any axis
 (:attr:`AttentionWindow3D.reach_vox`). Fixed windows are cubes of 3 or 5 voxels per side; ``none`` lets the
@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from planners.window import MaskShape, soft_mask
+from hide.planners.window import MaskShape, soft_mask
 
 Window3DKind = Literal["learned", "fixed3", "fixed5", "none"]
 FIXED_SIZES_3D = {"fixed3": 3, "fixed5": 5}

@@ -24,11 +24,11 @@ import numpy as np
 
 
 class ScriptedController:
-    """The controller seat filled by :class:`agents.arm.scripted.ScriptedPusher`."""
+    """The controller seat filled by :class:`hide.agents.arm.scripted.ScriptedPusher`."""
 
     def __init__(self, horizon: int = 40, threshold: float = 0.00625) -> None:
-        from agents.arm.scripted import ScriptedPusher
-        from hide_registry.interface import InterfaceSpec, SubgoalSpec
+        from hide.agents.arm.scripted import ScriptedPusher
+        from hide.interface import InterfaceSpec, SubgoalSpec
 
         self.pusher = ScriptedPusher()
         self._iface = InterfaceSpec(kind="controller", body="arm", horizon=horizon,
@@ -43,11 +43,11 @@ class ScriptedController:
 
 
 def main() -> None:
-    from agents.arm.push_env import ArmPushEnv
-    from agents.arm.table import load_random_set
-    from hide_registry.composer import Adapter
-    from hide_registry.hierarchy import HierarchicalAgent, evaluate
-    from hide_registry.store import Registry
+    from hide.agents.arm.push_env import ArmPushEnv
+    from hide.agents.arm.table import load_random_set
+    from hide.composer import Adapter
+    from hide.hierarchy import HierarchicalAgent, evaluate
+    from hide.registry import Registry
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=100)

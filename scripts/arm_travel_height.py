@@ -20,7 +20,7 @@ import numpy as np
 
 
 def profile(act: Any, episodes: int, far: float, low: float, seed: int) -> dict[str, Any]:
-    from agents.arm.push_env import ArmPushEnv
+    from hide.agents.arm.push_env import ArmPushEnv
 
     env = ArmPushEnv(random_start_goal=True, max_steps=10**9)
     rng = np.random.default_rng(seed)
@@ -45,10 +45,10 @@ def profile(act: Any, episodes: int, far: float, low: float, seed: int) -> dict[
 
 
 def main() -> None:
-    from agents.arm.scripted import ScriptedPusher
-    from hide_registry.artifact import load_artifact
-    from hide_registry.layers import build_layer
-    from hide_registry.store import Registry
+    from hide.agents.arm.scripted import ScriptedPusher
+    from hide.artifact import load_artifact
+    from hide.layers import build_layer
+    from hide.registry import Registry
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--controller", action="append", required=True,

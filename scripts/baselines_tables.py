@@ -12,8 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.eval_sets import SUITE_SETS
-from hide_registry.comparison import PAPER_TABLE_I, markdown_table
+from hide.agents.eval_sets import SUITE_SETS
+from hide.comparison import PAPER_TABLE_I, markdown_table
 
 
 def main() -> None:

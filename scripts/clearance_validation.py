@@ -22,10 +22,10 @@ VALIDATION = {"simple": dict(size=5, p_free=0.7, min_distance=5, max_steps=500),
 
 
 def main() -> None:
-    from agents.generator import random_layouts
-    from agents.layouts import get_layout
-    from hide_registry.comparison import load_run_agent
-    from hide_registry.hierarchy import evaluate
+    from hide.agents.generator import random_layouts
+    from hide.agents.layouts import get_layout
+    from hide.comparison import load_run_agent
+    from hide.hierarchy import evaluate
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="training run folders (with export/)")

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hide_registry.stats import wilson_interval
+from hide.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "results" / "compose" / "no-flags.json"
@@ -41,7 +41,7 @@ EPISODE_SEED = 2000
 def validation_sets(body: str) -> list[tuple[str, list, int, int]]:
     """(name, layouts, episodes, max_steps) of the body's validation sets."""
     if body == "arm":
-        from agents.arm.table import GRID_CELLS, RANDOM_SETS, random_table_layouts
+        from hide.agents.arm.table import GRID_CELLS, RANDOM_SETS, random_table_layouts
 
         out = []
         for name, seed in TABLE_VALIDATION.items():
@@ -50,8 +50,8 @@ def validation_sets(body: str) -> list[tuple[str, list, int, int]]:
                                            prefix=f"table-{name}-validation")
             out.append((f"table/{name}-validation", layouts, len(layouts), 500))
         return out
-    from agents.generator import random_layouts
-    from agents.layouts import SUITES
+    from hide.agents.generator import random_layouts
+    from hide.agents.layouts import SUITES
 
     out = []
     for suite, spec in MAZE_VALIDATION.items():
@@ -63,7 +63,7 @@ def validation_sets(body: str) -> list[tuple[str, list, int, int]]:
 
 
 def run_sets(agent: Any, body: str, label: str) -> dict[str, dict[str, Any]]:
-    from hide_registry.hierarchy import evaluate
+    from hide.hierarchy import evaluate
 
     out = {}
     for name, layouts, episodes, max_steps in validation_sets(body):
@@ -84,8 +84,8 @@ def total(sets: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def measure(pair: str, publish: bool) -> dict[str, Any]:
-    from hide_registry.composer import assemble, compose, open_agent
-    from hide_registry.store import Registry
+    from hide.composer import assemble, compose, open_agent
+    from hide.registry import Registry
 
     reg = Registry()
     planner, controller = pair.split("-")

@@ -26,10 +26,10 @@ import numpy as np
 
 def probe(controller_dir: Path, episodes: int, subgoals: int, near: float, far: float, seed: int,
           physics: str = "") -> dict:
-    from agents.bodies import get_body
-    from agents.maze_env import make_arena_env
-    from hide_registry.artifact import load_artifact
-    from hide_registry.layers import build_layer
+    from hide.agents.bodies import get_body
+    from hide.agents.maze_env import make_arena_env
+    from hide.artifact import load_artifact
+    from hide.layers import build_layer
 
     controller = build_layer(load_artifact(controller_dir))
     iface = controller.interface()

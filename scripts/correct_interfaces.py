@@ -11,10 +11,10 @@ and the new version gets the ``stable`` alias (what bare references resolve to).
 What is corrected, and from what (``docs/composition.md``, "The interfaces, audited"):
 
 - ``controller/arm``: trained subgoal box ±``training.config.max_displacement`` (0.08 m; the manifest said
-  ±0.1 = 1.25 × that), the table's free floor past the grid (12.5 cm, ``agents.arm.push_env.TABLE_SIZE``);
+  ±0.1 = 1.25 × that), the table's free floor past the grid (12.5 cm, ``hide.agents.arm.push_env.TABLE_SIZE``);
 - ``controller/ball``, ``controller/ant`` (HAC): trained subgoal box = their co-trained planner's
   (its window's reach, ±18 m), the task's 4 m cells, the body's footprint radius
-  (``agents.bodies``); the ant also its measured reach: the 90th percentile of the subgoal distances its
+  (``hide.agents.bodies``); the ant also its measured reach: the 90th percentile of the subgoal distances its
   co-trained planner hands it on the complex suite it was trained on (its training layout and the
   backward/flipped/rotated variants, 40 episodes from seed 2000; ``results/compose/subgoal-distances-complex.json``);
 - ``planner/ball``: learned its body's reach and clearance (99.0 % of the 500 complex random layouts with
@@ -32,10 +32,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from hide_registry.artifact import WEIGHTS, write_manifest
-from hide_registry.layers import construct, export_layer, layer_class, load_state_strict
-from hide_registry.refs import STABLE, Ref
-from hide_registry.store import Registry, Resolved
+from hide.artifact import WEIGHTS, write_manifest
+from hide.layers import construct, export_layer, layer_class, load_state_strict
+from hide.refs import STABLE, Ref
+from hide.registry import Registry
+from hide.store import Resolved
 
 REPO = Path(__file__).resolve().parents[1]
 DISTANCES = REPO / "results" / "compose" / "subgoal-distances-complex.json"
@@ -62,9 +63,9 @@ def measured_reach(agent: str) -> tuple[float, dict[str, Any]]:
 
 def corrections(reg: Registry) -> list[tuple[str, dict[str, Any], str]]:
     """(ref, config changes, why) for each layer whose published interface is not what it was trained on."""
-    from agents.arm.push_env import TABLE_SIZE
-    from agents.arm.table import CELL_SIZE, GRID_CELLS
-    from agents.bodies import get_body
+    from hide.agents.arm.push_env import TABLE_SIZE
+    from hide.agents.arm.table import CELL_SIZE, GRID_CELLS
+    from hide.agents.bodies import get_body
 
     out: list[tuple[str, dict[str, Any], str]] = []
     arm = reg.resolve("controller/arm@3")
@@ -87,7 +88,7 @@ def corrections(reg: Registry) -> list[tuple[str, dict[str, Any], str]]:
                           "footprint_radius": round(body.footprint_radius, 3), **extra},
                     f"HAC: trained on the subgoals of its co-trained {p.ref} (box {bounds}), in "
                     f"{p.manifest['interface']['grid']['cell_size']:g} m cells; the {body.name}'s footprint radius "
-                    f"{body.footprint_radius:.3f} m (agents.bodies){why}"))
+                    f"{body.footprint_radius:.3f} m (hide.agents.bodies){why}"))
     out.append(("planner/ball@1", {"learned": ["clearance", "reach"]},
                 "trained jointly with the ball (HAC: its controller's failures train it): it reaches 99.0 % of the "
                 "500 complex random layouts with the ball and no adapter (results.sets.complex/random)"))

@@ -4,7 +4,7 @@ Two measurements, written as one JSON:
 
 1. ``published`` — the published planner with its mask switched off (same weights), under its controller, on the
    first ``--episodes`` validation layouts of each set: success, and how many of its subgoals are out of
-   straight-line sight (:func:`planners.visibility.visible_from`, the mask's own test) in successful vs failed
+   straight-line sight (:func:`hide.planners.visibility.visible_from`, the mask's own test) in successful vs failed
    episodes — the subgoals the obstacle-blind controller cannot reach.
 2. ``replay`` (with ``--run``) — a training run's planner replay: how often a subgoal was penalised (the
    controller missed it in H steps), how many penalised subgoals the mask would have hidden, and how many
@@ -26,7 +26,7 @@ import numpy as np
 
 def _out_of_sight(agent: Any, layout: Any) -> tuple[int, int]:
     """(plans out of line of sight, plans) of the episode ``agent`` just ran on ``layout``."""
-    from planners.visibility import visible_from
+    from hide.planners.visibility import visible_from
 
     grid, frame = agent._grid, agent._frame
     hidden = 0
@@ -39,11 +39,11 @@ def _out_of_sight(agent: Any, layout: Any) -> tuple[int, int]:
 
 
 def published(planner_ref: str, controller_ref: str, sets: list[str], episodes: int) -> dict[str, Any]:
-    from agents.eval_sets import get_set
-    from hide_registry.hierarchy import HierarchicalAgent, make_env, run_episode
-    from hide_registry.stats import wilson_interval
-    from hide_registry.store import Registry
-    from planners.planner import HiDePlanner
+    from hide.agents.eval_sets import get_set
+    from hide.hierarchy import HierarchicalAgent, make_env, run_episode
+    from hide.planners.planner import HiDePlanner
+    from hide.registry import Registry
+    from hide.stats import wilson_interval
 
     registry = Registry()
     masked = registry.load_layer(planner_ref, kind="planner")
@@ -77,9 +77,9 @@ def published(planner_ref: str, controller_ref: str, sets: list[str], episodes: 
 
 
 def replay(run_dir: Path) -> dict[str, Any]:
-    from hide_registry.training.checkpoint import load_checkpoint, prefixed
-    from hide_registry.training.hac import CHECKPOINT_VERSION
-    from planners.visibility import visible_from
+    from hide.planners.visibility import visible_from
+    from hide.training.checkpoint import load_checkpoint, prefixed
+    from hide.training.hac import CHECKPOINT_VERSION
 
     found = load_checkpoint(run_dir, CHECKPOINT_VERSION)
     if found is None:
@@ -128,7 +128,7 @@ def main() -> None:
     if args.run is not None:
         result["replay"] = replay(args.run)
         print(json.dumps(result["replay"]))
-    from hide_registry.artifact import write_text_atomic
+    from hide.artifact import write_text_atomic
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out, json.dumps(result, indent=2) + "\n")

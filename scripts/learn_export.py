@@ -23,9 +23,9 @@ def main() -> None:
     ap.add_argument("--results", type=Path, action="append", default=[], help="hide report records to cite")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    from hide_registry.artifact import load_artifact, read_manifest, save_artifact
-    from hide_registry.layers import build_layer, export_layer
-    from planners.planner import HiDePlanner
+    from hide.artifact import load_artifact, read_manifest, save_artifact
+    from hide.layers import build_layer, export_layer
+    from hide.planners.planner import HiDePlanner
 
     source = args.run / "export" / "planner"
     trained = build_layer(load_artifact(source))

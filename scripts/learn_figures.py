@@ -6,7 +6,7 @@
   and **open** (all 8 neighbouring cells free). Reports the median of Σ's large eigenvalue per class and their
   ratio (open / corridor; issue #19's window target: >= 2), and the same for the small eigenvalue (across a
   corridor).
-* pictures — value map, window and subgoal (``planners.plots.plot_plan``) at a position next to a wall, for each
+* pictures — value map, window and subgoal (``hide.planners.plots.plot_plan``) at a position next to a wall, for each
   planner given (with and without the mask: the published planner both ways, the learned one).
 
     python scripts/learn_figures.py --planner "published=planner/ball@2" \
@@ -27,11 +27,11 @@ import numpy as np
 
 def load_planner(spec: str) -> Any:
     """``planner/NAME@V[?line_of_sight=false]`` (registry) or ``run:PATH`` (a run's exported planner)."""
-    from hide_registry.store import Registry
-    from planners.planner import HiDePlanner
+    from hide.planners.planner import HiDePlanner
+    from hide.registry import Registry
 
     if spec.startswith("run:"):
-        from hide_registry.comparison import load_run_agent
+        from hide.comparison import load_run_agent
 
         return load_run_agent(Path(spec[4:]))[0].planner
     ref, _, query = spec.partition("?")
@@ -75,7 +75,7 @@ def reach_covariance(planner: Any, grid: np.ndarray, pos_rc: np.ndarray) -> np.n
 
 
 def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
-    from agents.grid import GridFrame, occupancy
+    from hide.agents.grid import GridFrame, occupancy
 
     cfg = planner.config
     big: dict[str, list[np.ndarray]] = {"corridor": [], "open": []}
@@ -112,9 +112,9 @@ def sigma_stats(planner: Any, layouts: list[Any]) -> dict[str, Any]:
 
 
 def picture(planner: Any, label: str, path: Path) -> Path:
-    from agents.grid import GridFrame, occupancy
-    from agents.layouts import SUITES
-    from planners.plots import plot_plan
+    from hide.agents.grid import GridFrame, occupancy
+    from hide.agents.layouts import SUITES
+    from hide.planners.plots import plot_plan
 
     cfg = planner.config
     layout = SUITES["complex"]["training"]
@@ -133,8 +133,8 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from agents.eval_sets import get_set
-    from hide_registry.artifact import write_text_atomic
+    from hide.agents.eval_sets import get_set
+    from hide.artifact import write_text_atomic
 
     torch.set_num_threads(1)
     layouts = get_set("random-8x8").layouts("validation")[: args.layouts]

@@ -15,8 +15,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from agents.eval_sets import SUITE_SETS
-from hide_registry.comparison import markdown_table, summarise_row
+from hide.agents.eval_sets import SUITE_SETS
+from hide.comparison import markdown_table, summarise_row
 
 
 def join(records: list[dict[str, Any]], label: str) -> tuple[dict[str, Any], list[str]]:
@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--groups", default="complex,simple,harder")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
-    from hide_registry.artifact import write_text_atomic
+    from hide.artifact import write_text_atomic
 
     records = [json.loads(p.read_text()) for p in args.records]
     others = [json.loads(p.read_text()) for p in args.others]

@@ -27,12 +27,12 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from agents.eval_sets import expand_sets, get_set
-    from hide_registry.artifact import write_text_atomic
-    from hide_registry.comparison import load_run_agent
-    from hide_registry.hierarchy import HierarchicalAgent, evaluate
-    from hide_registry.stats import wilson_interval
-    from planners.planner import HiDePlanner
+    from hide.agents.eval_sets import expand_sets, get_set
+    from hide.artifact import write_text_atomic
+    from hide.comparison import load_run_agent
+    from hide.hierarchy import HierarchicalAgent, evaluate
+    from hide.planners.planner import HiDePlanner
+    from hide.stats import wilson_interval
 
     torch.set_num_threads(1)
     command = (f"python scripts/learn_window_ablation.py {' '.join(map(str, args.runs))} --sets {args.sets} "

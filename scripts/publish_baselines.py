@@ -36,7 +36,7 @@ def _published(registry: Any, kind: str, name: str) -> list[dict[str, Any]]:
 
 
 def _publish(registry: Any, layer: Any, name: str, training: dict[str, Any]) -> None:
-    from hide_registry.layers import export_layer, sealed_config
+    from hide.layers import export_layer, sealed_config
 
     kind = layer.interface().kind
     for manifest in _published(registry, kind, name):
@@ -54,10 +54,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--registry", type=Path, default=None, help="registry root (default: the bundled models/)")
     args = parser.parse_args(argv)
 
-    from agents.arm.scripted import PusherConfig, PusherController
-    from hide_registry.store import Registry
-    from planners.classical import ClassicalConfig, ClassicalPlanner
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.agents.arm.scripted import PusherConfig, PusherController
+    from hide.planners.classical import ClassicalConfig, ClassicalPlanner
+    from hide.planners.planner import HiDePlanner, PlannerConfig
+    from hide.registry import Registry
 
     registry = Registry(args.registry)
     for name, config in CLASSICAL.items():

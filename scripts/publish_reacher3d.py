@@ -4,7 +4,7 @@
 
 ``planner/shortest-path-3d`` (26-connected Dijkstra + line of sight), ``planner/direct-3d`` (the straight line),
 ``planner/reacher3d-init`` (the 3-D HiDe planner at initialisation, torch seed 0) and ``controller/reacher3d-pd``
-(a joint PD law) from :func:`agents.reacher3d.layers.baseline_layers`, composed into ``agent/shortest-path-3d-pd``,
+(a joint PD law) from :func:`hide.agents.reacher3d.layers.baseline_layers`, composed into ``agent/shortest-path-3d-pd``,
 ``agent/direct-3d-pd`` and ``agent/reacher3d-init-pd``. Idempotent: what is published already is skipped.
 """
 
@@ -22,9 +22,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--registry", type=Path, default=None, help="registry root (default: the bundled models/)")
     args = parser.parse_args(argv)
 
-    from agents.reacher3d.layers import baseline_layers, publish
-    from hide_registry.composer import compose
-    from hide_registry.store import Registry
+    from hide.agents.reacher3d.layers import baseline_layers, publish
+    from hide.composer import compose
+    from hide.registry import Registry
 
     registry = Registry(args.registry)
     for (kind, name), layer in baseline_layers(seed=0).items():

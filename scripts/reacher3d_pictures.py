@@ -27,13 +27,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--registry", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from agents.reacher3d.env import Reacher3DEnv
-    from agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
-    from agents.render import save_video
-    from hide_registry.composer import load_agent
-    from hide_registry.hierarchy import run_episode
-    from hide_registry.store import Registry
-    from planners.plots3d import plot_chain_3d, plot_value_slices
+    from hide.agents.reacher3d.env import Reacher3DEnv
+    from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+    from hide.agents.render import save_video
+    from hide.composer import load_agent
+    from hide.hierarchy import run_episode
+    from hide.planners.plots3d import plot_chain_3d, plot_value_slices
+    from hide.registry import Registry
 
     task = load_tasks(VALIDATION_FILE)[args.task]
     reg = Registry(args.registry)

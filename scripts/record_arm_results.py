@@ -15,7 +15,7 @@ from pathlib import Path
 
 
 def main() -> None:
-    from hide_registry.cli.report import record_results
+    from hide.cli.report import record_results
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path)

@@ -15,10 +15,10 @@ import numpy as np
 
 
 def distances(ref: str, mazes: Path, episodes: int, max_steps: int, seed: int) -> dict:
-    from agents.layouts import read_layouts
-    from hide_registry.composer import open_agent
-    from hide_registry.hierarchy import evaluate
-    from hide_registry.store import Registry
+    from hide.agents.layouts import read_layouts
+    from hide.composer import open_agent
+    from hide.hierarchy import evaluate
+    from hide.registry import Registry
 
     agent, resolved, _ = open_agent(Registry(), ref)
     seen: list[float] = []

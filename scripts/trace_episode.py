@@ -13,9 +13,9 @@ import numpy as np
 
 
 def main() -> None:
-    from agents.layouts import get_layout
-    from hide_registry.comparison import load_run_agent
-    from hide_registry.hierarchy import make_env
+    from hide.agents.layouts import get_layout
+    from hide.comparison import load_run_agent
+    from hide.hierarchy import make_env
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("run", type=Path, help="training run folder (with export/)")

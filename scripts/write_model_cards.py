@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import sys
 
-from hide_registry.cards import write_cards
-from hide_registry.store import default_root
+from hide.cards import write_cards
+from hide.store import default_root
 
 if __name__ == "__main__":
     root = sys.argv[1] if len(sys.argv) > 1 else default_root()

@@ -28,7 +28,7 @@ Acting (stateful, bounded)
     ``429`` when all are busy; ``410`` for an expired/evicted/deleted id). ``/v1/act`` without a
     session (``agent`` + ``grid`` instead) is stateless: it plans afresh on every call. With
     ``session_secret`` (``hide serve --workers N``) the session id is a signed token carrying the
-    episode (``server.sessions.SignedSessions``): every ``/v1/act`` answers with the next token.
+    episode (``hide.server.sessions.SignedSessions``): every ``/v1/act`` answers with the next token.
 
 Registry
     ``GET /v1/models[?kind=planner]``, ``GET /v1/models/{kind}/{name}`` (versions, aliases),
@@ -51,7 +51,7 @@ Bounded cost (``ServerConfig``)
     the heavy one (``heavy_threads``, ``heavy_queue``), so big work cannot delay small; 503
     ``overloaded`` beyond — with a per-request time budget (503 ``time_budget_exceeded``);
     ``/v1/plan_path`` is refused (422 ``too_much_work``) when ``max_steps`` × pixels exceeds
-    ``max_plan_work``. Caches are bounded in bytes (``server.models``). ``/healthz`` never waits for
+    ``max_plan_work``. Caches are bounded in bytes (``hide.server.models``). ``/healthz`` never waits for
     the pool. Request numbers are strict (no strings or booleans for numbers) and finite, and so is
     every number in a response (a model output that overflows is a 422 ``non_finite_output``).
 
@@ -69,14 +69,14 @@ import os
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from hide_registry.store import Registry
-from server.errors import install_error_handlers
-from server.guard import RequestGuard
-from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
-from server.pool import Gate, WorkPool
-from server.routes import acting, health, planning, registry
-from server.sessions import RedisSessions, SessionStore, SignedSessions
-from server.state import ServerConfig, ServerState
+from hide.registry import Registry
+from hide.server.errors import install_error_handlers
+from hide.server.guard import RequestGuard
+from hide.server.models import GridCache, ModelCache, OccupancyCache, ValueCache
+from hide.server.pool import Gate, WorkPool
+from hide.server.routes import acting, health, planning, registry
+from hide.server.sessions import RedisSessions, SessionStore, SignedSessions
+from hide.server.state import ServerConfig, ServerState
 
 __all__ = ["CONFIG_ENV", "ServerConfig", "ServerState", "app_from_env", "create_app"]
 CONFIG_ENV = "HIDE_SERVE_CONFIG"
@@ -128,5 +128,5 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
 def app_from_env() -> FastAPI:
     """The app for one of several uvicorn worker processes: its :class:`ServerConfig` comes as JSON in
-    ``$HIDE_SERVE_CONFIG`` (``uvicorn.run("server.app:app_from_env", factory=True, workers=N)``)."""
+    ``$HIDE_SERVE_CONFIG`` (``uvicorn.run("hide.server.app:app_from_env", factory=True, workers=N)``)."""
     return create_app(ServerConfig(**json.loads(os.environ[CONFIG_ENV])))

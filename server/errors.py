@@ -1,7 +1,7 @@
 """The one error shape of the API and the handlers that produce it.
 
 Every error answer is ``{"error": {"code", "message", "field"}}`` with a 4xx (or a 503 when the
-server is overloaded); a 500 means a bug and is produced only by :class:`server.guard.RequestGuard`.
+server is overloaded); a 500 means a bug and is produced only by :class:`hide.server.guard.RequestGuard`.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from hide_registry.refs import RefError
-from hide_registry.store import NotFoundError
-from server.models import InputError
-from server.schemas import GRID_TAGS
-from server.sessions import SessionError
+from hide.refs import RefError
+from hide.server.models import InputError
+from hide.server.schemas import GRID_TAGS
+from hide.server.sessions import SessionError
+from hide.store import NotFoundError
 
 
 class ApiError(Exception):

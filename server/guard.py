@@ -10,7 +10,7 @@ Before any parsing, :class:`RequestGuard`
 * answers ``503 overloaded`` before reading the body when ``overloaded(content_length)`` says the pool
   the request would go to is full (load shedding: a refused request costs no parsing);
 * reads and replays the (bounded) body, except for upload paths: those check the publish token first
-  and then stream their body themselves with :func:`read_body` (``server.routes.registry``), so an
+  and then stream their body themselves with :func:`read_body` (``hide.server.routes.registry``), so an
   unauthenticated caller costs nothing;
 * turns an exception that escapes the app (a bug) into a ``500`` in the error shape **without**
   letting it reach uvicorn, so the keep-alive connection stays usable.
@@ -23,7 +23,7 @@ import logging
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
-from server.errors import error_body
+from hide.server.errors import error_body
 
 log = logging.getLogger("hide.server")
 

@@ -9,7 +9,7 @@ occupancy images and value maps — every cache bounded (layers by count, the re
 * Parsed grids (validated rows) are keyed by the rows themselves; their occupancy images by (grid
   digest, pixels per cell); value maps by (grid digest, planner version, goal pixel) — a value map
   depends on the grid and the goal only, not on the pose, so an agent walking to a fixed goal computes
-  it once. All three are :class:`planners.cache.ByteLRU` with a byte budget.
+  it once. All three are :class:`hide.planners.cache.ByteLRU` with a byte budget.
 """
 
 from __future__ import annotations
@@ -23,10 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.maze import WALL, Layout, grid_problem
-from hide_registry.refs import Ref, parse_ref
-from hide_registry.store import Registry, Resolved
-from planners.cache import ByteLRU
+from hide.agents.maze import WALL, Layout, grid_problem
+from hide.planners.cache import ByteLRU
+from hide.refs import Ref, parse_ref
+from hide.registry import Registry
+from hide.store import Resolved
 
 PlannerKey = tuple[str, int, str]
 """(name, version, sha256): one exact planner version."""
@@ -180,7 +181,7 @@ class OccupancyCache:
         key = (grid.digest, pixels_per_cell)
         img = self._lru.get(key)
         if img is None:
-            from agents.grid import occupancy
+            from hide.agents.grid import occupancy
 
             img = self._lru.put(key, occupancy(grid.layout, pixels_per_cell))
         return img
@@ -265,7 +266,7 @@ class LoadedAgent:
 
     def new_agent(self) -> Any:
         """A fresh agent (own episode state) sharing this agent's layers."""
-        from hide_registry.hierarchy import HierarchicalAgent
+        from hide.hierarchy import HierarchicalAgent
 
         t = self.template
         return HierarchicalAgent(t.planner, t.controller, adapter=t.adapter, horizon=t.horizon,
@@ -322,7 +323,7 @@ class ModelCache:
             layer = self.registry.load_layer(resolved.ref)
             spec = layer.interface()
             if spec.grid is None:
-                from hide_registry.artifact import ArtifactError
+                from hide.artifact import ArtifactError
 
                 raise ArtifactError(f"{resolved.ref} declares no grid in its interface; it cannot plan on a grid")
             return self._planners.put(key, LoadedPlanner(resolved, layer, float(spec.grid.cell_size),
@@ -343,7 +344,7 @@ class ModelCache:
             template = self.registry.load_agent(resolved.ref)
             rank = template.planner.interface().grid.rank
             if rank != 2:
-                from hide_registry.artifact import ArtifactError
+                from hide.artifact import ArtifactError
 
                 raise ArtifactError(f"{resolved.ref} plans on {rank}-D grids; sessions and /v1/act serve maze "
                                     "agents (2-D grids); use POST /v1/subgoal with a 3-D grid for its planner")

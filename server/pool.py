@@ -20,7 +20,7 @@ from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
 
-from server.errors import ApiError
+from hide.server.errors import ApiError
 
 T = TypeVar("T")
 

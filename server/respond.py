@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from fastapi.responses import Response
 
-from server.errors import ApiError
+from hide.server.errors import ApiError
 
 
 def encode(data: Any) -> bytes:

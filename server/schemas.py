@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, StringConstraints, Tag
 
 # Hard caps that bound parsing cost whatever the server's configured limits are; the configured,
-# usually smaller, grid limit is checked afterwards with a message naming it (see server.app).
+# usually smaller, grid limit is checked afterwards with a message naming it (see hide.server.app).
 MAX_GRID_SIDE_HARD = 1024
 MAX_REF_LENGTH = 200
 MAX_OBSERVATION = 4096
@@ -47,7 +47,7 @@ Grid3D = Annotated[
           examples=[[["...", ".#."], ["...", "..."]]]),
 ]
 GRID_TAGS = ("maze", "voxels")
-"""The members of a request's ``grid`` union; :func:`server.errors.validation_error` leaves them out of field names."""
+"""The members of a request's ``grid`` union; :func:`hide.server.errors.validation_error` leaves them out of field names."""
 
 
 def _grid_kind(value: Any) -> str:

@@ -9,10 +9,10 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 
-from hide_registry.store import Registry
-from server.models import GridCache, ModelCache, OccupancyCache, ValueCache
-from server.pool import Gate, WorkPool
-from server.sessions import RedisSessions, SessionStore, SignedSessions
+from hide.registry import Registry
+from hide.server.models import GridCache, ModelCache, OccupancyCache, ValueCache
+from hide.server.pool import Gate, WorkPool
+from hide.server.sessions import RedisSessions, SessionStore, SignedSessions
 
 
 @dataclass
@@ -27,7 +27,7 @@ class ServerConfig:
     max_grid_side: int = 128
     """Largest accepted grid side in cells."""
     max_voxels: int = 32_768
-    """Largest accepted 3-D grid in voxels (32³; ``agents.voxels.MAX_VOXELS`` is the planners' own cap)."""
+    """Largest accepted 3-D grid in voxels (32³; ``hide.agents.voxels.MAX_VOXELS`` is the planners' own cap)."""
     max_plan_work: int = 1 << 22
     """``/v1/plan_path``: ``max_steps`` × planner pixels at most (422 above; 16 steps on a 128×128 grid at 4 px
     per cell, 256 on 32×32)."""

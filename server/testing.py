@@ -21,11 +21,11 @@ def make_tiny_registry(root: str | Path, seed: int = 0) -> dict[str, str]:
     """
     import torch
 
-    from controllers.ddpg import Controller, ControllerConfig
-    from hide_registry.composer import compose
-    from hide_registry.layers import export_layer
-    from hide_registry.store import Registry
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.composer import compose
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.layers import export_layer
+    from hide.planners.planner import HiDePlanner, PlannerConfig
+    from hide.registry import Registry
 
     reg = Registry(root)
     torch.manual_seed(seed)
@@ -53,7 +53,7 @@ def hide_executable() -> list[str]:
     exe = Path(sys.executable).with_name("hide")
     if exe.is_file():
         return [str(exe)]
-    return [sys.executable, "-c", "from hide_registry.cli import main; main()"]
+    return [sys.executable, "-c", "from hide.cli import main; main()"]
 
 
 class ServerProcess:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.maze import Layout
-from hide_registry.composer import Adapter
-from hide_registry.hierarchy import HierarchicalAgent
-from hide_registry.interface import GridSpec, InterfaceSpec, SubgoalSpec
-from planners.planner import PlanResult
+from hide.agents.maze import Layout
+from hide.composer import Adapter
+from hide.hierarchy import HierarchicalAgent
+from hide.interface import GridSpec, InterfaceSpec, SubgoalSpec
+from hide.planners.planner import PlanResult
 
 
 class RecordingPlanner:

@@ -7,11 +7,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.arm import register_arm_envs
-from agents.arm.push_env import ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, TABLE_HEIGHT, ArmPushEnv
-from agents.arm.scripted import ScriptedPusher
-from agents.arm.table import CELL_SIZE, empty_table_layout, load_random_set, obstacle_centers
-from agents.maze import Layout
+from hide.agents.arm import register_arm_envs
+from hide.agents.arm.push_env import ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, TABLE_HEIGHT, ArmPushEnv
+from hide.agents.arm.scripted import ScriptedPusher
+from hide.agents.arm.table import CELL_SIZE, empty_table_layout, load_random_set, obstacle_centers
+from hide.agents.maze import Layout
 
 # A wall of three obstacles at column 5 (x = +0.05 m) between the start (row 4, column 2: x = −0.10)
 # and the goal (row 4, column 7: x = +0.15).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.arm.table import (
+from hide.agents.arm.table import (
     CELL_SIZE,
     GRID_CELLS,
     RANDOM_SETS,
@@ -17,7 +17,7 @@ from agents.arm.table import (
     random_table_layouts,
     write_random_set,
 )
-from agents.maze import Layout, MazeError
+from hide.agents.maze import Layout, MazeError
 
 
 @pytest.mark.parametrize("name", sorted(RANDOM_SETS))
@@ -26,7 +26,7 @@ def test_arm_bundled_set_regenerates_byte_for_byte(name: str, tmp_path) -> None:
     assert out.read_bytes() == RANDOM_SETS[name].path.read_bytes()
     header = RANDOM_SETS[name].path.read_text().splitlines()[3]
     spec = RANDOM_SETS[name]
-    assert header == f"; made by: python -m agents.arm.make_sets --set {name} --out agents/data/{spec.file}"
+    assert header == f"; made by: python -m hide.agents.arm.make_sets --set {name} --out agents/data/{spec.file}"
 
 
 @pytest.mark.parametrize("name", sorted(RANDOM_SETS))

@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_artifact_support import register_tiny, tiny_controller, tiny_planner
 
-from hide_registry.artifact import (
+from hide.artifact import (
     MANIFEST,
     SCHEMA,
     WEIGHTS,
@@ -19,7 +19,7 @@ from hide_registry.artifact import (
     make_manifest,
     save_artifact,
 )
-from hide_registry.layers import build_layer, export_layer
+from hide.layers import build_layer, export_layer
 
 
 @pytest.fixture(autouse=True)
@@ -53,7 +53,7 @@ def test_round_trip_identical_outputs(tmp_path, make):
 
 
 def test_real_controller_round_trip(tmp_path):
-    from controllers.ddpg import Controller, ControllerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
 
     ctrl = Controller(ControllerConfig(obs_dim=4, action_dim=2, hidden=(16, 16), normalize=True), seed=0)
     ctrl.norm_mean.add_(0.3)  # non-default buffers must survive the trip too
@@ -195,9 +195,9 @@ def test_unknown_layer_type_is_never_imported(tmp_path):
 def test_real_planner_round_trip(tmp_path):
     import numpy as np
 
-    from agents.grid import GridFrame, occupancy
-    from agents.maze import parse_maze_text
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.agents.grid import GridFrame, occupancy
+    from hide.agents.maze import parse_maze_text
+    from hide.planners.planner import HiDePlanner, PlannerConfig
 
     torch.manual_seed(0)
     planner = HiDePlanner(PlannerConfig())

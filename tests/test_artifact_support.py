@@ -1,7 +1,7 @@
 """Small real layers (nn.Modules following the layer protocol) and helpers shared by the registry tests.
 
 They let the registry, composer and CLI tests run independently of the real planner's progress; the
-real ``controllers.ddpg.Controller`` is exercised too where it matters. No tests live here.
+real ``hide.controllers.ddpg.Controller`` is exercised too where it matters. No tests live here.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from hide_registry.interface import ActionSpec, GridSpec, InterfaceSpec, ObservationField, SubgoalSpec
-from hide_registry.layers import export_layer, register_layer_type
-from hide_registry.store import Registry
+from hide.interface import ActionSpec, GridSpec, InterfaceSpec, ObservationField, SubgoalSpec
+from hide.layers import export_layer, register_layer_type
+from hide.registry import Registry
 
 REPO = Path(__file__).resolve().parents[1]
 HIDE = REPO / ".venv" / "bin" / "hide"

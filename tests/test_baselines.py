@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.eval_sets import EVAL_SETS, FIXED_EPISODES, VALIDATION_SEED, expand_sets, get_set, line_of_sight_share
-from agents.grid import GridFrame, occupancy
-from agents.maze import Layout
-from hide_registry.stats import wilson_interval
-from hide_registry.store import Registry
-from planners.classical import ClassicalConfig, ClassicalPlanner, _segment_free, geodesic_distance, rrt_path
+from hide.agents.eval_sets import EVAL_SETS, FIXED_EPISODES, VALIDATION_SEED, expand_sets, get_set, line_of_sight_share
+from hide.agents.grid import GridFrame, occupancy
+from hide.agents.maze import Layout
+from hide.planners.classical import ClassicalConfig, ClassicalPlanner, _segment_free, geodesic_distance, rrt_path
+from hide.registry import Registry
+from hide.stats import wilson_interval
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 U_MAZE = Layout(("#####", "#S..#", "###.#", "#G..#", "#####"), "u")
@@ -111,7 +111,7 @@ def test_harder_sets_need_more_planning_than_the_bundled_random_set() -> None:
 
 @pytest.mark.parametrize("planner", ["shortest-path", "rrt", "rrt-s", "direct", "ball-init@2"])
 def test_baseline_planners_compose_with_the_ball_and_reach_the_goal(planner: str) -> None:
-    from hide_registry.comparison import build_member, evaluate_member
+    from hide.comparison import build_member, evaluate_member
 
     registry = Registry(MODELS)
     registry.verify(f"planner/{planner}")
@@ -135,7 +135,7 @@ def test_pusher_is_a_controller_layer_in_the_registry() -> None:
 def test_weightless_layer_seals_its_config(tmp_path: Path) -> None:
     import shutil
 
-    from hide_registry.artifact import ArtifactError
+    from hide.artifact import ArtifactError
 
     shutil.copytree(MODELS / "planner" / "rrt-s", tmp_path / "planner" / "rrt-s")
     registry = Registry(tmp_path)
@@ -151,7 +151,7 @@ def test_weightless_layer_seals_its_config(tmp_path: Path) -> None:
 def test_report_compares_rows_from_the_registry(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from hide_registry.cli import app
+    from hide.cli import app
 
     out = tmp_path / "cmp"
     result = CliRunner().invoke(app, [
@@ -170,7 +170,7 @@ def test_report_compares_rows_from_the_registry(tmp_path: Path) -> None:
 
 
 def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None:
-    from hide_registry.comparison import evaluate_rows, parse_row
+    from hide.comparison import evaluate_rows, parse_row
 
     registry, checkpoint = Registry(MODELS), tmp_path / "cmp.partial.json"
     rows = [parse_row("sp=planner/shortest-path+controller/ball")]
@@ -193,8 +193,8 @@ def test_classical_planners_serve_over_rest_and_the_server_lists_compat(tmp_path
 
     import httpx
 
-    from agents.grid import GridFrame
-    from server.testing import ServerProcess
+    from hide.agents.grid import GridFrame
+    from hide.server.testing import ServerProcess
 
     root = tmp_path / "models"
     shutil.copytree(MODELS, root, ignore=shutil.ignore_patterns("arm*", "*arm*"))

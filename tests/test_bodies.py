@@ -10,8 +10,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from agents.bodies import BODY_NAMES, get_body, wall_rectangles  # noqa: E402
-from agents.maze import Layout, validate  # noqa: E402
+from hide.agents.bodies import BODY_NAMES, get_body, wall_rectangles  # noqa: E402
+from hide.agents.maze import Layout, validate  # noqa: E402
 
 COMPLEX = validate(Layout(("######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"), "complex"))
 ODD = validate(Layout(("#######", "#S..#.#", "##.##.#", "#..#..#", "#.#G#.#", "#.....#", "#######"), "odd"))
@@ -127,7 +127,7 @@ def test_bodies_step_and_move(name: str) -> None:
 def test_unknown_body_and_bad_integrator() -> None:
     with pytest.raises(ValueError, match="unknown body 'biped'"):
         get_body("biped")
-    from agents.bodies.ant import Ant
+    from hide.agents.bodies.ant import Ant
 
     with pytest.raises(ValueError, match="unknown MuJoCo integrator 'rk5'"):
         Ant(integrator="rk5")
@@ -169,8 +169,8 @@ def test_ant_symmetries_commute_with_the_physics() -> None:
     """Each of the ant's 8 declared symmetries maps a real MuJoCo trajectory (moving, legs on the floor)
     onto the trajectory of the mapped state under the mapped actions, to rounding; a map with one sign
     wrong (the mirror without its hip sign flip) does not — so the check can fail."""
-    from agents.bodies.base import Symmetry
-    from agents.maze_env import arena_layout
+    from hide.agents.bodies.base import Symmetry
+    from hide.agents.maze_env import arena_layout
 
     arena = arena_layout()
     body, model, data = _compile("ant", arena)
@@ -197,7 +197,7 @@ def test_ant_symmetries_commute_with_the_physics() -> None:
 
 
 def test_symmetry_group_closure_and_validation() -> None:
-    from agents.bodies.base import Symmetry
+    from hide.agents.bodies.base import Symmetry
 
     flip = np.array([[0.0, 1.0], [1.0, 0.0]])
     neg = -np.eye(2)

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from agents.layouts import SUITES, complex_random
-from hide_registry.composer import open_agent
-from hide_registry.hierarchy import evaluate
-from hide_registry.store import Registry, default_root
+from hide.agents.layouts import SUITES, complex_random
+from hide.composer import open_agent
+from hide.hierarchy import evaluate
+from hide.registry import Registry
+from hide.store import default_root
 
 REGISTRY = Registry(default_root())
 ENTRIES = [(kind, name) for kind in ("planner", "controller", "agent")
@@ -39,8 +40,8 @@ LAYER_VERSIONS = [(kind, name, v) for kind, name in ENTRIES if kind != "agent"
 @pytest.mark.parametrize(("kind", "name", "version"), LAYER_VERSIONS)
 def test_manifest_interface_is_what_the_layer_declares(kind: str, name: str, version: int) -> None:
     """Every published interface is the layer's own interface() from its config, never hand-edited JSON."""
-    from hide_registry.artifact import load_artifact
-    from hide_registry.layers import build_layer
+    from hide.artifact import load_artifact
+    from hide.layers import build_layer
 
     artifact = load_artifact(REGISTRY.resolve(f"{kind}/{name}@{version}").path)
     assert build_layer(artifact).interface().to_dict() == artifact.manifest["interface"]
@@ -86,7 +87,7 @@ DERIVED = {
 
 @pytest.mark.parametrize("pair", sorted(DERIVED))
 def test_no_flag_composition_of_the_published_pairs(pair: str) -> None:
-    from hide_registry.composer import check_pair
+    from hide.composer import check_pair
 
     planner, controller = pair.split("-")
     result = check_pair(REGISTRY, f"planner/{planner}", f"controller/{controller}", adapter="auto")
@@ -116,7 +117,7 @@ CHECKS: dict[str, tuple[int, float]] = {
 def _check_layouts(body: str) -> list:
     """The body's complex maze suite + 6 random layouts; for the arm, 16 simple random table layouts."""
     if body == "arm":
-        from agents.arm.table import load_random_set
+        from hide.agents.arm.table import load_random_set
 
         return load_random_set("simple")[:16]
     return [*SUITES["complex"].values(), *complex_random()[:6]]
@@ -135,8 +136,8 @@ def test_published_agent_reaches_goals(name: str) -> None:
     agent, resolved, _ = open_agent(REGISTRY, f"agent/{name}")
     body = agent.controller.interface().body
     if body == "reacher3":
-        from agents.reacher3d.env import evaluate_tasks
-        from agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+        from hide.agents.reacher3d.env import evaluate_tasks
+        from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
 
         result = evaluate_tasks(agent, load_tasks(VALIDATION_FILE)[:8], seed=0, max_steps=max_steps)
     else:
@@ -147,7 +148,7 @@ def test_published_agent_reaches_goals(name: str) -> None:
 @pytest.mark.slow
 def test_demo_runs_on_the_bundled_models(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "demo", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "hide.cli", "demo", "--out", str(out)],
                           capture_output=True, text=True, timeout=300, env={**os.environ, "COLUMNS": "200"})
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())

@@ -14,15 +14,15 @@ import pytest
 import torch
 from torch import nn
 
-from hide_registry import layers
-from hide_registry.artifact import ArtifactError
-from hide_registry.byo import ForeignLayerConfig, GridPlanner, PolicyController, controller_interface, publish_layer
-from hide_registry.store import Registry
-from server.testing import make_tiny_registry
+from hide import layers
+from hide.artifact import ArtifactError
+from hide.byo import ForeignLayerConfig, GridPlanner, PolicyController, controller_interface, publish_layer
+from hide.registry import Registry
+from hide.server.testing import make_tiny_registry
 
 PLUGIN_SOURCE = '''
 from torch import nn
-from hide_registry.byo import PolicyController
+from hide.byo import PolicyController
 
 
 class Mlp(nn.Module):
@@ -178,10 +178,10 @@ class StraightPlanner(GridPlanner):
 
 def test_own_planner_composes_with_a_published_controller_and_runs(tmp_path: Path,
                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    from agents.maze import Layout, validate
-    from hide_registry.byo import planner_interface
-    from hide_registry.composer import compose, load_agent
-    from hide_registry.hierarchy import evaluate
+    from hide.agents.maze import Layout, validate
+    from hide.byo import planner_interface
+    from hide.composer import compose, load_agent
+    from hide.hierarchy import evaluate
 
     monkeypatch.setattr(layers, "LAYER_TYPES", {})
     layers.register_layer_type(StraightPlanner.LAYER_TYPE, StraightPlanner)
@@ -200,5 +200,5 @@ def test_own_planner_composes_with_a_published_controller_and_runs(tmp_path: Pat
     start, goal = np.array(room.cell_center(*room.start, 4.0)), np.array(room.cell_center(*room.goal, 4.0))
     assert np.allclose(first.subgoal, start + (goal - start) * 4.0 / np.linalg.norm(goal - start))
     with pytest.raises(ValueError, match="m/px"):
-        from agents.grid import GridFrame
+        from hide.agents.grid import GridFrame
         planner.plan(np.ones((8, 8), np.float32), GridFrame(8, 8, 0.5), np.zeros(2), np.ones(2))

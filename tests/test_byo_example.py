@@ -15,7 +15,7 @@ import httpx
 import numpy as np
 import pytest
 
-from server.testing import ServerProcess, hide_executable
+from hide.server.testing import ServerProcess, hide_executable
 
 REPO = Path(__file__).resolve().parents[1]
 ROOM = ["######", "#S...#", "#.##.#", "#...G#", "######"]
@@ -89,13 +89,13 @@ def test_publish_compose_eval_serve_through_the_cli(installed: dict, tmp_path: P
     # Served: the server's action is the one the same agent computes here.
     sys.path.insert(0, str(installed["site"]))
     try:
-        from hide_registry.composer import load_agent
-        from hide_registry.store import Registry
+        from hide.composer import load_agent
+        from hide.registry import Registry
 
         local = load_agent(Registry(registry), "agent/ball-sb3")
     finally:
         sys.path.remove(str(installed["site"]))
-    from agents.maze import Layout
+    from hide.agents.maze import Layout
 
     layout = Layout(tuple(ROOM))
     local.reset(layout, 4.0)

@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hide_registry.cards import CARD, render_card, wilson_interval, write_card
-from hide_registry.cli import app
-from hide_registry.store import Registry, default_root
+from hide.cards import CARD, render_card, wilson_interval, write_card
+from hide.cli import app
+from hide.registry import Registry
+from hide.store import default_root
 
 BUNDLED = sorted(default_root().glob("*/*/[0-9]*/manifest.json"))
 

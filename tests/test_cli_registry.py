@@ -10,10 +10,10 @@ import torch
 from test_artifact_support import publish_layer, register_tiny, run_hide, tiny_controller, tiny_planner
 from typer.testing import CliRunner
 
-from hide_registry.artifact import save_artifact
-from hide_registry.cli import app
-from hide_registry.layers import export_layer
-from hide_registry.store import Registry
+from hide.artifact import save_artifact
+from hide.cli import app
+from hide.layers import export_layer
+from hide.registry import Registry
 
 TABLE = {"bounds": ((-0.25, 0.25), (-0.25, 0.25)), "threshold": 0.005, "cell_size": 0.05, "body": "arm"}
 CORRIDOR = "#######\n#S...G#\n#######\n\n#######\n#G...S#\n#######\n"
@@ -275,7 +275,7 @@ def test_eval_usage_errors(reg, tmp_path):
 @pytest.mark.slow
 def test_installed_hide_script(reg):
     """The console script end to end, with the real controller class (built-in layer type)."""
-    from controllers.ddpg import Controller, ControllerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
 
     ctrl = publish_layer(reg, "ball", Controller(ControllerConfig(obs_dim=4, action_dim=2), seed=0))
     publish_layer(reg, "fine", tiny_planner(threshold=0.1))
@@ -294,8 +294,8 @@ def test_installed_hide_script(reg):
 @pytest.mark.slow
 def test_installed_hide_eval_with_real_layers(reg, tmp_path):
     """`hide eval --planner P --controller C` through the console script with the real HiDe classes."""
-    from controllers.ddpg import Controller, ControllerConfig
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.planners.planner import HiDePlanner, PlannerConfig
 
     torch.manual_seed(0)
     p = publish_layer(reg, "ball", HiDePlanner(PlannerConfig()))

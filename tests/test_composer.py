@@ -9,8 +9,8 @@ import pytest
 import torch
 from test_artifact_support import publish_layer, register_tiny, tiny_controller, tiny_planner
 
-from hide_registry.artifact import ArtifactError, load_artifact
-from hide_registry.composer import (
+from hide.artifact import ArtifactError, load_artifact
+from hide.composer import (
     Adapter,
     CompositionError,
     assemble,
@@ -19,7 +19,7 @@ from hide_registry.composer import (
     load_agent,
     propose_adapter,
 )
-from hide_registry.store import Registry
+from hide.registry import Registry
 
 TABLE = {"bounds": ((-0.25, 0.25), (-0.25, 0.25)), "threshold": 0.005, "cell_size": 0.05, "body": "arm"}
 
@@ -117,7 +117,7 @@ def test_bad_adapter_values():
 
 
 def test_compose_with_a_margin_plans_on_the_padded_layout(reg):
-    from agents.maze import Layout
+    from hide.agents.maze import Layout
 
     publish_layer(reg, "ball", tiny_planner())
     publish_layer(reg, "ant", tiny_controller())
@@ -134,7 +134,7 @@ def test_compose_with_a_margin_plans_on_the_padded_layout(reg):
 
 
 def test_reach_shortens_far_subgoals_along_their_direction():
-    from hide_registry.hierarchy import shorten
+    from hide.hierarchy import shorten
 
     far = np.array([6.0, -8.0])                         # 10 m away
     assert np.allclose(shorten(far, 4.5), [2.7, -3.6])  # 4.5 m, same direction
@@ -159,7 +159,7 @@ def test_compose_saves_agent_referencing_layers_by_version_and_sha(reg):
     assert reg.verify("agent/ball-ant").version == 1
 
     agent = load_agent(reg, "agent/ball-ant")
-    from hide_registry.hierarchy import HierarchicalAgent
+    from hide.hierarchy import HierarchicalAgent
 
     assert isinstance(agent, HierarchicalAgent) and agent.horizon == 40 and agent.adapter is None
     x, obs = torch.randn(4, 2), torch.randn(4, 4)
@@ -212,8 +212,8 @@ def test_loading_an_agent_whose_layer_changed_is_refused(reg):
     # Someone replaces planner/ball@1 in place (weights + a matching manifest): the agent must notice.
     layer_dir = reg.root / "planner/ball/1"
     other = tiny_planner(seed=42)
-    from hide_registry.layers import export_layer
-    from hide_registry.store import Registry as _R
+    from hide.layers import export_layer
+    from hide.registry import Registry as _R
 
     scratch = _R(reg.root.parent / "scratch")
     replaced = scratch.publish("planner", "ball", *export_layer(other, name="ball"))
@@ -235,8 +235,8 @@ def test_assemble_in_memory_refuses_misfits(reg):
 
 
 def test_real_planner_fits_real_controller(reg):
-    from controllers.ddpg import Controller, ControllerConfig
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.planners.planner import HiDePlanner, PlannerConfig
 
     torch.manual_seed(0)
     publish_layer(reg, "ball", HiDePlanner(PlannerConfig()))
@@ -273,8 +273,8 @@ def test_agent_sha_identifies_the_composition_and_seals_the_manifest(reg):
 # ------------------------------------------------------------------------------------ derived adapters
 def _real(planner_kw=None, controller_kw=None):
     """Interfaces of real layers built from configs (the truth the composer reads)."""
-    from controllers.ddpg import Controller, ControllerConfig
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.planners.planner import HiDePlanner, PlannerConfig
 
     p = HiDePlanner(PlannerConfig(**(planner_kw or {}))).interface()
     c = Controller(ControllerConfig(obs_dim=4, action_dim=2, **(controller_kw or {})), seed=0).interface()
@@ -292,7 +292,7 @@ def _values(lines):
 
 
 def test_derived_adapter_for_the_arm_comes_from_the_interfaces():
-    from hide_registry.composer import derive_adapter
+    from hide.composer import derive_adapter
 
     p, c = _real({"learned": ("clearance", "reach")}, ARM)
     adapter, lines = derive_adapter(p, c)
@@ -315,7 +315,7 @@ def test_derived_adapter_for_the_arm_comes_from_the_interfaces():
     ({"body": "ball"}, {"body": "ball"}, {"clearance": 0.0, "reach": 10.0}),  # no footprint; ±10 box < planner's 18
 ])
 def test_derivation_follows_footprint_reach_and_learned_facts(planner_kw, controller_kw, want):
-    from hide_registry.composer import derive_adapter
+    from hide.composer import derive_adapter
 
     adapter, lines = derive_adapter(*_real(planner_kw, controller_kw))
     got = _values(lines)
@@ -325,8 +325,8 @@ def test_derivation_follows_footprint_reach_and_learned_facts(planner_kw, contro
 
 
 def test_learned_facts_and_new_fields_are_published_only_when_set():
-    from controllers.ddpg import ControllerConfig
-    from planners.planner import PlannerConfig
+    from hide.controllers.ddpg import ControllerConfig
+    from hide.planners.planner import PlannerConfig
 
     p, c = _real()
     assert "learned" not in p.extra and not {"reach", "free_margin", "footprint_radius"} & set(c.extra), \
@@ -342,8 +342,8 @@ def test_learned_facts_and_new_fields_are_published_only_when_set():
 
 
 def _publish_real(reg, name, planner_kw=None, controller_kw=None):
-    from controllers.ddpg import Controller, ControllerConfig
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.planners.planner import HiDePlanner, PlannerConfig
 
     torch.manual_seed(0)
     if planner_kw is not None:
@@ -382,8 +382,8 @@ def test_the_ants_declared_footprint_matches_mujoco():
     """The ant's footprint radius (its clearance in every composition) is its settled standing extent."""
     import mujoco
 
-    from agents.bodies.ant import FOOTPRINT_RADIUS
-    from agents.maze_env import MazeEnv, arena_layout
+    from hide.agents.bodies.ant import FOOTPRINT_RADIUS
+    from hide.agents.maze_env import MazeEnv, arena_layout
 
     env = MazeEnv(body="ant", layouts=arena_layout(), max_steps=300)
     env.reset(seed=0)
@@ -421,7 +421,7 @@ def test_composing_again_never_moves_a_bare_reference(reg):
 def test_a_name_without_stable_is_pinned_before_a_publish(reg):
     publish_layer(reg, "ball", tiny_planner())
     publish_layer(reg, "ant", tiny_controller())
-    layer_tensors, manifest = __import__("hide_registry.layers", fromlist=["export_layer"]).export_layer(
+    layer_tensors, manifest = __import__("hide.layers", fromlist=["export_layer"]).export_layer(
         tiny_planner(seed=3), name="ball")
     reg.publish("planner", "ball", layer_tensors, manifest)         # an older registry: two versions, no alias
     assert reg.resolve("planner/ball").version == 2 and reg.aliases("planner", "ball") == {}
@@ -432,7 +432,7 @@ def test_a_name_without_stable_is_pinned_before_a_publish(reg):
 
 # ------------------------------------------------------------------------------------ compat matrix
 def test_compat_matrix_lists_every_pair_with_fit_adapter_and_measured_success(reg):
-    from hide_registry.composer import compat_matrix
+    from hide.composer import compat_matrix
 
     publish_layer(reg, "ball", tiny_planner())
     publish_layer(reg, "ant", tiny_controller())

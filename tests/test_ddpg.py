@@ -10,8 +10,8 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from controllers import Controller, ControllerConfig, DDPGConfig, DDPGLearner, ReplayBuffer, q_offset
-from hide_registry.interface import InterfaceSpec
+from hide.controllers import Controller, ControllerConfig, DDPGConfig, DDPGLearner, ReplayBuffer, q_offset
+from hide.interface import InterfaceSpec
 
 BALL = dict(obs_dim=4, action_dim=2, body="ball", control_period=0.02,
             observation=(("rot", 1), ("vx", 1), ("vy", 1), ("omega", 1)))

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from agents import SUITES, VARIANTS
-from agents.maze import Layout, validate
-from agents.maze_env import MazeEnv, arena_layout
+from hide.agents import SUITES, VARIANTS
+from hide.agents.maze import Layout, validate
+from hide.agents.maze_env import MazeEnv, arena_layout
 
 COMPLEX = validate(Layout(("######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"), "complex"))
 SIMPLE = validate(Layout(("#####", "#G..#", "###.#", "#S..#", "#####"), "simple"))
@@ -157,7 +157,7 @@ def test_layout_switching_and_model_cache() -> None:
     assert env.model is model_simple  # cached, not recompiled
     seen = {env.reset(seed=s)[0]["desired_goal"].tobytes() for s in range(12)}
     assert len(seen) == 2  # both layouts get drawn
-    with pytest.raises(TypeError, match="must be an agents.maze.Layout"):
+    with pytest.raises(TypeError, match="must be a hide.agents.maze.Layout"):
         env.reset(options={"layout": ["#####"]})
 
 
@@ -193,7 +193,7 @@ ALL_IDS = ([f"hide/{b}Maze-{s}-{v}-v0" for b in ("Ball", "Ant") for s in SUITES 
 
 
 def test_gymnasium_ids_make() -> None:
-    from agents.layouts import get_layout
+    from hide.agents.layouts import get_layout
 
     for env_id in ALL_IDS:
         env = gym.make(env_id, max_steps=20)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.external_maps import (
+from hide.agents.external_maps import (
     OccupancyMap,
     map_layout,
     occupancy_grid_from_dict,
@@ -20,8 +20,8 @@ from agents.external_maps import (
     read_ros_map,
     ros_occupancy,
 )
-from agents.layouts import read_layouts
-from agents.maze import MazeError, from_maze_map, maze_map_layouts
+from hide.agents.layouts import read_layouts
+from hide.agents.maze import MazeError, from_maze_map, maze_map_layouts
 
 DATA = Path(__file__).resolve().parent / "data"
 REPO = Path(__file__).resolve().parents[1]
@@ -201,7 +201,7 @@ def test_hide_eval_on_ros_and_occupancy_grid_maps(tmp_path: Path) -> None:
     assert read_layouts(tmp_path / "grid.json")[0].shape == (6, 8)
     for maps in (DATA / "ros" / "room.yaml", tmp_path / "grid.json"):
         out = tmp_path / f"{maps.stem}.json"
-        proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "eval", "--planner", "ball",
+        proc = subprocess.run([sys.executable, "-m", "hide.cli", "eval", "--planner", "ball",
                                "--controller", "ball", "--mazes", str(maps), "--episodes", "1", "--max-steps", "5",
                                "--json", str(out), "--registry", str(REPO / "models"), "--map-cell", "0.5"],
                               capture_output=True, text=True, timeout=120, cwd=REPO)
@@ -210,7 +210,7 @@ def test_hide_eval_on_ros_and_occupancy_grid_maps(tmp_path: Path) -> None:
         assert record["layouts"] == 1 and record["episodes"] == 1 and record["mazes"] == str(maps)
     bad = tmp_path / "bad.yaml"
     bad.write_text("image: nope.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
-    proc = subprocess.run([sys.executable, "-m", "hide_registry.cli", "eval", "--planner", "ball", "--controller",
+    proc = subprocess.run([sys.executable, "-m", "hide.cli", "eval", "--planner", "ball", "--controller",
                            "ball", "--mazes", str(bad), "--registry", str(REPO / "models")],
                           capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 1 and "nope.pgm not found" in proc.stdout + proc.stderr

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.generator import random_layout, random_layouts
-from agents.layouts import complex_random, suite_file
-from agents.maze import parse_maze_text
+from hide.agents.generator import random_layout, random_layouts
+from hide.agents.layouts import complex_random, suite_file
+from hide.agents.maze import parse_maze_text
 
 
 def test_same_seed_same_layouts_other_seed_differs():
@@ -56,7 +56,7 @@ def test_bad_arguments(kwargs, needle):
 
 
 def test_impossible_draws_give_up_with_a_message(monkeypatch):
-    import agents.generator as gen
+    import hide.agents.generator as gen
 
     monkeypatch.setattr(gen, "MAX_TRIES", 50)
     # a 4x4 interior at p_free 0.05 almost never has a path of 16 cells
@@ -67,7 +67,7 @@ def test_impossible_draws_give_up_with_a_message(monkeypatch):
 def test_shipped_random_set_is_reproducible(tmp_path):
     from typer.testing import CliRunner
 
-    from hide_registry.cli import app
+    from hide.cli import app
 
     shipped = suite_file("complex-random")
     header = [ln for ln in shipped.read_text().splitlines() if ln.startswith("; made by: ")]

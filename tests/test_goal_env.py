@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import agents
-from agents.maze import Layout, validate
-from agents.maze_env import MazeEnv
+import hide.agents
+from hide.agents.maze import Layout, validate
+from hide.agents.maze_env import MazeEnv
 
 ROOM = validate(Layout(("######", "#S...#", "#....#", "#...G#", "######"), "room"))
 
@@ -47,7 +47,7 @@ def test_compute_reward_and_terminated_match_step(body: str) -> None:
 
 def test_registered_ids_have_a_time_limit() -> None:
     spec = gym.spec("hide/BallMaze-simple-v0")
-    assert spec.max_episode_steps == agents.EPISODE_STEPS == 1000
+    assert spec.max_episode_steps == hide.agents.EPISODE_STEPS == 1000
     env = gym.make("hide/BallArena-v0", max_episode_steps=7)
     env.reset(seed=0)
     flags = [env.step(np.zeros(2, np.float32))[3] for _ in range(7)]

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.grid import GridFrame, occupancy, occupancy_from_rows
-from agents.layouts import SUITES, get_layout, scaling_series
+from hide.agents.grid import GridFrame, occupancy, occupancy_from_rows
+from hide.agents.layouts import SUITES, get_layout, scaling_series
 
 CELL = 4.0
 PPC = 4  # the paper: 4 m cells at 1 px per metre
@@ -117,7 +117,7 @@ def test_batched_shapes():
 
 
 def test_grow_obstacles_keeps_centres_a_radius_from_walls() -> None:
-    from agents.grid import grow_obstacles
+    from hide.agents.grid import grow_obstacles
 
     grid = np.ones((9, 9), np.float32)
     grid[4, 4] = 0.0

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
-from hide_registry.training.hac import TrainConfig, Trainer
+from hide.training.hac import TrainConfig, Trainer
 
 TINY = dict(episodes=4, controller_updates=4, planner_updates=2, controller_batch=64, planner_batch=32,
             warmup_transitions=50, eval_every=2, eval_episodes=1, episode_step_cap=200, horizon=10,
@@ -56,7 +56,7 @@ def test_tiny_training_run_checkpoints_and_resumes(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_killed_training_resumes_from_last_checkpoint(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    cmd = [sys.executable, "-m", "hide_registry.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),
+    cmd = [sys.executable, "-m", "hide.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),
            "--no-progress", "--episodes", "500",
            *[f"--set={k}={v}" for k, v in {**TINY, "episodes": 500, "checkpoint_every_s": 0.5,
                                            "eval_every": 1000}.items() if k != "episodes"]]
@@ -84,8 +84,8 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
     """The exported layers of a (tiny) run load as one agent; report and window figures run on them."""
     from typer.testing import CliRunner
 
-    from hide_registry.cli import app
-    from hide_registry.training.export import export_run
+    from hide.cli import app
+    from hide.training.export import export_run
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=5, **TINY), tmp_path / "run")
     trainer.train(progress=False)
@@ -124,7 +124,7 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
 
 def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     """Controller and planner hindsight copies get reward 0/done exactly when the relabelled goal is met."""
-    from hide_registry.training.hac import _Segment
+    from hide.training.hac import _Segment
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=0, **TINY), tmp_path)
     obs = [np.zeros(4, np.float32) for _ in range(4)]
@@ -273,8 +273,8 @@ def test_arena_rehearsal_trains_the_controller_only(tmp_path: Path) -> None:
 def test_planner_on_a_frozen_published_controller_over_random_layouts(tmp_path: Path) -> None:
     """``maze=random`` + ``controller_from``: a new layout every episode, the controller never changes, every
     attempt is labelled for the reachability map, and a paused run resumes on the same layouts."""
-    from hide_registry.store import Registry
-    from hide_registry.training.hac import random_training_layout
+    from hide.registry import Registry
+    from hide.training.hac import random_training_layout
 
     published = Registry().load_layer("controller/ball@2", kind="controller").state_dict()
     config = TrainConfig(body="ball", maze="random", seed=5, episodes=3, planner_updates=2, planner_batch=32,
@@ -300,8 +300,8 @@ def test_planner_on_a_frozen_published_controller_over_random_layouts(tmp_path: 
 
 
 def test_planner_layer_knobs_are_typed_and_guarded() -> None:
-    from hide_registry.cli.train import parse_overrides
-    from hide_registry.training.export import train_command
+    from hide.cli.train import parse_overrides
+    from hide.training.export import train_command
 
     parsed = parse_overrides(["planner_layer.reach_map=true", "planner_layer.line_of_sight=false", "maze=random",
                               "controller_from=controller/ball@2"], TrainConfig)

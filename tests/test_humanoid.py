@@ -7,12 +7,12 @@ import mujoco
 import numpy as np
 import pytest
 
-import agents  # noqa: F401  (registers the hide/* ids)
-from agents.bodies import get_body
-from agents.bodies.humanoid import FALL_HEIGHT, FOOTPRINT_RADIUS, JOINT_NAMES
-from agents.eval_sets import get_set
-from agents.layouts import get_layout
-from agents.maze_env import MazeEnv, arena_layout
+import hide.agents  # noqa: F401  (registers the hide/* ids)
+from hide.agents.bodies import get_body
+from hide.agents.bodies.humanoid import FALL_HEIGHT, FOOTPRINT_RADIUS, JOINT_NAMES
+from hide.agents.eval_sets import get_set
+from hide.agents.layouts import get_layout
+from hide.agents.maze_env import MazeEnv, arena_layout
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 import hide
-from hide_registry.extras import MissingExtraError, missing_extra_message, require
-from hide_registry.store import default_root
+from hide.extras import MissingExtraError, missing_extra_message, require
+from hide.store import default_root
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -109,7 +109,7 @@ def test_a_missing_extra_names_the_pip_line(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setitem(sys.modules, "robosuite", None)
     with pytest.raises(MissingExtraError, match=r"pip install 'hide\[arm\]'"):
         require("robosuite")
-    from agents.arm.push_env import ArmPushEnv
+    from hide.agents.arm.push_env import ArmPushEnv
 
     with pytest.raises(MissingExtraError, match=r"hide\[arm\]"):
         ArmPushEnv()

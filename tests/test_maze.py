@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from agents import layouts as L
-from agents.maze import Layout, MazeError, from_maze_map, load_maze_file, parse_maze_text, write_maze_file
+from hide.agents import layouts as L
+from hide.agents.maze import Layout, MazeError, from_maze_map, load_maze_file, parse_maze_text, write_maze_file
 
 CELL = 4.0
 

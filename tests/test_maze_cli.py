@@ -9,9 +9,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from agents.layouts import suite_file
-from agents.maze import load_maze_file
-from hide_registry.cli import app
+from hide.agents.layouts import suite_file
+from hide.agents.maze import load_maze_file
+from hide.cli import app
 
 runner = CliRunner()
 HIDE = Path(sys.executable).with_name("hide")

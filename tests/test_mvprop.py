@@ -9,8 +9,8 @@ import pytest
 import torch
 from grid_helpers import bfs8
 
-from agents.grid import occupancy_from_rows
-from planners.mvprop import (
+from hide.agents.grid import occupancy_from_rows
+from hide.planners.mvprop import (
     MVProp,
     _NumbaPropagate,
     hop_bound,

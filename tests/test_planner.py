@@ -8,11 +8,11 @@ import torch
 from grid_helpers import bfs8
 from safetensors.torch import load_file, save_file
 
-from agents.grid import GridFrame, occupancy_from_rows
-from hide_registry.interface import InterfaceSpec
-from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
-from planners.planner import HiDePlanner, PlannerConfig
-from planners.visibility import visible_from
+from hide.agents.grid import GridFrame, occupancy_from_rows
+from hide.interface import InterfaceSpec
+from hide.planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+from hide.planners.planner import HiDePlanner, PlannerConfig
+from hide.planners.visibility import visible_from
 
 MAZE = ["######", "#S...#", "#.##.#", "#..#.#", "##.#G#", "######"]
 
@@ -314,7 +314,7 @@ def test_tiny_dqn_learns_the_path_direction():
 
 
 def test_plot_plan_writes_a_picture(tmp_path):
-    from planners.plots import plot_plan
+    from hide.planners.plots import plot_plan
 
     planner = _hand_set(HiDePlanner(PlannerConfig()))
     occ = occupancy_from_rows(MAZE, 4)
@@ -330,9 +330,10 @@ def test_plan_escapes_when_the_window_offers_only_the_agents_own_pixel():
     """Pressed into a corner of clearance-grown obstacles (table layout 7 at table scale), the bundled ball
     planner's window sees nothing but the cube's own pixel (line of sight hides the rest), so it used to
     send the cube to where it already was, every step; plan() then steps to the best free neighbour."""
-    from agents.arm.table import load_random_set
-    from agents.grid import grow_obstacles, occupancy
-    from hide_registry.store import Registry, default_root
+    from hide.agents.arm.table import load_random_set
+    from hide.agents.grid import grow_obstacles, occupancy
+    from hide.registry import Registry
+    from hide.store import default_root
 
     layout = load_random_set("simple")[7]
     planner = Registry(default_root()).load_layer("planner/ball")

@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 import torch
 
-from agents.bodies.reacher3 import GRID_CELL_SIZES, GRID_SHAPE, JOINT_HIGH, JOINT_LOW
-from agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
-from hide_registry.interface import GridSpec, InterfaceSpec
-from planners.classical3d import Classical3DConfig, ClassicalPlanner3D, geodesic_distance_3d
-from planners.mvprop3d import (
+from hide.agents.bodies.reacher3 import GRID_CELL_SIZES, GRID_SHAPE, JOINT_HIGH, JOINT_LOW
+from hide.agents.voxels import VoxelFrame, check_voxel_plan_call, segments_free
+from hide.interface import GridSpec, InterfaceSpec
+from hide.planners.classical3d import Classical3DConfig, ClassicalPlanner3D, geodesic_distance_3d
+from hide.planners.mvprop3d import (
     MVProp3D,
     _NumbaPropagate3D,
     propagate_naive_3d,
     propagate_numba_3d,
     propagate_torch_3d,
 )
-from planners.planner3d import HiDePlanner3D, Planner3DConfig
-from planners.window3d import AttentionWindow3D, Window3DParams
+from hide.planners.planner3d import HiDePlanner3D, Planner3DConfig
+from hide.planners.window3d import AttentionWindow3D, Window3DParams
 
 CELLS = GRID_CELL_SIZES
 FRAME = VoxelFrame.spanning(JOINT_LOW, JOINT_HIGH, GRID_SHAPE)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from hide_registry.training.push_training import TABLE_SCALE_THRESHOLD, PushTrainConfig, PushTrainer
+from hide.training.push_training import TABLE_SCALE_THRESHOLD, PushTrainConfig, PushTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(episodes=3, demo_episodes=2, subgoals_per_episode=2, horizon=8, hidden=(16, 16), batch_size=32,
@@ -46,8 +46,8 @@ def test_arm_training_clones_the_pusher_on_every_stored_state(trained: PushTrain
     """``bc_labels="pusher"`` (default): the labels are the scripted pusher's actions for the stored rows'
     own observations and (hindsight) goals; a run recorded before the option existed reads as
     ``"demonstrations"``; an unknown value is refused."""
-    from agents.arm.scripted import ScriptedPusher
-    from hide_registry.training.push_training import _pusher_labels
+    from hide.agents.arm.scripted import ScriptedPusher
+    from hide.training.push_training import _pusher_labels
 
     assert trained.config.bc_labels == "pusher" and trained._expert is _pusher_labels
     rows = trained.replay.arrays()
@@ -79,8 +79,8 @@ def test_arm_hindsight_goals_are_relative_to_the_cube(trained: PushTrainer) -> N
 @pytest.fixture(scope="module")
 def arm_registry(trained: PushTrainer, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A registry holding the bundled ball planner and the tiny arm controller (nothing composed yet)."""
-    from hide_registry.store import Registry
-    from hide_registry.training.export import export_run
+    from hide.registry import Registry
+    from hide.training.export import export_run
 
     export = export_run(trained)
     assert set(export) == {"controller"}
@@ -93,11 +93,11 @@ def arm_registry(trained: PushTrainer, tmp_path_factory: pytest.TempPathFactory)
 def test_ball_planner_composes_on_the_arm_controller_and_runs_an_episode(arm_registry: Path) -> None:
     """planner/ball (4 m cells) + controller/arm (5 cm cells): the composer proposes the recorded
     80× adapter, the thresholds check (0.5 m / 80 = 6.25 mm), and one episode runs in the table task."""
-    from agents.arm.table import load_random_set
-    from hide_registry.composer import compose, open_agent
-    from hide_registry.hierarchy import evaluate
-    from hide_registry.refs import parse_ref
-    from hide_registry.store import Registry
+    from hide.agents.arm.table import load_random_set
+    from hide.composer import compose, open_agent
+    from hide.hierarchy import evaluate
+    from hide.refs import parse_ref
+    from hide.registry import Registry
 
     registry = Registry(arm_registry)
     manifest = json.loads(registry.resolve("controller/arm", "controller").path.joinpath("manifest.json").read_text())
@@ -111,7 +111,7 @@ def test_ball_planner_composes_on_the_arm_controller_and_runs_an_episode(arm_reg
     agent, _, _ = open_agent(registry, parse_ref("agent/ball-arm", "agent"))
     layout = load_random_set("simple")[0]
     agent.reset(layout, 0.05)
-    from agents.grid import occupancy
+    from hide.agents.grid import occupancy
 
     assert result.adapter.margin == 1                                  # from the table's declared free floor
     free = occupancy(layout.padded(agent.margin), 4)
@@ -132,15 +132,15 @@ def test_arm_agent_served_over_http_drives_the_robosuite_task(arm_registry: Path
     and returns exactly the in-process agent's actions."""
     import httpx
 
-    from agents.arm.push_env import ArmPushEnv
-    from agents.arm.table import load_random_set
-    from hide_registry.store import Registry
-    from server.testing import ServerProcess
+    from hide.agents.arm.push_env import ArmPushEnv
+    from hide.agents.arm.table import load_random_set
+    from hide.registry import Registry
+    from hide.server.testing import ServerProcess
 
     layout = load_random_set("simple")[1]
     registry = Registry(arm_registry)
     if not (arm_registry / "agent" / "ball-arm").exists():
-        from hide_registry.composer import compose
+        from hide.composer import compose
 
         assert compose(registry, "planner/ball", "controller/arm", adapter="auto").ok
     local = registry.load_agent("agent/ball-arm")

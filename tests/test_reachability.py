@@ -1,4 +1,4 @@
-"""The learned reachability map (planners.reachability): its geometry, its use in the planner and the learner,
+"""The learned reachability map (hide.planners.reachability): its geometry, its use in the planner and the learner,
 and that a planner without the line-of-sight mask learns from labelled outcomes to pick a reachable subgoal."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
-from planners.planner import HiDePlanner, PlannerConfig
-from planners.reachability import ReachabilityMap
-from planners.visibility import visible_from
+from hide.planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+from hide.planners.planner import HiDePlanner, PlannerConfig
+from hide.planners.reachability import ReachabilityMap
+from hide.planners.visibility import visible_from
 
 
 def _walled_grid() -> np.ndarray:
@@ -130,7 +130,7 @@ def test_the_learner_trains_the_map_from_reached_labels_only(tmp_path) -> None:
 
 
 def test_published_planners_are_unchanged_by_the_new_fields() -> None:
-    from hide_registry.store import Registry
+    from hide.registry import Registry
 
     planner = Registry().load_layer("planner/ball@2", kind="planner")
     assert planner.config.reach_map is False and planner.config.line_of_sight is True

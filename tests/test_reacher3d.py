@@ -9,14 +9,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from agents.bodies.reacher3 import GRID_SHAPE, Obstacle, forward_kinematics, reacher_xml
-from agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
-from agents.reacher3d.env import evaluate_tasks
-from agents.reacher3d.layers import baseline_layers, publish
-from agents.reacher3d.tasks import TEST_FILE, VALIDATION_FILE, ReacherTask, generate_tasks, load_tasks, save_tasks
-from hide_registry.composer import check_compatibility, compose, load_agent
-from hide_registry.hierarchy import HierarchicalAgent
-from hide_registry.store import Registry
+from hide.agents.bodies.reacher3 import GRID_SHAPE, Obstacle, forward_kinematics, reacher_xml
+from hide.agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
+from hide.agents.reacher3d.env import evaluate_tasks
+from hide.agents.reacher3d.layers import baseline_layers, publish
+from hide.agents.reacher3d.tasks import TEST_FILE, VALIDATION_FILE, ReacherTask, generate_tasks, load_tasks, save_tasks
+from hide.composer import check_compatibility, compose, load_agent
+from hide.hierarchy import HierarchicalAgent
+from hide.registry import Registry
 
 BOX = Obstacle((0.6, 0.0, 0.6), (0.1, 0.1, 0.1))
 
@@ -76,7 +76,7 @@ def test_bundled_task_sets_have_500_tasks_from_different_seeds():
     test, validation = load_tasks(TEST_FILE), load_tasks(VALIDATION_FILE)
     assert len(test) == len(validation) == 500
     header = json.loads(TEST_FILE.read_text())["header"]
-    assert header["command"].startswith("python -m agents.reacher3d.tasks")
+    assert header["command"].startswith("python -m hide.agents.reacher3d.tasks")
     assert header["seed"] != json.loads(VALIDATION_FILE.read_text())["header"]["seed"]
     assert not {t.to_dict()["start"][0] for t in test} & {t.to_dict()["start"][0] for t in validation}
 
@@ -108,8 +108,8 @@ def test_env_is_a_goal_env_that_ends_on_success_or_collision():
 
 
 def test_baselines_compose_with_the_pd_controller_and_a_2d_controller_is_refused(tmp_path):
-    from controllers.ddpg import Controller, ControllerConfig
-    from hide_registry.layers import export_layer
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.layers import export_layer
 
     reg = Registry(tmp_path / "reg")
     for (kind, name), layer in baseline_layers().items():
@@ -137,7 +137,7 @@ def test_baselines_compose_with_the_pd_controller_and_a_2d_controller_is_refused
 
 def test_an_agent_on_a_voxel_grid_refuses_maze_adapters():
     layers = baseline_layers()
-    from hide_registry.composer import Adapter
+    from hide.composer import Adapter
 
     agent = HierarchicalAgent(layers[("planner", "direct-3d")], layers[("controller", "reacher3d-pd")],
                               adapter=Adapter(scale=2.0, offset=(0.0, 0.0, 0.0)))

@@ -7,11 +7,11 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from agents.reacher3d.layers import baseline_layers, publish
-from agents.reacher3d.tasks import generate_tasks, save_tasks
-from hide_registry.cli import app
-from hide_registry.composer import compose
-from hide_registry.store import Registry
+from hide.agents.reacher3d.layers import baseline_layers, publish
+from hide.agents.reacher3d.tasks import generate_tasks, save_tasks
+from hide.cli import app
+from hide.composer import compose
+from hide.registry import Registry
 
 
 @pytest.fixture(scope="module")
@@ -74,9 +74,9 @@ def test_eval_mistakes_get_one_clear_line(reg, args, words):
 
 @pytest.mark.slow
 def test_training_checkpoints_resumes_and_exports_layers_that_compose(tmp_path):
-    from hide_registry.artifact import load_artifact
-    from hide_registry.training.export import export_run
-    from hide_registry.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
+    from hide.artifact import load_artifact
+    from hide.training.export import export_run
+    from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
 
     config = dict(eval_every=2, eval_episodes=1, pool_sets=1, warmup_transitions=50, episode_step_cap=60,
                   planner_batch=8, controller_batch=32)

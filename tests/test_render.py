@@ -6,9 +6,9 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from agents.maze import Layout, validate
-from agents.maze_env import MazeEnv
-from agents.render import episode_frames, plot_trajectory, save_video
+from hide.agents.maze import Layout, validate
+from hide.agents.maze_env import MazeEnv
+from hide.agents.render import episode_frames, plot_trajectory, save_video
 
 COMPLEX = validate(Layout(("######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"), "complex"))
 
@@ -89,7 +89,7 @@ def test_hide_video_records_a_chosen_outcome(tmp_path) -> None:
 
     from typer.testing import CliRunner
 
-    from hide_registry.cli import app
+    from hide.cli import app
 
     out = tmp_path / "ep.gif"
     result = CliRunner().invoke(app, ["video", "agent/ball-ball", "--mazes", "agents/data/complex.maze", "--out",

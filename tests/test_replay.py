@@ -7,7 +7,7 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from controllers.replay import ReplayBuffer
+from hide.controllers.replay import ReplayBuffer
 
 FIELDS = {"obs": (3,), "goal": (2,), "reward": (), "done": ((), np.bool_), "step": ((), "int64")}
 

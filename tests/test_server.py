@@ -1,7 +1,7 @@
 """The REST server, end to end: a real ``hide serve`` process on loopback with a tmp registry.
 
 The registry holds real (seeded, untrained) layers published and composed through the normal path
-(:func:`server.testing.make_tiny_registry`).
+(:func:`hide.server.testing.make_tiny_registry`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import httpx
 import numpy as np
 import pytest
 
-from server.sessions import SessionError, SessionStore
-from server.testing import ServerProcess, copy_registry, hide_executable, make_tiny_registry
+from hide.server.sessions import SessionError, SessionStore
+from hide.server.testing import ServerProcess, copy_registry, hide_executable, make_tiny_registry
 
 TOKEN = "s3cret-token"
 COMPLEX = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
@@ -110,9 +110,9 @@ def test_subgoal_contract(client: httpx.Client) -> None:
 
 def test_subgoal_matches_in_process_planner(client: httpx.Client, registry: Path) -> None:
     """The server's cached-value path gives exactly HiDePlanner.plan's decision."""
-    from agents.grid import GridFrame, occupancy
-    from agents.maze import Layout
-    from hide_registry.store import Registry
+    from hide.agents.grid import GridFrame, occupancy
+    from hide.agents.maze import Layout
+    from hide.registry import Registry
 
     planner = Registry(registry).load_layer("planner/ball")
     lay = Layout(tuple(COMPLEX))
@@ -213,8 +213,8 @@ def act(client: httpx.Client, sid: str, position=START, obs=(0.0, 0.0, 0.0, 0.0)
 
 
 def test_sessions_act_replans_every_h_steps(client: httpx.Client, registry: Path) -> None:
-    from agents.maze import Layout
-    from hide_registry.store import Registry
+    from hide.agents.maze import Layout
+    from hide.registry import Registry
 
     created = client.post("/v1/sessions", json={"agent": "agent/ball-ball", "grid": COMPLEX, "cell_size": 4.0})
     assert created.status_code == 201, created.text
@@ -378,7 +378,7 @@ def run_hide(*args: str) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 def test_publish_pull_round_trip(registry: Path, tmp_path: Path) -> None:
     """hide publish agent/… --to B, hide pull agent/… --from B into C: same sha256s, agent loads and acts."""
-    from hide_registry.store import Registry
+    from hide.registry import Registry
 
     remote = tmp_path / "remote"
     remote.mkdir()
@@ -451,10 +451,10 @@ def test_an_upload_never_moves_what_a_bare_ref_resolves_to(tmp_path: Path) -> No
     keeps resolving to the ``stable`` version (composition by interface: nobody's bare ref changes)."""
     import torch
 
-    from hide_registry.artifact import save_artifact
-    from hide_registry.layers import export_layer
-    from hide_registry.store import Registry
-    from planners.planner import HiDePlanner, PlannerConfig
+    from hide.artifact import save_artifact
+    from hide.layers import export_layer
+    from hide.planners.planner import HiDePlanner, PlannerConfig
+    from hide.registry import Registry
 
     root = tmp_path / "registry"
     make_tiny_registry(root)
@@ -488,9 +488,9 @@ def _occupancy_grid(resolution: float = 0.25) -> dict:
 
 def test_subgoal_on_a_ros_occupancy_grid(client: httpx.Client, registry: Path) -> None:
     """``/v1/subgoal/map``: pose, goal and answer in the map's frame; the planner plans on the map's image."""
-    from hide_registry.layers import export_layer, sealed_config
-    from hide_registry.store import Registry
-    from planners.classical import ClassicalConfig, ClassicalPlanner
+    from hide.layers import export_layer, sealed_config
+    from hide.planners.classical import ClassicalConfig, ClassicalPlanner
+    from hide.registry import Registry
 
     sp = ClassicalPlanner(ClassicalConfig(method="shortest_path"))
     tensors, manifest = export_layer(sp, name="shortest-path")

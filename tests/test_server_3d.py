@@ -8,12 +8,12 @@ import httpx
 import numpy as np
 import pytest
 
-from agents.bodies.reacher3 import GRID_SHAPE, JOINT_LOW
-from agents.reacher3d.cspace import joint_frame, occupancy_grid
-from agents.reacher3d.layers import baseline_layers, publish
-from agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
-from hide_registry.store import Registry
-from server.testing import ServerProcess, make_tiny_registry
+from hide.agents.bodies.reacher3 import GRID_SHAPE, JOINT_LOW
+from hide.agents.reacher3d.cspace import joint_frame, occupancy_grid
+from hide.agents.reacher3d.layers import baseline_layers, publish
+from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+from hide.registry import Registry
+from hide.server.testing import ServerProcess, make_tiny_registry
 
 
 def voxel_rows(occ: np.ndarray) -> list[list[str]]:

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from planners.cache import ByteLRU
-from planners.planner import HiDePlanner, PlannerConfig
-from planners.visibility import VisibilityCache, visible_from
-from server.testing import ServerProcess, make_tiny_registry
+from hide.planners.cache import ByteLRU
+from hide.planners.planner import HiDePlanner, PlannerConfig
+from hide.planners.visibility import VisibilityCache, visible_from
+from hide.server.testing import ServerProcess, make_tiny_registry
 
 
 def open_grid(n: int) -> list[str]:

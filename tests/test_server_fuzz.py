@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.testing import ServerProcess, make_tiny_registry
+from hide.server.testing import ServerProcess, make_tiny_registry
 
 LATENCY_S = 5.0
 

@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app import ServerConfig, create_app
-from server.testing import make_tiny_registry
+from hide.server.app import ServerConfig, create_app
+from hide.server.testing import make_tiny_registry
 
 GRID = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
 

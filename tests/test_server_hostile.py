@@ -19,7 +19,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.testing import ServerProcess, copy_registry, make_tiny_registry
+from hide.server.testing import ServerProcess, copy_registry, make_tiny_registry
 
 TOKEN = "hostile-token"
 COMPLEX = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
@@ -191,8 +191,8 @@ def test_keep_alive_survives_a_500(registry: Path) -> None:
     """A bug (an exception escaping an endpoint) is a 500 in the error shape; the connection stays usable."""
     import uvicorn
 
-    from server.app import ServerConfig, create_app
-    from server.testing import free_port
+    from hide.server.app import ServerConfig, create_app
+    from hide.server.testing import free_port
 
     app = create_app(ServerConfig(registry=registry))
 
@@ -299,7 +299,7 @@ def test_parallel_identical_uploads_make_one_version(server: ServerProcess, regi
 
 _KILLED_STAGER = """
 import os, sys, time
-from hide_registry.store import Registry
+from hide.registry import Registry
 with Registry(sys.argv[1]).staging() as stage:
     (stage / "model.safetensors").write_bytes(b"x" * 1000)
     print(stage, flush=True)

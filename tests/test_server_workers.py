@@ -11,8 +11,8 @@ import httpx
 import numpy as np
 import pytest
 
-from server.sessions import SessionError, SignedSessions
-from server.testing import ServerProcess, make_tiny_registry
+from hide.server.sessions import SessionError, SignedSessions
+from hide.server.testing import ServerProcess, make_tiny_registry
 
 COMPLEX = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
 START, GOAL = [-6.0, 6.0], [2.0, 6.0]
@@ -43,8 +43,8 @@ def test_signed_tokens_unit() -> None:
 
 @pytest.mark.slow
 def test_sessions_work_across_two_workers(registry: Path) -> None:
-    from agents.maze import Layout
-    from hide_registry.store import Registry
+    from hide.agents.maze import Layout
+    from hide.registry import Registry
 
     with ServerProcess(registry, extra=["--workers", "2"]) as srv:
         pids = set()

@@ -13,10 +13,11 @@ import pytest
 import torch
 from test_artifact_support import PYTHON, REPO, publish_layer, register_tiny, tiny_controller, tiny_planner
 
-from hide_registry.artifact import ArtifactError
-from hide_registry.layers import export_layer
-from hide_registry.refs import Ref, RefError, parse_ref, validate_name
-from hide_registry.store import STAGING, NotFoundError, Registry, default_root
+from hide.artifact import ArtifactError
+from hide.layers import export_layer
+from hide.refs import Ref, RefError, parse_ref, validate_name
+from hide.registry import Registry
+from hide.store import STAGING, NotFoundError, default_root
 
 
 @pytest.fixture(autouse=True)
@@ -136,7 +137,7 @@ def test_copied_version_directory_is_detected(reg):
 
 
 def test_import_keeps_bytes_and_sha(reg, tmp_path):
-    from hide_registry.artifact import save_artifact
+    from hide.artifact import save_artifact
 
     tensors, manifest = export_layer(tiny_planner(), training={"seed": 7})
     export = tmp_path / "run" / "export" / "planner"
@@ -155,7 +156,7 @@ def test_import_keeps_bytes_and_sha(reg, tmp_path):
 _WORKER = """
 import sys, time
 from test_artifact_support import publish_layer, tiny_planner
-from hide_registry.store import Registry
+from hide.registry import Registry
 root, start_at, n, seed = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 reg = Registry(root)
 layers = [tiny_planner(seed * 100 + i) for i in range(n)]
@@ -191,8 +192,8 @@ def test_concurrent_publishes_get_distinct_versions(reg):
 
 _KILLED = """
 import sys, torch
-from hide_registry.store import Registry
-from hide_registry.artifact import make_manifest
+from hide.registry import Registry
+from hide.artifact import make_manifest
 reg = Registry(sys.argv[1])
 tensors = {"w": torch.arange(4_000_000, dtype=torch.float32)}  # 16 MB
 m = make_manifest(kind="planner", name="ball", layer_type="test.tiny.planner", config={}, interface=None)
@@ -241,7 +242,7 @@ def test_failed_publish_cleans_its_stage(reg):
 
 def test_lost_race_takes_the_next_version(reg, monkeypatch):
     """Deterministic version of the race: another publisher claims our number between scan and rename."""
-    import hide_registry.store as store
+    import hide.store as store
 
     publish_layer(reg, "ball", tiny_planner(0))
     real_rename = os.rename

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from hide_registry.sweep import Cell, Sweep, SweepError, eval_cells, train_cells
-from server.testing import make_tiny_registry
+from hide.server.testing import make_tiny_registry
+from hide.sweep import Cell, Sweep, SweepError, eval_cells, train_cells
 
 MAZES = Path(__file__).resolve().parents[1] / "agents" / "data" / "complex-random.maze"
 TINY = dict(controller_updates=4, planner_updates=2, controller_batch=64, planner_batch=32, warmup_transitions=50,
@@ -57,7 +57,7 @@ def test_failed_cell_does_not_stop_the_others(tmp_path: Path, registry: Path) ->
 
 
 def _hide(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from hide_registry.cli import main; main()", *args]
+    return [sys.executable, "-c", "from hide.cli import main; main()", *args]
 
 
 @pytest.mark.slow

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from agents.bodies import get_body
-from controllers.symmetry import SymmetryAugmentation
+from hide.agents.bodies import get_body
+from hide.controllers.symmetry import SymmetryAugmentation
 
 
 def _batch(n: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
@@ -56,7 +56,7 @@ def test_clear_errors() -> None:
 def test_training_switch(tmp_path: Path) -> None:
     """``controller_symmetry``: the ant's learner augments its batches (and still learns); the ball
     declares no symmetry, so asking for it is refused at construction."""
-    from hide_registry.training.hac import TrainConfig, Trainer
+    from hide.training.hac import TrainConfig, Trainer
 
     tiny = dict(episodes=1, controller_updates=3, planner_updates=1, controller_batch=32, planner_batch=16,
                 warmup_transitions=20, eval_every=1, eval_episodes=1, episode_step_cap=100, horizon=10,

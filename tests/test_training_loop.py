@@ -15,13 +15,13 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from controllers.ddpg import DDPGConfig
-from hide_registry.cli.train import parse_overrides
-from hide_registry.configs import config_from_dict, parse_value
-from hide_registry.training.export import train_command
-from hide_registry.training.hac import TrainConfig, Trainer
-from hide_registry.training.progress import ProgressLine, fit_parts, format_duration
-from hide_registry.training.push_training import PushTrainConfig
+from hide.cli.train import parse_overrides
+from hide.configs import config_from_dict, parse_value
+from hide.controllers.ddpg import DDPGConfig
+from hide.training.export import train_command
+from hide.training.hac import TrainConfig, Trainer
+from hide.training.progress import ProgressLine, fit_parts, format_duration
+from hide.training.push_training import PushTrainConfig
 
 TINY = dict(episodes=6, controller_updates=4, planner_updates=2, controller_batch=64, planner_batch=32,
             warmup_transitions=50, eval_every=3, eval_episodes=1, episode_step_cap=200, horizon=10,
@@ -94,7 +94,7 @@ def test_resume_keeps_the_elapsed_time(tmp_path: Path) -> None:
 
 def _start_cli_run(run_dir: Path) -> subprocess.Popen[str]:
     sets = {**TINY, "episodes": 100_000, "eval_every": 100_000, "checkpoint_every_s": 0.2, "rehearsal_every": 0}
-    cmd = [sys.executable, "-m", "hide_registry.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),
+    cmd = [sys.executable, "-m", "hide.cli", "train", "ball", "--seed", "1", "--run-dir", str(run_dir),
            "--no-progress", "--episodes", "100000", *[f"--set={k}={v}" for k, v in sets.items() if k != "episodes"]]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "MUJOCO_GL": "egl"})
@@ -185,7 +185,7 @@ def test_config_from_dict_rejects_unknown_keys_and_restores_tuples() -> None:
 def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from typer.testing import CliRunner
 
-    from hide_registry.cli import app
+    from hide.cli import app
 
     monkeypatch.setitem(sys.modules, "robosuite", None)  # as without the arm extra: the import fails
     for args, message in ((["ball", "--maze", "doesnotexist"], "unknown maze 'doesnotexist'"),

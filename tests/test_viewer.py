@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from server.testing import ServerProcess, make_tiny_registry
+from hide.server.testing import ServerProcess, make_tiny_registry
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

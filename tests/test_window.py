@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from planners.window import AttentionWindow, WindowParams, crop_patches
+from hide.planners.window import AttentionWindow, WindowParams, crop_patches
 
 
 def test_crop_patches_are_centred_and_padded_with_walls():

@@ -1,8 +1,8 @@
 """The robot-arm body: a robosuite Panda pushing a cube around obstacles on a 9 × 9-cell table grid.
 
-* :mod:`agents.arm.table` — table-grid geometry (5 cm cells), the no-fence random layouts and the two
+* :mod:`hide.agents.arm.table` — table-grid geometry (5 cm cells), the no-fence random layouts and the two
   bundled 500-layout evaluation sets (``agents/data/table-{simple,complex}-random.maze``);
-* :mod:`agents.arm.push_env` — :class:`ArmPushEnv`, the gymnasium env (robosuite imports lazily).
+* :mod:`hide.agents.arm.push_env` — :class:`ArmPushEnv`, the gymnasium env (robosuite imports lazily).
 
 :func:`register_arm_envs` adds the gymnasium ids (entry-point strings only):
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.arm.table import (
+from hide.agents.arm.table import (
     CELL_SIZE,
     GRID_CELLS,
     RANDOM_SETS,
@@ -36,15 +36,15 @@ def register_arm_envs() -> None:
         if env_id not in registry:
             register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True)
 
-    add("hide/ArmPushTable-v0", "agents.arm.push_env:make_arm_table_env")
+    add("hide/ArmPushTable-v0", "hide.agents.arm.push_env:make_arm_table_env")
     for suite in RANDOM_SETS:
-        add(f"hide/ArmPush-{suite}-random-v0", "agents.arm.push_env:make_arm_random_env", suite=suite)
+        add(f"hide/ArmPush-{suite}-random-v0", "hide.agents.arm.push_env:make_arm_random_env", suite=suite)
 
 
 def __getattr__(name: str) -> Any:
     # ArmPushEnv lives behind a lazy import: robosuite takes seconds to import.
     if name == "ArmPushEnv":
-        from agents.arm.push_env import ArmPushEnv
+        from hide.agents.arm.push_env import ArmPushEnv
 
         return ArmPushEnv
-    raise AttributeError(f"module 'agents.arm' has no attribute {name!r}")
+    raise AttributeError(f"module 'hide.agents.arm' has no attribute {name!r}")

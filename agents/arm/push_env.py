@@ -6,9 +6,9 @@ robosuite 1.5 has no push task, so :class:`PushTask` builds one from its public 
 robosuite's ``OSC_POSITION`` controller: an action is an end-effector position *delta* in
 ``[−1, 1]³`` scaled to ±5 cm per step (robosuite's default ``output_max``), so "move the cube by a
 relative displacement" is a natural thing to learn. Obstacles come from a layout in the ``.maze``
-format on the 9 × 9-cell table grid (:mod:`agents.arm.table`).
+format on the 9 × 9-cell table grid (:mod:`hide.agents.arm.table`).
 
-Observations follow :mod:`agents.maze_env` (the paper's strictly separated state spaces):
+Observations follow :mod:`hide.agents.maze_env` (the paper's strictly separated state spaces):
 
 * ``"observation"`` — proprioception of the arm and the cube *relative to the end effector* (see
   :data:`ARM_OBSERVATION`); never the cube's world xy;
@@ -46,7 +46,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from agents.arm.table import (  # noqa: E402
+from hide.agents.arm.table import (  # noqa: E402
     CELL_SIZE,
     GRID_CELLS,
     OBSTACLE_HALF_SIZE,
@@ -54,10 +54,10 @@ from agents.arm.table import (  # noqa: E402
     empty_table_layout,
     obstacle_centers,
 )
-from agents.bodies.base import BodySpec  # noqa: E402
-from agents.grid import GridFrame, occupancy  # noqa: E402
-from agents.maze import Layout  # noqa: E402
-from agents.maze_env import as_xy, episode_layout  # noqa: E402
+from hide.agents.bodies.base import BodySpec  # noqa: E402
+from hide.agents.grid import GridFrame, occupancy  # noqa: E402
+from hide.agents.maze import Layout  # noqa: E402
+from hide.agents.maze_env import as_xy, episode_layout  # noqa: E402
 
 TABLE_HEIGHT = 0.8
 """World z of the table top (robosuite's usual table offset); the table frame's z = 0 is here."""
@@ -74,7 +74,7 @@ SUCCESS_THRESHOLD = 0.025
 """Default end-goal test ``|goal − cube xy|∞ ≤ 2.5 cm`` (half a cell; the reference used 3.5 cm)."""
 
 GOAL_JITTER = 0.4
-"""Random goals lie within ±0.4 cells of a free cell's centre (as :mod:`agents.maze_env`)."""
+"""Random goals lie within ±0.4 cells of a free cell's centre (as :mod:`hide.agents.maze_env`)."""
 
 RANDOM_MARGIN = 2
 """``random_start_goal`` draws cells at least this many cells from the grid edge (reference: rows and
@@ -122,10 +122,10 @@ ARM_OBSERVATION_SLICES: dict[str, slice] = _field_slices(ARM_OBSERVATION)
 
 def _import_robosuite() -> Any:
     """robosuite, imported lazily (slow, noisy) with its INFO chatter silenced; without the ``arm`` extra, a
-    :class:`~hide_registry.extras.MissingExtraError` that says ``pip install 'hide[arm]'``."""
+    :class:`~hide.extras.MissingExtraError` that says ``pip install 'hide[arm]'``."""
     import logging
 
-    from hide_registry.extras import require
+    from hide.extras import require
 
     robosuite = require("robosuite")
     logging.getLogger("robosuite_logs").setLevel(logging.WARNING)
@@ -215,7 +215,7 @@ def _push_task_class() -> Any:
                                table_offset=self.table_offset, has_legs=False)
             arena.set_origin([0, 0, 0])
             half = 0.5 * GRID_CELLS * CELL_SIZE
-            # A top-down orthographic camera over the grid (agents.render's "top" convention: +x
+            # A top-down orthographic camera over the grid (hide.agents.render's "top" convention: +x
             # right, +y up) and a visual-only goal marker moved by the gym env.
             arena.worldbody.append(new_element(
                 "camera", name="top", mode="fixed", pos=f"0 0 {TABLE_HEIGHT + 1.5}", xyaxes="1 0 0 0 1 0",
@@ -495,7 +495,7 @@ class ArmPushEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        from agents.render import make_renderer
+        from hide.agents.render import make_renderer
 
         if self._renderer is None:
             self._renderer = make_renderer(self.model, *self.render_size)
@@ -598,7 +598,7 @@ class ArmPushEnv(gym.Env):
         return GridFrame.for_layout(self.layout, self.cell_size, pixels_per_cell)
 
 
-# --- registered factories (see agents.arm.register_arm_envs) ------------------------------------
+# --- registered factories (see hide.agents.arm.register_arm_envs) ------------------------------------
 
 def make_arm_table_env(**kwargs: Any) -> ArmPushEnv:
     """The empty table with a random cube start and goal each episode (push-controller training)."""
@@ -608,6 +608,6 @@ def make_arm_table_env(**kwargs: Any) -> ArmPushEnv:
 
 def make_arm_random_env(suite: str, **kwargs: Any) -> ArmPushEnv:
     """One of the bundled 500-layout evaluation sets (``"simple"`` or ``"complex"``)."""
-    from agents.arm.table import load_random_set
+    from hide.agents.arm.table import load_random_set
 
     return ArmPushEnv(layouts=load_random_set(suite), **kwargs)

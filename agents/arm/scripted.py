@@ -1,8 +1,8 @@
-"""A hand-written pushing policy for :class:`~agents.arm.push_env.ArmPushEnv` (demonstrations, baselines,
+"""A hand-written pushing policy for :class:`~hide.agents.arm.push_env.ArmPushEnv` (demonstrations, baselines,
 tests, benchmarks).
 
 It needs only what the controller layer sees: the cube relative to the end effector and the end
-effector's height (both in :data:`~agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the
+effector's height (both in :data:`~hide.agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the
 cube (the subgoal). :meth:`ScriptedPusher.act_relative` is the policy; :meth:`ScriptedPusher.act` reads
 those quantities from an env, :meth:`ScriptedPusher.act_observation` from an observation vector.
 
@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from agents.arm.push_env import ARM_OBSERVATION, ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, OSC_DELTA
-from hide_registry.configs import config_from_dict
-from hide_registry.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
+from hide.agents.arm.push_env import ARM_OBSERVATION, ARM_OBSERVATION_SLICES, CUBE_HALF_SIZE, OSC_DELTA
+from hide.configs import config_from_dict
+from hide.interface import ActionSpec, InterfaceSpec, ObservationField, SubgoalSpec, TensorSpec
 
 BEHIND = CUBE_HALF_SIZE + 0.025
 """Approach point: this far behind the cube centre (the fingers are ~1 cm wide)."""
@@ -80,7 +80,7 @@ class ScriptedPusher:
 
     # --- front ends ---------------------------------------------------------------------------------
     def act(self, env: Any) -> np.ndarray:
-        """The next action for ``env`` (an :class:`~agents.arm.push_env.ArmPushEnv`, unwrapped)."""
+        """The next action for ``env`` (an :class:`~hide.agents.arm.push_env.ArmPushEnv`, unwrapped)."""
         eef = env.eef_pos
         cube = env.cube_xy
         target = env.goal if self.target is None else self.target
@@ -88,7 +88,7 @@ class ScriptedPusher:
 
     def act_observation(self, observation: np.ndarray, to_target: np.ndarray) -> np.ndarray:
         """The next action from the controller's own inputs: an observation vector
-        (:data:`~agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the cube."""
+        (:data:`~hide.agents.arm.push_env.ARM_OBSERVATION`) and the target relative to the cube."""
         o = np.asarray(observation, dtype=np.float64)
         return self.act_relative(-o[_CUBE_REL][0:2], float(o[_EEF_HEIGHT][0]), np.asarray(to_target, np.float64))
 
@@ -155,7 +155,7 @@ class ScriptedPusher:
 class PusherConfig:
     """The hand-written pusher as a controller layer (``controller/arm-pusher``): its gains and its interface.
 
-    It has no weights; its inputs are the arm controller's (:data:`~agents.arm.push_env.ARM_OBSERVATION` and a
+    It has no weights; its inputs are the arm controller's (:data:`~hide.agents.arm.push_env.ARM_OBSERVATION` and a
     subgoal relative to the cube), so it takes the learned arm controller's seat unchanged."""
 
     gain: float = 1.5

@@ -11,11 +11,11 @@ the goal cell.
 
 Random sets have **no fence**: the table edge bounds the task, so the outer ring of the 9 × 9 grid is
 always free (the reference's ``RandomMazesNoFence`` layouts, §5.9) and only the 7 × 7 interior is
-random. :func:`random_table_layout` is this no-fence variant of :func:`agents.generator.random_layout`
+random. :func:`random_table_layout` is this no-fence variant of :func:`hide.agents.generator.random_layout`
 (which always fences its interior with walls); the BFS acceptance test runs on the final 9 × 9 grid,
 so paths through the free ring count.
 
-Regenerate the bundled evaluation sets with ``python -m agents.arm.make_sets`` (the exact command is in
+Regenerate the bundled evaluation sets with ``python -m hide.agents.arm.make_sets`` (the exact command is in
 each file's header; a test checks that regenerating reproduces the files byte for byte).
 """
 
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.generator import random_layout
-from agents.maze import FREE, GOAL, START, WALL, Layout, load_maze_file, validate, write_maze_file
+from hide.agents.generator import random_layout
+from hide.agents.maze import FREE, GOAL, START, WALL, Layout, load_maze_file, validate, write_maze_file
 
 CELL_SIZE = 0.05
 """Metres per table-grid cell (the reference's 0.05 m)."""
@@ -116,11 +116,11 @@ def random_table_layouts(count: int, seed: int, size: int = GRID_CELLS, p_free: 
 
 
 def _header(spec: RandomSet) -> str:
-    return (f"{spec.count} random table layouts ({spec.name} random; agents.arm.table.random_table_layout):\n"
+    return (f"{spec.count} random table layouts ({spec.name} random; hide.agents.arm.table.random_table_layout):\n"
             f"9x9 cells of {CELL_SIZE} m, free outer ring (no fence), 7x7 interior free with p={spec.p_free},\n"
             f"S/G on distinct free interior cells, BFS distance (moves+1) >= {spec.min_distance}, "
             f"seed {spec.seed}.\n"
-            f"made by: python -m agents.arm.make_sets --set {spec.name} --out agents/data/{spec.file}")
+            f"made by: python -m hide.agents.arm.make_sets --set {spec.name} --out agents/data/{spec.file}")
 
 
 def write_random_set(name: str, out: str | Path | None = None) -> Path:

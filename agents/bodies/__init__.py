@@ -2,13 +2,13 @@
 split of their state into proprioception (controller) and world xy (planner).
 
 ``get_body("ball")`` / ``get_body("ant")`` / ``get_body("humanoid")`` return a
-:class:`~agents.bodies.base.Body`; its ``spec`` (:class:`~agents.bodies.base.BodySpec`) names the
+:class:`~hide.agents.bodies.base.Body`; its ``spec`` (:class:`~hide.agents.bodies.base.BodySpec`) names the
 observation fields, the action bounds and the control period.
 """
 
 from __future__ import annotations
 
-from agents.bodies.base import Binding, Body, BodySpec, wall_rectangles
+from hide.agents.bodies.base import Binding, Body, BodySpec, wall_rectangles
 
 BODY_NAMES = ("ball", "ant", "humanoid")
 
@@ -29,20 +29,20 @@ def get_body(name: str, physics: str = "") -> Body:
     """A fresh body by name (``"ball"``, ``"ant"`` or ``"humanoid"``); ``physics`` (``INTEGRATOR:TIMESTEP:SUBSTEPS``,
     the ant only) overrides its integration scheme, ``""`` keeps the body's own."""
     if name == "ball":
-        from agents.bodies.ball import Ball
+        from hide.agents.bodies.ball import Ball
 
         if physics:
             raise ValueError(f"the ball has one integration scheme; got physics={physics!r}")
         return Ball()
     if name == "ant":
-        from agents.bodies.ant import Ant
+        from hide.agents.bodies.ant import Ant
 
         if not physics:
             return Ant()
         integrator, timestep, substeps = parse_physics(physics)
         return Ant(timestep=timestep, frame_skip=substeps, integrator=integrator)
     if name == "humanoid":
-        from agents.bodies.humanoid import Humanoid
+        from hide.agents.bodies.humanoid import Humanoid
 
         if physics:
             raise ValueError(f"the humanoid has one integration scheme; got physics={physics!r}")

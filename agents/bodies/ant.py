@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.bodies.base import Binding, Body, BodySpec, Symmetry, assets_xml, maze_world_xml
-from agents.maze import Layout
+from hide.agents.bodies.base import Binding, Body, BodySpec, Symmetry, assets_xml, maze_world_xml
+from hide.agents.maze import Layout
 
 TIMESTEP = 0.02
 FRAME_SKIP = 10

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.bodies.base import Binding, Body, BodySpec, assets_xml, maze_world_xml
-from agents.maze import Layout
+from hide.agents.bodies.base import Binding, Body, BodySpec, assets_xml, maze_world_xml
+from hide.agents.maze import Layout
 
 TIMESTEP = 0.02
 FRAME_SKIP = 5

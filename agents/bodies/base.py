@@ -3,7 +3,7 @@
 A *body* (ball, ant) knows three things: how to write its MuJoCo model for a maze layout
 (:meth:`Body.model_xml`), how to put itself at a start position with the paper's reset noise
 (:meth:`Body.reset`), and how to read its proprioception (:meth:`Body.bind` returns the fast readers
-the environment calls every step). The environment (:mod:`agents.maze_env`) owns everything else.
+the environment calls every step). The environment (:mod:`hide.agents.maze_env`) owns everything else.
 
 Walls are static box geoms: maximal rectangles of wall cells merged into one box each (fewer geoms
 → fewer broad-phase pairs and no seams for a sliding body to catch on), 2 m tall like the paper's
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.maze import WALL, Layout
+from hide.agents.maze import WALL, Layout
 
 WALL_HALF_HEIGHT = 1.0
 """Walls are 2 m tall (the reference's ``maze_height · S`` with ``S = 4``)."""
@@ -46,14 +46,14 @@ class BodySpec:
         return sum(size for _, size in self.observation)
 
     def observation_fields(self) -> tuple[Any, ...]:
-        """The observation layout as ``hide_registry.interface.ObservationField`` records."""
-        from hide_registry.interface import ObservationField
+        """The observation layout as ``hide.interface.ObservationField`` records."""
+        from hide.interface import ObservationField
 
         return tuple(ObservationField(name, size) for name, size in self.observation)
 
     def action_spec(self) -> Any:
-        """The action space as a ``hide_registry.interface.ActionSpec`` record."""
-        from hide_registry.interface import ActionSpec
+        """The action space as a ``hide.interface.ActionSpec`` record."""
+        from hide.interface import ActionSpec
 
         return ActionSpec(self.action_dim, self.action_low, self.action_high)
 

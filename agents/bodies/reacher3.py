@@ -13,7 +13,7 @@ gravity compensated on the arm bodies (``gravcomp``; the controller learns reach
 Contacts: the arm's geoms have ``contype=1, conaffinity=0``, floor, pedestal and obstacles ``contype=0,
 conaffinity=1``: MuJoCo tests arm ↔ world pairs only, never link ↔ link (the joint ranges keep the two
 links apart). The same model, with every world geom's ``margin`` set, is what
-:mod:`agents.reacher3d.cspace` queries to map obstacles into occupied voxels of the joint space.
+:mod:`hide.agents.reacher3d.cspace` queries to map obstacles into occupied voxels of the joint space.
 
 Proprioception: joint angles and velocities ``(q1, q2, q3, q̇1, q̇2, q̇3)``; the configuration itself is also
 the planner's position (the joint map is the planner's grid).
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.bodies.base import BodySpec
+from hide.agents.bodies.base import BodySpec
 
 TIMESTEP = 0.01
 FRAME_SKIP = 2

@@ -19,8 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.bodies.reacher3 import GRID_SHAPE, JOINT_HIGH, JOINT_LOW, Obstacle, reacher_xml
-from agents.voxels import VoxelFrame
+from hide.agents.bodies.reacher3 import GRID_SHAPE, JOINT_HIGH, JOINT_LOW, Obstacle, reacher_xml
+from hide.agents.voxels import VoxelFrame
 
 DEFAULT_SHAPE = GRID_SHAPE
 """Voxels along q1, q2, q3: 0.393, 0.208, 0.349 rad each over the joint ranges."""

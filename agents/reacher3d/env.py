@@ -9,11 +9,11 @@ reaches the target by pushing through an obstacle does not count. Reward −1 pe
 ends the episode.
 
 The planner's view is :attr:`Reacher3DEnv.occupancy` (the joint-space voxel map of the current obstacle set,
-:mod:`agents.reacher3d.cspace`) in :attr:`Reacher3DEnv.frame`; the configuration is its position, the target its
+:mod:`hide.agents.reacher3d.cspace`) in :attr:`Reacher3DEnv.frame`; the configuration is its position, the target its
 goal. The controller is obstacle-blind: keeping the arm off the obstacles is the planner's job.
 
 Tasks: ``reset(options={"task": ReacherTask})``, or from the env's ``tasks`` in turn, or — with neither — a fresh
-random task from the reset's seed (:func:`agents.reacher3d.tasks.generate_tasks`).
+random task from the reset's seed (:func:`hide.agents.reacher3d.tasks.generate_tasks`).
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents import REACHER_EPISODE_STEPS
-from agents.bodies.reacher3 import FRAME_SKIP, GRID_SHAPE, JOINT_HIGH, JOINT_LOW, SPEC, reacher_xml
-from agents.reacher3d.cspace import joint_frame, occupancy_grid
-from agents.reacher3d.tasks import ReacherTask, generate_tasks
-from agents.voxels import VoxelFrame
+from hide.agents import REACHER_EPISODE_STEPS
+from hide.agents.bodies.reacher3 import FRAME_SKIP, GRID_SHAPE, JOINT_HIGH, JOINT_LOW, SPEC, reacher_xml
+from hide.agents.reacher3d.cspace import joint_frame, occupancy_grid
+from hide.agents.reacher3d.tasks import ReacherTask, generate_tasks
+from hide.agents.voxels import VoxelFrame
 
 SUCCESS_THRESHOLD = 0.1
 """rad, ∞-norm over the three joints."""
@@ -55,7 +55,7 @@ class Reacher3DEnv(gym.Env):
         self.render_size = render_size
         self.frame: VoxelFrame = joint_frame(GRID_SHAPE)
         self.cell_size = float(min(self.frame.cell_sizes))
-        """The smallest voxel side (rad): what ``hide_registry.hierarchy.run_episode`` measures 'stuck' against."""
+        """The smallest voxel side (rad): what ``hide.hierarchy.run_episode`` measures 'stuck' against."""
         self.observation_space = gym.spaces.Dict({
             "observation": gym.spaces.Box(-np.inf, np.inf, (SPEC.obs_dim,), np.float32),
             "achieved_goal": gym.spaces.Box(np.array(JOINT_LOW, np.float32), np.array(JOINT_HIGH, np.float32)),
@@ -80,7 +80,7 @@ class Reacher3DEnv(gym.Env):
 
     def planning_grid(self) -> tuple[np.ndarray, VoxelFrame]:
         """``(occupancy, frame)``: what a hierarchical agent plans on in this episode
-        (:meth:`hide_registry.hierarchy.HierarchicalAgent.reset_grid`)."""
+        (:meth:`hide.hierarchy.HierarchicalAgent.reset_grid`)."""
         return self.occupancy, self.frame
 
     # ---- gymnasium API ------------------------------------------------------------------------------
@@ -143,7 +143,7 @@ class Reacher3DEnv(gym.Env):
         d = self.data
         elbow, tip = d.site("elbow").xpos, d.site("tip").xpos
         gap = float(np.max(np.abs(d.qpos - np.asarray(self.task.target))))
-        collision = d.ncon > 0  # arm ↔ world are the only pairs MuJoCo tests (agents.bodies.reacher3)
+        collision = d.ncon > 0  # arm ↔ world are the only pairs MuJoCo tests (hide.agents.bodies.reacher3)
         return {"is_success": gap <= self.threshold and not collision, "joint_distance": gap, "collision": collision,
                 "elbow_distance": float(np.linalg.norm(elbow - self.task.elbow_target)),
                 "tip_distance": float(np.linalg.norm(tip - self.task.tip_target))}
@@ -163,7 +163,7 @@ class Reacher3DEnv(gym.Env):
         if self.render_mode != "rgb_array" or self.model is None:
             return None
         if self._renderer is None:
-            from agents.render import make_renderer
+            from hide.agents.render import make_renderer
 
             w, h = self.render_size
             self._renderer = make_renderer(self.model, height=h, width=w)
@@ -188,8 +188,8 @@ def evaluate_tasks(agent: Any, tasks: Sequence[ReacherTask], *, seed: int = 0, m
                    env: Reacher3DEnv | None = None, keep_trajectories: bool = False,
                    progress: Callable[[int, int, Any], None] | None = None) -> Any:
     """Greedy episodes of a hierarchical ``agent`` on ``tasks`` (one each): the maze's
-    :class:`~hide_registry.hierarchy.EvalResult`, so ``hide eval --json`` writes the same record."""
-    from hide_registry.hierarchy import EvalResult, run_episode
+    :class:`~hide.hierarchy.EvalResult`, so ``hide eval --json`` writes the same record."""
+    from hide.hierarchy import EvalResult, run_episode
 
     env = env or Reacher3DEnv(max_steps=max_steps)
     t0 = time.perf_counter()

@@ -5,7 +5,7 @@ its forward kinematics. Generation (:func:`generate_tasks`), all from one seed:
 
 1. an obstacle set: 3–5 axis-aligned boxes (half sizes 0.08–0.2 m) around the arm, centres 0.35–0.95 m from
    the base axis, 0.1–1.3 m high;
-2. its joint-space grid (:func:`agents.reacher3d.cspace.occupancy_grid`) and the largest 26-connected free
+2. its joint-space grid (:func:`hide.agents.reacher3d.cspace.occupancy_grid`) and the largest 26-connected free
    region (the 3-D shortest-path planner's graph, no corner cutting);
 3. ``per_set`` (start, target) pairs in that region, at least ``min_separation`` voxels apart along some axis
    (so a task takes several subgoals), each at a random point of its voxel (not the centre) that is itself
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.bodies.reacher3 import GRID_SHAPE, JOINT_HIGH, JOINT_LOW, Obstacle, forward_kinematics
+from hide.agents.bodies.reacher3 import GRID_SHAPE, JOINT_HIGH, JOINT_LOW, Obstacle, forward_kinematics
 
 GENERATOR = "hide.reacher3d.tasks/3"
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -89,7 +89,7 @@ def largest_component(free: np.ndarray) -> np.ndarray:
     """Boolean mask of the largest region of ``free`` connected by the 3-D shortest-path planner's steps."""
     from scipy.sparse.csgraph import connected_components
 
-    from planners.classical3d import voxel_graph
+    from hide.planners.classical3d import voxel_graph
 
     graph = voxel_graph(free)
     _, labels = connected_components(graph, directed=False)
@@ -101,7 +101,7 @@ def largest_component(free: np.ndarray) -> np.ndarray:
 def generate_tasks(n: int, seed: int, *, per_set: int = 5, min_separation: int = 4,
                    progress: Any = None) -> list[ReacherTask]:
     """``n`` tasks from ``seed`` (see the module docstring); ``progress(done, n)`` after each obstacle set."""
-    from agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
+    from hide.agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
 
     rng = np.random.default_rng(seed)
     frame = joint_frame(GRID_SHAPE)
@@ -182,7 +182,7 @@ def load_tasks(path: str | Path) -> list[ReacherTask]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m agents.reacher3d.tasks [--split test|validation] [--n 500]``: write a bundled task file."""
+    """``python -m hide.agents.reacher3d.tasks [--split test|validation] [--n 500]``: write a bundled task file."""
     import argparse
     import sys
 
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> None:
 
     tasks = generate_tasks(args.n, seed, progress=progress)
     print(file=sys.stderr)
-    command = f"python -m agents.reacher3d.tasks --split {args.split} --n {args.n}"
+    command = f"python -m hide.agents.reacher3d.tasks --split {args.split} --n {args.n}"
     save_tasks(out, tasks, {"command": command, "seed": seed, "n": len(tasks), "per_set": 5,
                             "grid_shape": list(GRID_SHAPE)})
     print(f"wrote {len(tasks)} tasks to {out}")

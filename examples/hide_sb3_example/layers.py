@@ -1,4 +1,4 @@
-"""The example's layer type: an SB3 SAC actor behind hide's :class:`~hide_registry.byo.PolicyController`.
+"""The example's layer type: an SB3 SAC actor behind hide's :class:`~hide.byo.PolicyController`.
 
 Everything needed to rebuild the network from a manifest lives here (the code half of the artifact):
 the features extractor and :meth:`SACBallController.build_policy`. The weights are the artifact's
@@ -14,7 +14,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from hide_registry.byo import PolicyController, SB3Policy
+from hide.byo import PolicyController, SB3Policy
 
 LAYER_TYPE = "hide_sb3_example.sac_her"
 

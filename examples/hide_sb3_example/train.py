@@ -21,8 +21,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import agents  # noqa: F401 - registers the hide/... gymnasium ids
-from hide_registry.byo import ForeignLayerConfig, SB3Policy, controller_interface
+import hide.agents  # noqa: F401 - registers the hide/... gymnasium ids
+from hide.byo import ForeignLayerConfig, SB3Policy, controller_interface
 
 
 class NearGoals(gym.Wrapper):
@@ -134,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.steps < 100:
         parser.error("--steps must be >= 100")
 
-    from hide_registry.artifact import save_artifact
-    from hide_registry.layers import export_layer
+    from hide.artifact import save_artifact
+    from hide.layers import export_layer
 
     controller, training, results = train(args.steps, args.seed, args.goal_range, args.threshold,
                                           args.episode_steps, args.net_arch, args.eval_episodes,

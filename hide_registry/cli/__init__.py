@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from hide_registry.cli import demo, maze, registry, report, serve, sweep, train, video
+from hide.cli import demo, maze, registry, report, serve, sweep, train, video
 
 app = typer.Typer(
     name="hide",
@@ -22,7 +22,7 @@ def main() -> None:
     """Run the ``hide`` command line; a missing optional extra ends it with a one-line message (exit 2)."""
     import sys
 
-    from hide_registry.extras import MissingExtraError, missing_extra_message
+    from hide.extras import MissingExtraError, missing_extra_message
 
     try:
         app()

@@ -1,3 +1,3 @@
-from hide_registry.cli import main
+from hide.cli import main
 
 main()

@@ -23,14 +23,14 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from agents.grid import GridFrame, occupancy
-        from agents.layouts import SUITES
-        from agents.render import plot_trajectory
-        from hide_registry.artifact import ArtifactError
-        from hide_registry.composer import open_agent
-        from hide_registry.hierarchy import evaluate
-        from hide_registry.store import Registry
-        from planners.plots import plot_plan
+        from hide.agents.grid import GridFrame, occupancy
+        from hide.agents.layouts import SUITES
+        from hide.agents.render import plot_trajectory
+        from hide.artifact import ArtifactError
+        from hide.composer import open_agent
+        from hide.hierarchy import evaluate
+        from hide.planners.plots import plot_plan
+        from hide.registry import Registry
 
         console = Console()
         if suite not in SUITES:

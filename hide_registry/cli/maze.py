@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from agents.maze import Layout, MazeError, write_maze_file
+from hide.agents.maze import Layout, MazeError, write_maze_file
 
 maze_app = typer.Typer(help="Maze layouts: validate .maze / maze_map JSON files, generate random sets, draw.",
                        no_args_is_help=True)
@@ -27,7 +27,7 @@ def _fail(message: str, as_json: bool) -> None:
 
 def _read(path: Path, as_json: bool = False) -> list[Layout]:
     # Imported here so `hide --help` does not load the bundled suites.
-    from agents.layouts import read_layouts
+    from hide.agents.layouts import read_layouts
 
     if not path.is_file():
         _fail(f"{path}: no such file", as_json)
@@ -94,7 +94,7 @@ def random_cmd(
     min_distance: Annotated[int, typer.Option("--min-distance", help="minimum BFS distance (moves + 1)")] = 3,
 ) -> None:
     """Generate seeded random layouts (the paper's "Maze Random") into a .maze file."""
-    from agents.generator import random_header, random_layouts
+    from hide.agents.generator import random_header, random_layouts
 
     try:
         layouts = random_layouts(count, seed, size=size, p_free=p_free, min_distance=min_distance)
@@ -126,7 +126,7 @@ def show(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.grid import occupancy
+    from hide.agents.grid import occupancy
 
     hx, hy = layout.extent(cell_size)
     fig, ax = plt.subplots(figsize=(max(3.0, layout.n_cols * 0.6), max(3.0, layout.n_rows * 0.6)))
@@ -169,7 +169,7 @@ def sets_cmd(
 ) -> None:
     """The named evaluation sets (``hide report --sets``): source, step cap, episodes per split, and the share of
     layouts whose goal is in straight line of sight from the start (where no planning is needed)."""
-    from agents.eval_sets import EVAL_SETS, SPLITS, line_of_sight_share
+    from hide.agents.eval_sets import EVAL_SETS, SPLITS, line_of_sight_share
 
     rows = []
     for name, eval_set in EVAL_SETS.items():

@@ -18,9 +18,10 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from hide_registry.artifact import KINDS, ArtifactError, read_manifest
-from hide_registry.refs import STABLE, Ref, RefError, parse_ref
-from hide_registry.store import Registry, Resolved
+from hide.artifact import KINDS, ArtifactError, read_manifest
+from hide.refs import STABLE, Ref, RefError, parse_ref
+from hide.registry import Registry
+from hide.store import Resolved
 
 RegistryOpt = Annotated[Path | None, typer.Option(
     "--registry", envvar="HIDE_REGISTRY", show_envvar=True,
@@ -155,7 +156,7 @@ def show_cmd(
         res = _resolve_any(reg, ref)
     m = res.manifest
     if card:
-        from hide_registry.cards import CARD, render_card
+        from hide.cards import CARD, render_card
 
         stored = res.path / CARD
         typer.echo(stored.read_text() if stored.is_file() else render_card(m))
@@ -356,7 +357,7 @@ def compose_cmd(
     agent name resolves to (its stable version) unless --promote. Prints a structured diff and exits 1
     when the layers do not fit; --check makes no change.
     """
-    from hide_registry.composer import compose
+    from hide.composer import compose
 
     with _errors():
         reg = Registry(registry)
@@ -401,7 +402,7 @@ def compat_cmd(
 ) -> None:
     """The matrix of every planner x controller: fits (as is / with the derived adapter), the adapter it
     would insert, and the success rates manifests record for the pair."""
-    from hide_registry.composer import compat_matrix
+    from hide.composer import compat_matrix
 
     with _errors():
         matrix = compat_matrix(Registry(registry))
@@ -462,7 +463,7 @@ def eval_cmd(
     A 3-D (joint-space) agent such as agent/reacher3d runs on reacher tasks instead: --tasks FILE (the first
     --episodes of it), or --episodes N tasks drawn from --seed. With --planner/--controller the adapter is derived
     from their interfaces as `hide compose` does."""
-    from hide_registry.composer import CompositionError, assemble, open_agent
+    from hide.composer import CompositionError, assemble, open_agent
 
     with _errors():
         if (ref is None) == (planner is None and controller is None):
@@ -492,7 +493,7 @@ def eval_cmd(
         body = agent.controller.interface().body
         rank = agent.planner.interface().grid.rank
         if max_steps is None:
-            from agents.reacher3d.env import EPISODE_STEPS
+            from hide.agents.reacher3d.env import EPISODE_STEPS
 
             max_steps = EPISODE_STEPS if rank == 3 else 1000
         if rank == 3:
@@ -502,7 +503,7 @@ def eval_cmd(
             if mazes is None:
                 raise RefError(f"{label} plans on mazes: give --mazes FILE" + (" (--tasks is for 3-D agents)"
                                                                               if tasks_file is not None else ""))
-            from agents.layouts import read_layouts
+            from hide.agents.layouts import read_layouts
 
             layouts = read_layouts(mazes, map_cell)
             n = episodes or len(layouts)
@@ -534,7 +535,7 @@ def eval_cmd(
 
 def _evaluate_with_progress(agent: Any, body: str, layouts: list, episodes: int, seed: int, max_steps: int,
                             label: str) -> Any:
-    from hide_registry.hierarchy import evaluate
+    from hide.hierarchy import evaluate
 
     with _progress_bar(label, episodes) as progress:
         return evaluate(agent, body, layouts, episodes=episodes, seed=seed, max_steps=max_steps,
@@ -564,8 +565,8 @@ def _progress_bar(label: str, episodes: int) -> Any:
 def _evaluate_tasks(agent: Any, tasks_file: Path | None, mazes: Path | None, episodes: int | None, seed: int,
                     max_steps: int, label: str) -> tuple[Any, str, int]:
     """A 3-D agent on reacher tasks: ``(EvalResult, where the tasks came from, how many)``."""
-    from agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
-    from agents.reacher3d.tasks import generate_tasks, load_tasks
+    from hide.agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+    from hide.agents.reacher3d.tasks import generate_tasks, load_tasks
 
     if mazes is not None:
         raise RefError(f"{label} plans on 3-D joint-space grids: evaluate it on reacher tasks (--tasks FILE, or "

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import typer
 
-from hide_registry.artifact import write_text_atomic
-from hide_registry.cli.registry import RegistryOpt
+from hide.artifact import write_text_atomic
+from hide.cli.registry import RegistryOpt
 
 
 def record_results(run_dir: Path, results: dict[str, Any]) -> None:
@@ -106,15 +106,15 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from agents.eval_sets import SPLITS, expand_sets
-        from hide_registry.comparison import (
+        from hide.agents.eval_sets import SPLITS, expand_sets
+        from hide.comparison import (
             PAPER_TABLE_I,
             evaluate_rows,
             format_cell,
             markdown_table,
             parse_row,
         )
-        from hide_registry.store import Registry
+        from hide.registry import Registry
 
         try:
             chosen = expand_sets(sets)
@@ -195,11 +195,11 @@ def window_figures(run_dir: Path, out: Path) -> dict[str, Any]:
     """Σ over training (from the run's planner snapshots) and Σ across surroundings (final planner)."""
     from safetensors.torch import load_file
 
-    from agents.grid import GridFrame, occupancy
-    from agents.layouts import SUITES
-    from agents.maze import Layout
-    from hide_registry.comparison import load_run_agent
-    from planners.plots import plot_window_cases, plot_window_over_training
+    from hide.agents.grid import GridFrame, occupancy
+    from hide.agents.layouts import SUITES
+    from hide.agents.maze import Layout
+    from hide.comparison import load_run_agent
+    from hide.planners.plots import plot_window_cases, plot_window_over_training
 
     agent, _ = load_run_agent(run_dir)
     planner = agent.planner

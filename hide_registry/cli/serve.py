@@ -23,7 +23,7 @@ from typing import Annotated, Any
 
 import typer
 
-from hide_registry.artifact import MANIFEST, WEIGHTS, ArtifactError
+from hide.artifact import MANIFEST, WEIGHTS, ArtifactError
 
 TOKEN_ENV = "HIDE_PUBLISH_TOKEN"
 
@@ -63,7 +63,7 @@ def _upload(client: Any, kind: str, name: str, manifest: dict[str, Any], blob: b
 
 def push(registry: Any, ref: str, url: str, token: str | None) -> list[dict[str, Any]]:
     """Upload ``ref`` (and, for an agent, its layers first) to the server at ``url``; returns what it made."""
-    from hide_registry.refs import parse_ref
+    from hide.refs import parse_ref
 
     parsed = parse_ref(ref)
     resolved = registry.resolve(parsed)
@@ -72,7 +72,7 @@ def push(registry: Any, ref: str, url: str, token: str | None) -> list[dict[str,
     done: list[dict[str, Any]] = []
     with _client(url) as client:
         if resolved.kind == "agent":
-            from hide_registry.composer import verify_agent
+            from hide.composer import verify_agent
 
             verify_agent(registry, artifact, build=False)
             layers = {}
@@ -86,7 +86,7 @@ def push(registry: Any, ref: str, url: str, token: str | None) -> list[dict[str,
             manifest["layers"] = layers
             # The agent's own weights file holds no tensors; its manifest changed (layer versions), so it is
             # re-encoded here and the sha256 recomputed — exactly what Registry.publish would write.
-            from hide_registry.artifact import SCHEMA, encode_weights
+            from hide.artifact import SCHEMA, encode_weights
 
             blob = encode_weights({}, {"hide.schema": SCHEMA, "hide.kind": "agent",
                                        "hide.layer_type": manifest["layer_type"]})
@@ -131,8 +131,8 @@ def _local_twin(registry: Any, kind: str, name: str, sha: str) -> Any:
 
 def pull(registry: Any, ref: str, url: str) -> list[dict[str, Any]]:
     """Download ``ref`` from the server at ``url`` (verifying sha256) into ``registry``; returns what it made."""
-    from hide_registry.artifact import load_artifact
-    from hide_registry.refs import parse_ref
+    from hide.artifact import load_artifact
+    from hide.refs import parse_ref
 
     parsed = parse_ref(ref)
     done: list[dict[str, Any]] = []
@@ -185,7 +185,7 @@ def pull(registry: Any, ref: str, url: str) -> list[dict[str, Any]]:
 # commands
 # --------------------------------------------------------------------------------------------------
 def _registry(path: Path | None) -> Any:
-    from hide_registry.store import Registry
+    from hide.registry import Registry
 
     return Registry(path)
 
@@ -267,7 +267,7 @@ def register(app: typer.Typer) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
         import uvicorn
 
-        from server.app import ServerConfig, create_app
+        from hide.server.app import ServerConfig, create_app
 
         token = publish_token
         if token_env:
@@ -326,13 +326,13 @@ def register(app: typer.Typer) -> None:
         import dataclasses
         import json
 
-        from server.app import CONFIG_ENV
+        from hide.server.app import CONFIG_ENV
 
         fields = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
         os.environ[CONFIG_ENV] = json.dumps(fields)  # each worker process builds its app from it
         typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions "
                    f"{'in ' + sessions if sessions else 'are signed tokens'}", err=True)
-        uvicorn.run("server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
+        uvicorn.run("hide.server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
                     workers=workers, access_log=access_log, log_level=log_level)
 
     @app.command("publish")
@@ -344,7 +344,7 @@ def register(app: typer.Typer) -> None:
         registry: Annotated[Path | None, typer.Option("--registry", help="local registry root")] = None,
     ) -> None:
         """Upload a local version to a registry server (an agent takes its layers along)."""
-        from hide_registry.refs import RefError
+        from hide.refs import RefError
 
         try:
             results = push(_registry(registry), ref, to, token)
@@ -366,7 +366,7 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
     ) -> None:
         """Download a version from a registry server (sha256 checked) and publish it locally."""
-        from hide_registry.refs import RefError
+        from hide.refs import RefError
 
         try:
             results = pull(_registry(registry), ref, from_)

@@ -21,7 +21,7 @@ def _fail(message: str) -> typer.Exit:
 
 
 def _run(sweep: object, backend: str, num_cpus: int) -> None:
-    from hide_registry.sweep import Sweep, SweepError
+    from hide.sweep import Sweep, SweepError
 
     assert isinstance(sweep, Sweep)
     try:
@@ -53,9 +53,9 @@ def register(app: typer.Typer) -> None:
         num_cpus: CpusOpt = 2,
     ) -> None:
         """One `hide train` per seed (each resumes from its own checkpoint if it was interrupted)."""
-        from hide_registry.cli.train import parse_overrides
-        from hide_registry.sweep import Sweep, train_cells
-        from hide_registry.training.hac import TrainConfig
+        from hide.cli.train import parse_overrides
+        from hide.sweep import Sweep, train_cells
+        from hide.training.hac import TrainConfig
 
         if body not in ("ball", "ant"):
             raise _fail(f"hide sweep train runs ball or ant, not {body!r}")
@@ -84,10 +84,10 @@ def register(app: typer.Typer) -> None:
         num_cpus: CpusOpt = 2,
     ) -> None:
         """One `hide eval` per agent x maze file x seed."""
-        from hide_registry.artifact import ArtifactError
-        from hide_registry.refs import RefError, parse_ref
-        from hide_registry.store import Registry
-        from hide_registry.sweep import Sweep, eval_cells
+        from hide.artifact import ArtifactError
+        from hide.refs import RefError, parse_ref
+        from hide.registry import Registry
+        from hide.sweep import Sweep, eval_cells
 
         missing = [str(m) for m in mazes if not m.is_file()]
         if missing:

@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from hide_registry.configs import field_types, parse_field_value
+from hide.configs import field_types, parse_field_value
 
 BODIES = ("ball", "ant", "humanoid", "arm", "reacher3d")
 
@@ -18,12 +18,12 @@ def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
     """``key=value`` texts → typed overrides of a training config dataclass: ``key`` is a field of
     ``config_cls`` (its declared type parses the value; text that does not parse is rejected) or
     ``controller.KNOB`` / ``planner.KNOB`` for a field of that layer's learner config, ``planner_layer.KNOB`` for
-    one of the planner layer's own config (:class:`~planners.planner.PlannerConfig`). ``ValueError``
+    one of the planner layer's own config (:class:`~hide.planners.planner.PlannerConfig`). ``ValueError``
     names the item and what was expected."""
-    from controllers.ddpg import DDPGConfig
-    from hide_registry.training.export import LEARNER_PREFIX
-    from planners.learner import PlannerLearnerConfig
-    from planners.planner import PlannerConfig
+    from hide.controllers.ddpg import DDPGConfig
+    from hide.planners.learner import PlannerLearnerConfig
+    from hide.planners.planner import PlannerConfig
+    from hide.training.export import LEARNER_PREFIX
 
     classes = {"controller_learner": DDPGConfig, "planner_learner": PlannerLearnerConfig,
                "planner_config": PlannerConfig}
@@ -88,12 +88,12 @@ def register(app: typer.Typer) -> None:
 
         Ctrl-C or SIGTERM stops after the current episode and writes a checkpoint first; run the same
         command again to resume (the elapsed time carries on)."""
-        from hide_registry.extras import MissingExtraError
-        from hide_registry.training.export import export_run
-        from hide_registry.training.hac import TrainConfig, Trainer
-        from hide_registry.training.progress import format_duration
-        from hide_registry.training.push_training import PushTrainConfig, PushTrainer
-        from hide_registry.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
+        from hide.extras import MissingExtraError
+        from hide.training.export import export_run
+        from hide.training.hac import TrainConfig, Trainer
+        from hide.training.progress import format_duration
+        from hide.training.push_training import PushTrainConfig, PushTrainer
+        from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
 
         if body not in BODIES:
             raise _fail(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")

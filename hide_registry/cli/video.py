@@ -28,12 +28,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Episodes are run without rendering until one matches --find, then that episode is re-run
         (same layout and seed: the greedy agent is deterministic) and rendered."""
-        from agents.layouts import read_layouts
-        from agents.render import save_video
-        from hide_registry.artifact import ArtifactError
-        from hide_registry.composer import open_agent
-        from hide_registry.hierarchy import make_env, run_episode
-        from hide_registry.store import Registry
+        from hide.agents.layouts import read_layouts
+        from hide.agents.render import save_video
+        from hide.artifact import ArtifactError
+        from hide.composer import open_agent
+        from hide.hierarchy import make_env, run_episode
+        from hide.registry import Registry
 
         if find not in ("success", "failure", "any"):
             raise typer.BadParameter(f"--find must be success, failure or any, got {find!r}")

@@ -3,5 +3,5 @@
 line (:mod:`.progress`) and a run → artifacts export (:mod:`.export`).
 
 Imports run one way: ``training`` uses the layers (``planners``, ``controllers``), the bodies (``agents``)
-and the runtime (:mod:`hide_registry.hierarchy`); nothing below imports ``training``.
+and the runtime (:mod:`hide.hierarchy`); nothing below imports ``training``.
 """

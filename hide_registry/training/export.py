@@ -6,8 +6,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from hide_registry.artifact import save_artifact
-from hide_registry.layers import export_layer
+from hide.artifact import save_artifact
+from hide.layers import export_layer
 
 
 def train_command(config: Any) -> str:

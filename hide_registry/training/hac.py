@@ -29,14 +29,14 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
-from agents.grid import GridFrame, occupancy
-from agents.maze import Layout
-from controllers.ddpg import DDPGConfig
-from hide_registry.configs import check_overrides, config_from_dict
-from hide_registry.hierarchy import HierarchicalAgent, evaluate
-from hide_registry.training.checkpoint import load_checkpoint, prefixed
-from hide_registry.training.loop import EpisodeReport, TrainingLoop
-from planners.learner import PlannerLearnerConfig
+from hide.agents.grid import GridFrame, occupancy
+from hide.agents.maze import Layout
+from hide.configs import check_overrides, config_from_dict
+from hide.controllers.ddpg import DDPGConfig
+from hide.hierarchy import HierarchicalAgent, evaluate
+from hide.planners.learner import PlannerLearnerConfig
+from hide.training.checkpoint import load_checkpoint, prefixed
+from hide.training.loop import EpisodeReport, TrainingLoop
 
 CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
 
@@ -51,7 +51,7 @@ class TrainConfig:
     """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
     10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
     with ``planner_random_prob=1`` so subgoals are random, and ``planner_updates=0``), or ``random``: a
-    fresh random layout every episode (:func:`agents.generator.random_layout`, ``random_size`` cells a
+    fresh random layout every episode (:func:`hide.agents.generator.random_layout`, ``random_size`` cells a
     side, free with probability ``random_p_free``), drawn from the run's seed — never an evaluation set's."""
     seed: int = 0
     """Seeds numpy, torch, the environment resets and exploration."""
@@ -111,7 +111,7 @@ class TrainConfig:
     continued run may change it (recorded in ``config_changes``)."""
     controller_symmetry: bool = False
     """Augment every controller batch with the body's symmetries (the ant: rotations by 90° and
-    reflections, :mod:`controllers.symmetry`): each row is replaced by its image under a random one, so
+    reflections, :mod:`hide.controllers.symmetry`): each row is replaced by its image under a random one, so
     maze transitions teach every heading, not only the training route's. Off = the paper's protocol."""
     start_noise: float = 0.0
     """Training episodes start with extra uniform velocity noise ``U(−n, n)`` per degree of freedom (the paper's
@@ -128,7 +128,7 @@ class TrainConfig:
     random_min_distance: int = 3
     """``maze=random``: shortest start-goal path (moves + 1) a layout needs."""
     planner_config: dict[str, Any] = field(default_factory=dict)
-    """Any other :class:`~planners.planner.PlannerConfig` field of the trained planner (``--set
+    """Any other :class:`~hide.planners.planner.PlannerConfig` field of the trained planner (``--set
     planner_layer.line_of_sight=false``, ``--set planner_layer.reach_map=true``); ``body``, ``horizon``,
     ``window``, ``cell_size`` and ``subgoal_threshold`` come from this config."""
     """A run directory whose checkpointed controller learner (actor, critic, targets, optimisers)
@@ -138,14 +138,14 @@ class TrainConfig:
     target_success: float = 0.9
     """Success rate whose first crossing (env steps, wall-clock) is reported."""
     controller_learner: dict[str, Any] = field(default_factory=dict)
-    """Any other :class:`~controllers.ddpg.DDPGConfig` field for the controller's learner (``--set
+    """Any other :class:`~hide.controllers.ddpg.DDPGConfig` field for the controller's learner (``--set
     controller.lr_actor=3e-4``); ``batch_size`` is ``controller_batch``. Empty: the learner's defaults."""
     planner_learner: dict[str, Any] = field(default_factory=dict)
-    """Any other :class:`~planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
+    """Any other :class:`~hide.planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
     ``batch_size``, ``window_loss`` and ``min_buffer`` come from the fields above."""
 
     def __post_init__(self) -> None:
-        from agents.layouts import SUITES
+        from hide.agents.layouts import SUITES
 
         if self.body not in BODIES:
             raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
@@ -157,20 +157,20 @@ class TrainConfig:
             raise ValueError(f"unknown maze {self.maze!r}; expected one of {', '.join(mazes)}")
         check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=CONTROLLER_SET_HERE)
         check_overrides("planner_learner", self.planner_learner, PlannerLearnerConfig, set_here=PLANNER_SET_HERE)
-        from planners.planner import PlannerConfig
+        from hide.planners.planner import PlannerConfig
 
         check_overrides("planner_config", self.planner_config, PlannerConfig, set_here=PLANNER_LAYER_SET_HERE)
         if self.maze == RANDOM:
-            from agents.generator import _check_args
+            from hide.agents.generator import _check_args
 
             _check_args(self.random_size, self.random_p_free, self.random_min_distance)
 
     def controller_learner_config(self) -> DDPGConfig:
-        """The controller learner's :class:`~controllers.ddpg.DDPGConfig`."""
+        """The controller learner's :class:`~hide.controllers.ddpg.DDPGConfig`."""
         return DDPGConfig.from_dict({**self.controller_learner, "batch_size": self.controller_batch})
 
     def planner_learner_config(self) -> PlannerLearnerConfig:
-        """The planner learner's :class:`~planners.learner.PlannerLearnerConfig`."""
+        """The planner learner's :class:`~hide.planners.learner.PlannerLearnerConfig`."""
         return PlannerLearnerConfig.from_dict({
             **self.planner_learner, "batch_size": self.planner_batch, "window_loss": self.window_loss,
             "min_buffer": self.warmup_transitions})
@@ -242,7 +242,7 @@ class _Segment:
 
 def _scheme(config: TrainConfig) -> tuple[str, float, int]:
     """The integration scheme a config's body runs under (``physics=""`` resolved to the body's own)."""
-    from agents.bodies import get_body
+    from hide.agents.bodies import get_body
 
     spec = get_body(config.body, config.physics).spec
     return spec.integrator, spec.timestep, spec.frame_skip
@@ -258,8 +258,8 @@ def _limit_numba_threads(n: int) -> None:
 def _training_layout(maze: str) -> Layout:
     """The suite's ``training`` layout — the only one HiDe trains on (the paper's protocol) — or the
     open arena for controller pre-training."""
-    from agents.layouts import get_layout
-    from agents.maze_env import arena_layout
+    from hide.agents.layouts import get_layout
+    from hide.agents.maze_env import arena_layout
 
     return arena_layout() if maze == ARENA else get_layout(maze, "training")
 
@@ -267,7 +267,7 @@ def _training_layout(maze: str) -> Layout:
 def random_training_layout(config: TrainConfig, index: int, evaluation: bool = False) -> Layout:
     """Layout ``index`` of a ``maze=random`` run: episode ``index``'s, or (``evaluation``) greedy evaluation
     layout ``index`` — a pure function of (seed, index), so a resumed run draws the same layouts."""
-    from agents.generator import random_layout
+    from hide.agents.generator import random_layout
 
     rng = np.random.default_rng([RANDOM_LAYOUT_SEED + config.seed, int(evaluation), index])
     kind = "eval" if evaluation else "train"
@@ -279,12 +279,12 @@ class Trainer(TrainingLoop):
     """Owns the environment, both layers, their learners and buffers; the loop is :class:`TrainingLoop`'s."""
 
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
-        from agents.bodies import get_body
-        from agents.maze_env import MazeEnv
-        from controllers.ddpg import Controller, ControllerConfig, DDPGLearner
-        from controllers.hindsight import controller_replay
-        from planners.learner import PlannerLearner, PlannerReplay
-        from planners.planner import HiDePlanner, PlannerConfig
+        from hide.agents.bodies import get_body
+        from hide.agents.maze_env import MazeEnv
+        from hide.controllers.ddpg import Controller, ControllerConfig, DDPGLearner
+        from hide.controllers.hindsight import controller_replay
+        from hide.planners.learner import PlannerLearner, PlannerReplay
+        from hide.planners.planner import HiDePlanner, PlannerConfig
 
         super().__init__(run_dir)
         self.config = c = config
@@ -322,7 +322,7 @@ class Trainer(TrainingLoop):
             footprint_radius=get_body(c.body).footprint_radius))
         augment = None
         if c.controller_symmetry:
-            from controllers.symmetry import SymmetryAugmentation
+            from hide.controllers.symmetry import SymmetryAugmentation
 
             augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
         if c.controller_from:
@@ -356,8 +356,8 @@ class Trainer(TrainingLoop):
     def _arena(self) -> _Arena:
         """The open arena of rehearsal episodes (built on first use)."""
         if self._arena_cache is None:
-            from agents.bodies import get_body
-            from agents.maze_env import MazeEnv, arena_layout
+            from hide.agents.bodies import get_body
+            from hide.agents.maze_env import MazeEnv, arena_layout
 
             layout = arena_layout()
             grid = occupancy(layout, self.ppc)
@@ -427,7 +427,7 @@ class Trainer(TrainingLoop):
     def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray, fell: bool = False) -> None:
         """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals);
         ``fell``: the segment ended with the body flipping over (a −H failure)."""
-        from controllers.hindsight import add_hindsight_segment
+        from hide.controllers.hindsight import add_hindsight_segment
 
         add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
                               subgoal, self.config.subgoal_threshold, self.rng,
@@ -452,7 +452,7 @@ class Trainer(TrainingLoop):
 
     def _published_controller(self, ref: str) -> Any:
         """The frozen controller of ``controller_from`` (``$HIDE_REGISTRY`` or the bundled registry)."""
-        from hide_registry.store import Registry
+        from hide.registry import Registry
 
         controller = Registry().load_layer(ref, kind="controller")
         iface = controller.interface()
@@ -496,8 +496,8 @@ class Trainer(TrainingLoop):
                     seed: int = 10_000) -> Any:
         """Greedy episodes on the training layout (the arena: random starts and goals), under the
         run's physics."""
-        from agents.bodies import get_body
-        from agents.maze_env import MazeEnv
+        from hide.agents.bodies import get_body
+        from hide.agents.maze_env import MazeEnv
 
         c = self.config
         agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)

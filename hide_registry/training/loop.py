@@ -1,7 +1,7 @@
 """The one training loop every trainer runs, with hooks for the parts that differ.
 
-:class:`TrainingLoop` owns what HAC (:mod:`hide_registry.training.hac`) and the arm's push trainer
-(:mod:`hide_registry.training.push_training`) share: the episode loop and its budget, the pause
+:class:`TrainingLoop` owns what HAC (:mod:`hide.training.hac`) and the arm's push trainer
+(:mod:`hide.training.push_training`) share: the episode loop and its budget, the pause
 (``stop_after_s``, ``until_episode``), evaluation and checkpoint timing, the progress line with ETA,
 ``progress.csv`` and TensorBoard logs, the resumable checkpoint and a clean stop on Ctrl-C / SIGTERM
 (checkpoint written, then the loop returns with :attr:`TrainingLoop.interrupted` set). A trainer
@@ -34,14 +34,14 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from hide_registry.training.checkpoint import (
+from hide.training.checkpoint import (
     check_same_config,
     load_checkpoint,
     prefixed,
     save_checkpoint,
     write_progress,
 )
-from hide_registry.training.progress import ProgressLine, eta_seconds
+from hide.training.progress import ProgressLine, eta_seconds
 
 ROLLING = 50
 """Training metrics in the progress line and ``progress.csv`` are means over this many recent episodes."""
@@ -232,7 +232,7 @@ class TrainingLoop(ABC):
 
     # --- checkpoints ----------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
-        """Write everything needed to resume, atomically (:mod:`hide_registry.training.checkpoint`)."""
+        """Write everything needed to resume, atomically (:mod:`hide.training.checkpoint`)."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         tensors: dict[str, torch.Tensor] = {}
         for prefix, part in self.checkpoint_parts().items():

@@ -1,21 +1,21 @@
 """Training the arm's push controller on the empty table (no obstacles, no planner) — HER with demonstrations.
 
-The control layer for :class:`~agents.arm.push_env.ArmPushEnv` learns "move the cube by this relative
+The control layer for :class:`~hide.agents.arm.push_env.ArmPushEnv` learns "move the cube by this relative
 displacement": it sees the arm's proprioception and the cube relative to the end effector
-(:data:`~agents.arm.push_env.ARM_OBSERVATION`) plus the subgoal relative to the cube, and never an
+(:data:`~hide.agents.arm.push_env.ARM_OBSERVATION`) plus the subgoal relative to the cube, and never an
 obstacle — the paper's point that a control layer trained in an empty space transfers under any
 planner. One training episode:
 
 1. reset the empty table with the cube at a random cell;
 2. ``subgoals_per_episode`` times: draw a subgoal ``U(±max_displacement)`` (L∞) from the cube,
    kept inside the grid, and act for at most ``H`` steps until the cube is within ``threshold``;
-3. store every attempt with hindsight goals (:mod:`controllers.hindsight`), update DDPG.
+3. store every attempt with hindsight goals (:mod:`hide.controllers.hindsight`), update DDPG.
 
 Pushing needs the arm to get *behind* the cube first — a long detour that random exploration almost
 never finds in the sparse reward. So the first ``demo_episodes`` episodes are driven by the
-hand-written :class:`~agents.arm.scripted.ScriptedPusher` (it decides from the controller's own
+hand-written :class:`~hide.agents.arm.scripted.ScriptedPusher` (it decides from the controller's own
 inputs); their transitions go to a demonstration buffer that joins every batch. A behaviour-cloning
-term (Nair et al. 2018; :attr:`controllers.ddpg.DDPGConfig.bc_weight`, unfiltered unless
+term (Nair et al. 2018; :attr:`hide.controllers.ddpg.DDPGConfig.bc_weight`, unfiltered unless
 :attr:`PushTrainConfig.q_filter`) pulls the policy toward the pusher's action on every sampled state,
 its own visits included (:attr:`PushTrainConfig.bc_labels`). The learned policy is then trained on its
 own experience (and the demonstrations) by DDPG + HER.
@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from controllers.ddpg import DDPGConfig
-from hide_registry.configs import check_overrides, config_from_dict
-from hide_registry.training.checkpoint import prefixed
-from hide_registry.training.loop import EpisodeReport, TrainingLoop
+from hide.configs import check_overrides, config_from_dict
+from hide.controllers.ddpg import DDPGConfig
+from hide.training.checkpoint import prefixed
+from hide.training.loop import EpisodeReport, TrainingLoop
 
 CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
 
@@ -102,7 +102,7 @@ class PushTrainConfig:
     checkpoint_every_s: float = 120.0
     torch_threads: int = 1
     controller_learner: dict[str, Any] = field(default_factory=dict)
-    """Any other :class:`~controllers.ddpg.DDPGConfig` field (``--set controller.lr_actor=3e-4``); the
+    """Any other :class:`~hide.controllers.ddpg.DDPGConfig` field (``--set controller.lr_actor=3e-4``); the
     fields above set ``batch_size``, ``demo_batch_size``, ``bc_weight``, ``seed`` and ``warmup``."""
 
     def __post_init__(self) -> None:
@@ -140,10 +140,10 @@ class PushTrainer(TrainingLoop):
     """Owns the table env, the controller and its learner, both buffers; the loop is :class:`TrainingLoop`'s."""
 
     def __init__(self, config: PushTrainConfig, run_dir: str | Path) -> None:
-        from agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, TABLE_SIZE, ArmPushEnv
-        from agents.arm.table import CELL_SIZE, GRID_CELLS
-        from controllers.ddpg import Controller, ControllerConfig, DDPGLearner
-        from controllers.hindsight import controller_replay
+        from hide.agents.arm.push_env import ARM_OBSERVATION, CUBE_HALF_SIZE, TABLE_SIZE, ArmPushEnv
+        from hide.agents.arm.table import CELL_SIZE, GRID_CELLS
+        from hide.controllers.ddpg import Controller, ControllerConfig, DDPGLearner
+        from hide.controllers.hindsight import controller_replay
 
         super().__init__(run_dir)
         self.config = c = config
@@ -175,8 +175,8 @@ class PushTrainer(TrainingLoop):
     def run_episode(self, seed: int, mode: str, rng: np.random.Generator,
                     store: bool = True) -> dict[str, float]:
         """One episode; ``mode`` is ``demo`` (scripted), ``explore`` (policy + noise) or ``greedy``."""
-        from agents.arm.scripted import ScriptedPusher
-        from controllers.hindsight import add_hindsight_segment
+        from hide.agents.arm.scripted import ScriptedPusher
+        from hide.controllers.hindsight import add_hindsight_segment
 
         c, env = self.config, self.env
         obs, _ = env.reset(seed=seed)
@@ -262,7 +262,7 @@ class PushTrainer(TrainingLoop):
 
 def _pusher_labels(obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """The scripted pusher's actions for a batch of controller inputs (raw observations, relative goals)."""
-    from agents.arm.scripted import ScriptedPusher
+    from hide.agents.arm.scripted import ScriptedPusher
 
     actions = ScriptedPusher().act_observations(obs.numpy(), goal.numpy())
     return torch.from_numpy(actions.astype(np.float32))

@@ -1,11 +1,11 @@
 """Joint HiDe training on the 3-DoF reacher: ``planner/reacher3d`` (3-D DQN over voxels) and
 ``controller/reacher3d`` (goal-conditioned DDPG + hindsight on joint positions/velocities).
 
-The maze trainer's episode (:mod:`hide_registry.training.hac`), one rank up, on the same machinery: the loop,
+The maze trainer's episode (:mod:`hide.training.hac`), one rank up, on the same machinery: the loop,
 its checkpoints (safetensors, resumable, Ctrl-C safe) and progress are :class:`TrainingLoop`'s; the controller
-learns with :class:`controllers.ddpg.DDPGLearner` from :func:`controllers.hindsight.add_hindsight_segment`
-(asked-for, future and final goals); the planner with :class:`planners.learner.PlannerLearner` (double DQN,
-Bellman + likelihood window loss) from a rank-3 :class:`planners.learner.PlannerReplay`. One episode:
+learns with :class:`hide.controllers.ddpg.DDPGLearner` from :func:`hide.controllers.hindsight.add_hindsight_segment`
+(asked-for, future and final goals); the planner with :class:`hide.planners.learner.PlannerLearner` (double DQN,
+Bellman + likelihood window loss) from a rank-3 :class:`hide.planners.learner.PlannerReplay`. One episode:
 
 1. a training task (a pool of ``pool_sets`` × 5 tasks from training seeds, disjoint from the test and
    validation seeds); the planner sees the task's joint-space voxel map, the configuration and the target
@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from hide_registry.configs import check_overrides, config_from_dict
-from hide_registry.training.checkpoint import prefixed
-from hide_registry.training.loop import EpisodeReport, TrainingLoop
+from hide.configs import check_overrides, config_from_dict
+from hide.training.checkpoint import prefixed
+from hide.training.loop import EpisodeReport, TrainingLoop
 
 TRAIN_SEED_BASE = 1_000
 """Training pools come from seeds ``TRAIN_SEED_BASE + seed`` (test: 24000, validation: 24500)."""
@@ -75,8 +75,8 @@ class Reacher3DTrainConfig:
     planner_learner: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from controllers.ddpg import DDPGConfig
-        from planners.learner import PlannerLearnerConfig
+        from hide.controllers.ddpg import DDPGConfig
+        from hide.planners.learner import PlannerLearnerConfig
 
         if self.episodes < 1 or self.horizon < 1 or self.pool_sets < 1:
             raise ValueError(f"episodes, horizon and pool_sets must be >= 1, got {self.episodes}, {self.horizon}, "
@@ -90,7 +90,7 @@ class Reacher3DTrainConfig:
 
     def train_command(self) -> str:
         """The ``hide train reacher3d`` command line that reproduces this run (defaults left out)."""
-        from hide_registry.training.export import LEARNER_PREFIX
+        from hide.training.export import LEARNER_PREFIX
 
         default, mine = Reacher3DTrainConfig().to_dict(), self.to_dict()
         parts = [f"hide train reacher3d --seed {self.seed}"]
@@ -125,12 +125,12 @@ class Reacher3DTrainer(TrainingLoop):
     """Owns the env, both layers, their learners and buffers (see the module docstring)."""
 
     def __init__(self, config: Reacher3DTrainConfig, run_dir: str | Path) -> None:
-        from agents.bodies.reacher3 import JOINT_NAMES, SPEC
-        from agents.reacher3d.env import Reacher3DEnv
-        from controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
-        from controllers.hindsight import controller_replay
-        from planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
-        from planners.planner3d import HiDePlanner3D, Planner3DConfig
+        from hide.agents.bodies.reacher3 import JOINT_NAMES, SPEC
+        from hide.agents.reacher3d.env import Reacher3DEnv
+        from hide.controllers.ddpg import Controller, ControllerConfig, DDPGConfig, DDPGLearner
+        from hide.controllers.hindsight import controller_replay
+        from hide.planners.learner import PlannerLearner, PlannerLearnerConfig, PlannerReplay
+        from hide.planners.planner3d import HiDePlanner3D, Planner3DConfig
 
         super().__init__(run_dir)
         self.config = c = config
@@ -163,7 +163,7 @@ class Reacher3DTrainer(TrainingLoop):
     def pool(self) -> list[Any]:
         """The training tasks (generated on first use: ~0.5 s of collision checks per obstacle set)."""
         if self._pool is None:
-            from agents.reacher3d.tasks import generate_tasks
+            from hide.agents.reacher3d.tasks import generate_tasks
 
             self._pool = generate_tasks(5 * self.config.pool_sets, TRAIN_SEED_BASE + self.config.seed)
         return self._pool
@@ -177,7 +177,7 @@ class Reacher3DTrainer(TrainingLoop):
 
     # --- one training episode ---------------------------------------------------------------------
     def run_episode(self) -> dict[str, float]:
-        from controllers.hindsight import add_hindsight_segment
+        from hide.controllers.hindsight import add_hindsight_segment
 
         c, k = self.config, self.counters
         H = c.horizon
@@ -260,9 +260,9 @@ class Reacher3DTrainer(TrainingLoop):
 
     def greedy_eval(self, tasks: list[Any] | None = None, seed: int = 10_000) -> Any:
         """Greedy episodes of the pair on ``tasks`` (default: the first ``eval_episodes`` validation tasks)."""
-        from agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
-        from agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
-        from hide_registry.hierarchy import HierarchicalAgent
+        from hide.agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+        from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+        from hide.hierarchy import HierarchicalAgent
 
         c = self.config
         tasks = tasks or load_tasks(VALIDATION_FILE)[:c.eval_episodes]

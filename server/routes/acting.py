@@ -1,4 +1,4 @@
-"""``/v1/sessions`` and ``/v1/act``: a composed agent acting one control step per call (see server.app).
+"""``/v1/sessions`` and ``/v1/act``: a composed agent acting one control step per call (see hide.server.app).
 
 The agent's work (planning on a replan, the controller's forward pass) runs in the worker pool under
 the request's time budget, through the one acting code path (``HierarchicalAgent``).
@@ -14,14 +14,14 @@ import numpy as np
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from hide_registry.artifact import ArtifactError
-from server.errors import ApiError, model_error
-from server.models import LoadedAgent, ParsedGrid
-from server.pool import Deadline
-from server.respond import dumps, encode, finite_list, json_bytes
-from server.schemas import ERROR_RESPONSES, ActRequest, ActResponse, ErrorBody, SessionRequest, SessionResponse
-from server.sessions import Session, SessionError, SessionRecord, StoredSession
-from server.state import ServerState, State
+from hide.artifact import ArtifactError
+from hide.server.errors import ApiError, model_error
+from hide.server.models import LoadedAgent, ParsedGrid
+from hide.server.pool import Deadline
+from hide.server.respond import dumps, encode, finite_list, json_bytes
+from hide.server.schemas import ERROR_RESPONSES, ActRequest, ActResponse, ErrorBody, SessionRequest, SessionResponse
+from hide.server.sessions import Session, SessionError, SessionRecord, StoredSession
+from hide.server.state import ServerState, State
 
 router = APIRouter(tags=["acting"])
 
@@ -182,7 +182,7 @@ def _act(state: ServerState, req: ActRequest, stored: StoredSession | None,
 @router.post("/v1/act", response_model=ActResponse,
              responses={**ERROR_RESPONSES, 410: {"model": ErrorBody, "description": "session gone"}})
 async def act(req: ActRequest, state: State) -> Response:
-    """The primitive action for one control step (see the module docstring of server.app for sessions)."""
+    """The primitive action for one control step (see the module docstring of hide.server.app for sessions)."""
     stored = None
     if req.session is not None and state.shared is not None:
         stored = await state.shared.read(req.session)  # on the loop: the client is asynchronous

@@ -10,11 +10,11 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from hide_registry.artifact import ArtifactError
-from server.errors import error_response
-from server.respond import dumps
-from server.schemas import ErrorBody
-from server.state import ServerState, State
+from hide.artifact import ArtifactError
+from hide.server.errors import error_response
+from hide.server.respond import dumps
+from hide.server.schemas import ErrorBody
+from hide.server.state import ServerState, State
 
 STATIC = Path(__file__).resolve().parents[1] / "static"
 router = APIRouter()
@@ -62,7 +62,7 @@ def index() -> Response:
 
 
 def _bundled_layouts() -> list[dict[str, Any]]:
-    from agents import layouts as bundled
+    from hide.agents import layouts as bundled
 
     out = []
     for suite, variants in bundled.SUITES.items():

@@ -15,13 +15,13 @@ import numpy as np
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from agents.grid import GridFrame
-from hide_registry.artifact import ArtifactError
-from server.errors import model_error
-from server.models import InputError, LoadedPlanner, ParsedGrid
-from server.pool import Deadline
-from server.respond import encode_with, finite_list, json_bytes, value_map_json
-from server.schemas import (
+from hide.agents.grid import GridFrame
+from hide.artifact import ArtifactError
+from hide.server.errors import model_error
+from hide.server.models import InputError, LoadedPlanner, ParsedGrid
+from hide.server.pool import Deadline
+from hide.server.respond import encode_with, finite_list, json_bytes, value_map_json
+from hide.server.schemas import (
     ERROR_RESPONSES,
     MapSubgoalRequest,
     MapSubgoalResponse,
@@ -30,7 +30,7 @@ from server.schemas import (
     SubgoalRequest,
     SubgoalResponse,
 )
-from server.state import ServerState, State
+from hide.server.state import ServerState, State
 
 router = APIRouter(tags=["planning"])
 
@@ -102,8 +102,8 @@ def grid_cells(grid: list[Any]) -> int:
 
 def _subgoal_3d(state: ServerState, req: SubgoalRequest) -> bytes:
     """``/v1/subgoal`` on a 3-D grid: the voxel map in the planner's own units and voxel size."""
-    from agents.voxels import VoxelFrame
-    from server.models import parse_voxel_grid
+    from hide.agents.voxels import VoxelFrame
+    from hide.server.models import parse_voxel_grid
 
     lp = loaded_planner(state, req.planner)
     if lp.rank != 3:
@@ -175,8 +175,8 @@ MAP_MAX_SIDE = 512
 
 
 def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> bytes:
-    from agents.external_maps import occupancy_grid_from_dict, planner_grid
-    from agents.maze import MazeError
+    from hide.agents.external_maps import occupancy_grid_from_dict, planner_grid
+    from hide.agents.maze import MazeError
 
     lp = loaded_planner(state, req.planner)
     try:
@@ -202,7 +202,7 @@ def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> byt
 
 @router.post("/v1/subgoal/map", response_model=MapSubgoalResponse, responses=ERROR_RESPONSES)
 async def subgoal_on_map(req: MapSubgoalRequest, state: State) -> Response:
-    """The planner's next subgoal on a ROS ``nav_msgs/OccupancyGrid`` map (``agents.external_maps``: occupied at
+    """The planner's next subgoal on a ROS ``nav_msgs/OccupancyGrid`` map (``hide.agents.external_maps``: occupied at
     ``occupied_at``, unknown cells as walls unless ``unknown="free"``), pose, goal and answer in the map frame."""
     cells = len(req.occupancy_grid.get("data", [])) if isinstance(req.occupancy_grid.get("data"), list) else 0
     return json_bytes(await state.pool_for(cells).run(partial(_map_subgoal, state, req)))

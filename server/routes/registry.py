@@ -2,7 +2,7 @@
 
 Publishing checks the bearer token **before** reading the body (:func:`require_publisher`, a
 dependency: the endpoint takes no body parameter, so FastAPI reads nothing first), then streams the
-body with a size cap and a read timeout (:func:`server.guard.read_body`), at most
+body with a size cap and a read timeout (:func:`hide.server.guard.read_body`), at most
 ``max_concurrent_uploads`` at once. The upload is written into the registry's own staging area (a
 killed server leaves nothing the next start does not remove) and published with
 :meth:`Registry.import_or_find`: verified like a local import (files, the layer rebuilt and its declared
@@ -22,15 +22,15 @@ from fastapi.responses import FileResponse, Response
 from fastapi.security import HTTPBearer
 from pydantic import ValidationError
 
-from hide_registry.artifact import KINDS, MANIFEST, WEIGHTS, ArtifactError
-from hide_registry.refs import RefError, validate_name
-from hide_registry.store import NotFoundError, Resolved
-from server.errors import ApiError, validation_error
-from server.guard import BodyError, read_body
-from server.pool import Deadline
-from server.respond import dumps
-from server.schemas import ERROR_RESPONSES, ErrorBody, PublishRequest, PublishResponse
-from server.state import ServerState, State
+from hide.artifact import KINDS, MANIFEST, WEIGHTS, ArtifactError
+from hide.refs import RefError, validate_name
+from hide.server.errors import ApiError, validation_error
+from hide.server.guard import BodyError, read_body
+from hide.server.pool import Deadline
+from hide.server.respond import dumps
+from hide.server.schemas import ERROR_RESPONSES, ErrorBody, PublishRequest, PublishResponse
+from hide.server.state import ServerState, State
+from hide.store import NotFoundError, Resolved
 
 router = APIRouter(tags=["registry"])
 UPLOAD_PREFIX = "/v1/models/"
@@ -81,7 +81,7 @@ def compat(state: State) -> Response:
     as they are or through the adapter the composer would derive, that adapter, and the success rates the
     manifests record — the JSON of ``hide compat --json``. A plain ``def``: FastAPI runs it off the event loop,
     and its cost is bounded by the registry's size, not by the request."""
-    from hide_registry.composer import compat_matrix
+    from hide.composer import compat_matrix
 
     try:
         return dumps(compat_matrix(state.registry))
