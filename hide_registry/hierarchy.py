@@ -82,7 +82,8 @@ class HierarchicalAgent:
         self.margin = int(getattr(adapter, "margin", 0) or 0)
         self._grid: np.ndarray | None = None
         self._frame: Any = None
-        """A :class:`~hide.agents.grid.GridFrame` (mazes) or :class:`~hide.agents.voxels.VoxelFrame` (joint-space maps)."""
+        """A :class:`~hide.agents.grid.GridFrame` (mazes) or :class:`~hide.agents.voxels.VoxelFrame` (joint-space
+        maps)."""
         self.subgoal: np.ndarray | None = None
         self.plans: list[PlanStep] = []
         self._since_plan = 0
@@ -314,3 +315,29 @@ def evaluate(agent: HierarchicalAgent, body: str, layouts: Sequence[Layout], epi
     return EvalResult(episodes, successes, successes / episodes if episodes else 0.0,
                       float(np.mean(steps)) if steps else None, seed, time.perf_counter() - t0, causes,
                       records)
+
+
+def evaluate_tasks(agent: Any, tasks: Sequence[Any], *, seed: int = 0, max_steps: int | None = None,
+                   env: Any = None, keep_trajectories: bool = False,
+                   progress: Callable[[int, int, Any], None] | None = None) -> EvalResult:
+    """Greedy episodes of a hierarchical ``agent`` on reacher ``tasks`` (``hide.agents.reacher3d.tasks.ReacherTask``,
+    one episode each) in ``env`` (a ``Reacher3DEnv``; a new one if None): the maze's
+    :class:`EvalResult`, so ``hide eval --json`` writes the same record. ``max_steps``: the reacher env's own
+    episode length if None."""
+    from hide.agents.reacher3d.env import EPISODE_STEPS, Reacher3DEnv
+
+    steps = EPISODE_STEPS if max_steps is None else max_steps
+    env = env or Reacher3DEnv(max_steps=steps)
+    t0 = time.perf_counter()
+    records = []
+    for i, task in enumerate(tasks):
+        records.append(run_episode(env, agent, task, seed + i, steps, keep_trajectories))
+        if progress is not None:
+            progress(i + 1, len(tasks), records[-1])
+    wins = [r.steps for r in records if r.success]
+    causes: dict[str, int] = {}
+    for r in records:
+        causes[r.cause] = causes.get(r.cause, 0) + 1
+    n = len(records)
+    return EvalResult(n, len(wins), len(wins) / n if n else 0.0, float(np.mean(wins)) if wins else None, seed,
+                      time.perf_counter() - t0, causes, records)

@@ -4,7 +4,7 @@
 
 ``planner/shortest-path-3d`` (26-connected Dijkstra + line of sight), ``planner/direct-3d`` (the straight line),
 ``planner/reacher3d-init`` (the 3-D HiDe planner at initialisation, torch seed 0) and ``controller/reacher3d-pd``
-(a joint PD law) from :func:`hide.agents.reacher3d.layers.baseline_layers`, composed into ``agent/shortest-path-3d-pd``,
+(a joint PD law) from :func:`hide.reacher3d_layers.baseline_layers`, composed into ``agent/shortest-path-3d-pd``,
 ``agent/direct-3d-pd`` and ``agent/reacher3d-init-pd``. Idempotent: what is published already is skipped.
 """
 
@@ -22,8 +22,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--registry", type=Path, default=None, help="registry root (default: the bundled models/)")
     args = parser.parse_args(argv)
 
-    from hide.agents.reacher3d.layers import baseline_layers, publish
     from hide.composer import compose
+    from hide.reacher3d_layers import baseline_layers, publish
     from hide.registry import Registry
 
     registry = Registry(args.registry)
@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> None:
             continue
         resolved = publish(registry, kind, name, layer, training={
             "trained": False, "seed": 0, "command": COMMAND,
-            "note": "a 3-DoF reacher baseline (agents/reacher3d/layers.py), no training"})
+            "note": "a 3-DoF reacher baseline (hide_registry/reacher3d_layers.py), no training"})
         print(f"published {resolved.ref}")
     for planner in ("shortest-path-3d", "direct-3d", "reacher3d-init"):
         name = f"{planner}-pd"

@@ -47,7 +47,8 @@ Grid3D = Annotated[
           examples=[[["...", ".#."], ["...", "..."]]]),
 ]
 GRID_TAGS = ("maze", "voxels")
-"""The members of a request's ``grid`` union; :func:`hide.server.errors.validation_error` leaves them out of field names."""
+"""The members of a request's ``grid`` union; :func:`hide.server.errors.validation_error` leaves them out of
+field names."""
 
 
 def _grid_kind(value: Any) -> str:

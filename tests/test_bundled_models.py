@@ -136,8 +136,8 @@ def test_published_agent_reaches_goals(name: str) -> None:
     agent, resolved, _ = open_agent(REGISTRY, f"agent/{name}")
     body = agent.controller.interface().body
     if body == "reacher3":
-        from hide.agents.reacher3d.env import evaluate_tasks
         from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+        from hide.hierarchy import evaluate_tasks
 
         result = evaluate_tasks(agent, load_tasks(VALIDATION_FILE)[:8], seed=0, max_steps=max_steps)
     else:

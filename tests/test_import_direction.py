@@ -118,7 +118,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "storage": ("hide.artifact", "hide.refs", "hide.cards", "hide.store"),
     "bodies, planners, controllers": ("hide.agents", "hide.planners", "hide.controllers"),
     "composition": ("hide.layers", "hide.composer", "hide.hierarchy", "hide.registry", "hide.byo",
-                    "hide.comparison"),
+                    "hide.comparison", "hide.reacher3d_layers"),
     "training": ("hide.training", "hide.sweep"),  # hide.sweep: the dist branch's Ray sweeps (train + eval grids)
     "server": ("hide.server",),
     "cli": ("hide.cli",),

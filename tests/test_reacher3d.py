@@ -11,11 +11,10 @@ import pytest
 
 from hide.agents.bodies.reacher3 import GRID_SHAPE, Obstacle, forward_kinematics, reacher_xml
 from hide.agents.reacher3d.cspace import CollisionChecker, joint_frame, occupancy_grid
-from hide.agents.reacher3d.env import evaluate_tasks
-from hide.agents.reacher3d.layers import baseline_layers, publish
 from hide.agents.reacher3d.tasks import TEST_FILE, VALIDATION_FILE, ReacherTask, generate_tasks, load_tasks, save_tasks
 from hide.composer import check_compatibility, compose, load_agent
-from hide.hierarchy import HierarchicalAgent
+from hide.hierarchy import HierarchicalAgent, evaluate_tasks
+from hide.reacher3d_layers import baseline_layers, publish
 from hide.registry import Registry
 
 BOX = Obstacle((0.6, 0.0, 0.6), (0.1, 0.1, 0.1))

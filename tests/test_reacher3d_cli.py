@@ -7,10 +7,10 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from hide.agents.reacher3d.layers import baseline_layers, publish
 from hide.agents.reacher3d.tasks import generate_tasks, save_tasks
 from hide.cli import app
 from hide.composer import compose
+from hide.reacher3d_layers import baseline_layers, publish
 from hide.registry import Registry
 
 

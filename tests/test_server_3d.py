@@ -10,8 +10,8 @@ import pytest
 
 from hide.agents.bodies.reacher3 import GRID_SHAPE, JOINT_LOW
 from hide.agents.reacher3d.cspace import joint_frame, occupancy_grid
-from hide.agents.reacher3d.layers import baseline_layers, publish
 from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
+from hide.reacher3d_layers import baseline_layers, publish
 from hide.registry import Registry
 from hide.server.testing import ServerProcess, make_tiny_registry
 

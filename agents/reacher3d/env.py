@@ -18,8 +18,7 @@ random task from the reset's seed (:func:`hide.agents.reacher3d.tasks.generate_t
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -182,26 +181,3 @@ class Reacher3DEnv(gym.Env):
 def make_reacher_env(**kwargs: Any) -> Reacher3DEnv:
     """The registered factory of ``hide/Reacher3D-v0``."""
     return Reacher3DEnv(**kwargs)
-
-
-def evaluate_tasks(agent: Any, tasks: Sequence[ReacherTask], *, seed: int = 0, max_steps: int = EPISODE_STEPS,
-                   env: Reacher3DEnv | None = None, keep_trajectories: bool = False,
-                   progress: Callable[[int, int, Any], None] | None = None) -> Any:
-    """Greedy episodes of a hierarchical ``agent`` on ``tasks`` (one each): the maze's
-    :class:`~hide.hierarchy.EvalResult`, so ``hide eval --json`` writes the same record."""
-    from hide.hierarchy import EvalResult, run_episode
-
-    env = env or Reacher3DEnv(max_steps=max_steps)
-    t0 = time.perf_counter()
-    records = []
-    for i, task in enumerate(tasks):
-        records.append(run_episode(env, agent, task, seed + i, max_steps, keep_trajectories))
-        if progress is not None:
-            progress(i + 1, len(tasks), records[-1])
-    wins = [r.steps for r in records if r.success]
-    causes: dict[str, int] = {}
-    for r in records:
-        causes[r.cause] = causes.get(r.cause, 0) + 1
-    n = len(records)
-    return EvalResult(n, len(wins), len(wins) / n if n else 0.0, float(np.mean(wins)) if wins else None, seed,
-                      time.perf_counter() - t0, causes, records)

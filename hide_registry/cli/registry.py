@@ -565,8 +565,9 @@ def _progress_bar(label: str, episodes: int) -> Any:
 def _evaluate_tasks(agent: Any, tasks_file: Path | None, mazes: Path | None, episodes: int | None, seed: int,
                     max_steps: int, label: str) -> tuple[Any, str, int]:
     """A 3-D agent on reacher tasks: ``(EvalResult, where the tasks came from, how many)``."""
-    from hide.agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+    from hide.agents.reacher3d.env import Reacher3DEnv
     from hide.agents.reacher3d.tasks import generate_tasks, load_tasks
+    from hide.hierarchy import evaluate_tasks
 
     if mazes is not None:
         raise RefError(f"{label} plans on 3-D joint-space grids: evaluate it on reacher tasks (--tasks FILE, or "

@@ -260,9 +260,9 @@ class Reacher3DTrainer(TrainingLoop):
 
     def greedy_eval(self, tasks: list[Any] | None = None, seed: int = 10_000) -> Any:
         """Greedy episodes of the pair on ``tasks`` (default: the first ``eval_episodes`` validation tasks)."""
-        from hide.agents.reacher3d.env import Reacher3DEnv, evaluate_tasks
+        from hide.agents.reacher3d.env import Reacher3DEnv
         from hide.agents.reacher3d.tasks import VALIDATION_FILE, load_tasks
-        from hide.hierarchy import HierarchicalAgent
+        from hide.hierarchy import HierarchicalAgent, evaluate_tasks
 
         c = self.config
         tasks = tasks or load_tasks(VALIDATION_FILE)[:c.eval_episodes]
