@@ -5,11 +5,13 @@
 # Cheap random sets first, the fixed mazes last; each report resumes when rerun after a kill.
 set -euo pipefail
 HIDE=${HIDE:-hide}
-seeds() { local spec="$1" out=""; for v in 1 2 3; do out="$out,${spec//@V/@$v}"; done; echo "${out#,}"; }
-rows=(--row "RRT+LL=$(seeds 'planner/rrt+controller/ant-arena@V')"
-      --row "RRT-S+LL=$(seeds 'planner/rrt-s+controller/ant-arena@V')")
+VERSIONS=${VERSIONS:-"1 2 3"}  # controller/ant-arena versions = training seeds 0 1 2 (this session: VERSIONS=1)
+seeds() { local spec="$1" out=""; for v in $VERSIONS; do out="$out,${spec//@V/@$v}"; done; echo "${out#,}"; }
+n=$(wc -w <<< "$VERSIONS"); label="$n seed"; [ "$n" -gt 1 ] && label="$n seeds"
+rows=(--row "RRT+LL ($label)=$(seeds 'planner/rrt+controller/ant-arena@V')"
+      --row "RRT-S+LL ($label)=$(seeds 'planner/rrt-s+controller/ant-arena@V')")
 if [ -e models/controller/ant-arena-noise/3 ]; then
-  rows+=(--row "RRT-S+LL*=$(seeds 'planner/rrt-s+controller/ant-arena-noise@V')")
+  rows+=(--row "RRT-S+LL* ($label)=$(seeds 'planner/rrt-s+controller/ant-arena-noise@V')")
 fi
 $HIDE report --out results/baselines/ant-rrt-random-test --sets complex/random,random-8x8,random-10x10,dense-6x6 \
   --split test "${rows[@]}"
