@@ -1,7 +1,7 @@
 """Success against maze size (the scaling series) from ``hide report`` records, one line per row.
 
     python scripts/plot_scaling.py results/baselines/ball-test.json --out results/baselines/ball-scaling.png
-    python scripts/plot_scaling.py results/baselines/ant-test.json results/baselines/ant-scaling-test.json \
+    python scripts/plot_scaling.py results/baselines/ant-scaling-test.json \
         --out results/baselines/ant-scaling.png --title "ant: scaling series (test split)"
 
 The x axis is the nominal floor-area increase over the complex maze (0 = ``complex/training``); error bars
