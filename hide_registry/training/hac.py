@@ -36,9 +36,9 @@ from hide.controllers.ddpg import DDPGConfig
 from hide.hierarchy import HierarchicalAgent, evaluate
 from hide.planners.learner import PlannerLearnerConfig
 from hide.training.checkpoint import load_checkpoint, prefixed
-from hide.training.loop import EpisodeReport, TrainingLoop
+from hide.training.loop import EpisodeReport, JointTrainingLoop
 
-CHECKPOINT_VERSION = TrainingLoop.CHECKPOINT_VERSION
+CHECKPOINT_VERSION = JointTrainingLoop.CHECKPOINT_VERSION
 
 
 @dataclass(frozen=True)
@@ -275,7 +275,7 @@ def random_training_layout(config: TrainConfig, index: int, evaluation: bool = F
                          name=f"random-{kind}-s{config.seed}-{index}")
 
 
-class Trainer(TrainingLoop):
+class Trainer(JointTrainingLoop):
     """Owns the environment, both layers, their learners and buffers; the loop is :class:`TrainingLoop`'s."""
 
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
@@ -554,18 +554,6 @@ class Trainer(TrainingLoop):
         os.replace(tmp, snapshots / f"{name}.safetensors")
 
     # --- checkpoints -------------------------------------------------------------------------
-    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
-        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
-                "controller_learner": self.controller_learner.checkpoint_tensors(),
-                "planner_replay": self.planner_replay.state_dict(),
-                "controller_replay": self.controller_replay.state_tensors()}
-
-    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
-        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
-        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
-        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
-        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
-
     def _init_controller(self, run_dir: Path) -> None:
         """Start from another run's checkpointed controller learner (same body and network)."""
         found = load_checkpoint(run_dir, CHECKPOINT_VERSION)

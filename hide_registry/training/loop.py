@@ -260,3 +260,26 @@ class TrainingLoop(ABC):
 
 
 __all__ = ["EpisodeReport", "StopOnSignal", "TensorBoardLog", "TrainingLoop", "prefixed"]
+
+
+class JointTrainingLoop(TrainingLoop):
+    """A loop that trains a planner and a controller together (HAC, the reacher): their two learners and two
+    replay buffers are what it checkpoints. Subclasses set ``planner_learner``, ``controller_learner``,
+    ``planner_replay`` and ``controller_replay``."""
+
+    planner_learner: Any
+    controller_learner: Any
+    planner_replay: Any
+    controller_replay: Any
+
+    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
+        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
+                "controller_learner": self.controller_learner.checkpoint_tensors(),
+                "planner_replay": self.planner_replay.state_dict(),
+                "controller_replay": self.controller_replay.state_tensors()}
+
+    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
+        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
+        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
+        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
+        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))

@@ -32,8 +32,7 @@ import numpy as np
 import torch
 
 from hide.configs import check_overrides, config_from_dict
-from hide.training.checkpoint import prefixed
-from hide.training.loop import EpisodeReport, TrainingLoop
+from hide.training.loop import EpisodeReport, JointTrainingLoop
 
 TRAIN_SEED_BASE = 1_000
 """Training pools come from seeds ``TRAIN_SEED_BASE + seed`` (test: 24000, validation: 24500)."""
@@ -121,7 +120,7 @@ class Reacher3DCounters:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
-class Reacher3DTrainer(TrainingLoop):
+class Reacher3DTrainer(JointTrainingLoop):
     """Owns the env, both layers, their learners and buffers (see the module docstring)."""
 
     def __init__(self, config: Reacher3DTrainConfig, run_dir: str | Path) -> None:
@@ -294,15 +293,3 @@ class Reacher3DTrainer(TrainingLoop):
         return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
                 "eval_success": result.success_rate, "eval_causes": str(result.causes),
                 "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
-
-    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
-        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
-                "controller_learner": self.controller_learner.checkpoint_tensors(),
-                "planner_replay": self.planner_replay.state_dict(),
-                "controller_replay": self.controller_replay.state_tensors()}
-
-    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
-        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
-        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
-        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
-        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
