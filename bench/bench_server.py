@@ -20,7 +20,8 @@ from the scheduled send time). Scenarios, all ``POST /v1/subgoal`` unless noted:
 * **soak**: warm load for ``--soak`` seconds, RSS sampled.
 
 Prints a table and the issue-22 targets (p50 ≤ 3 ms at 1 client; p99 ≤ 2× the floor's p99 at 8
-clients; hostile mix: 0 × 5xx, good p99 ≤ 3× warm p99, RSS flat) and writes ``results/bench/server.json``.
+clients; hostile mix: 0 × 5xx, good p99 ≤ 3× warm p99, RSS flat; ``/healthz`` p99 ≤ 50 ms while the heavy
+pool is saturated by the hostile clients' 128×128 ``/v1/plan_path`` requests) and writes ``results/bench/server.json``.
 """
 
 from __future__ import annotations
@@ -141,12 +142,13 @@ def hostile_calls() -> list[Call]:
 
 
 def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | None = None,
-          sample: Any = None, pid: int | None = None) -> dict[str, Any]:
+          sample: Any = None, pid: int | None = None, probe_healthz: bool = False) -> dict[str, Any]:
     """Run one thread per entry of ``clients`` (its calls in turn) for ``seconds``.
 
     ``rate=None``: closed loop. ``rate=R``: open loop at R requests/s over the clients, latency from the
     scheduled time. Good calls: latency recorded, anything but 200 is an error. Other calls: status
-    counted, a 5xx or a transport error is an error.
+    counted, a 5xx or a transport error is an error. ``probe_healthz``: one more thread GETs ``/healthz``
+    every 50 ms on its own connection; its latencies are reported as ``healthz_*``.
     """
     import httpx
 
@@ -184,7 +186,25 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
                     errors[i].append(f"{call.path} {type(exc).__name__}: {exc}")
                 (lat if call.good else bad_lat)[i].append((time.perf_counter() - t0) * 1e3)
 
+    health: list[float] = []
+    health_errors: list[str] = []
+
+    def prober() -> None:
+        with httpx.Client(base_url=url, timeout=30.0) as client:
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                try:
+                    code = client.get("/healthz").status_code
+                    if code != 200:
+                        health_errors.append(f"/healthz HTTP {code}")
+                except httpx.HTTPError as exc:
+                    health_errors.append(f"/healthz {type(exc).__name__}: {exc}")
+                health.append((time.perf_counter() - t0) * 1e3)
+                time.sleep(0.05)
+
     threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
+    if probe_healthz:
+        threads.append(threading.Thread(target=prober, daemon=True))
     cpu0 = cpu_s(pid) if pid else None
     t0 = time.perf_counter()
     for t in threads:
@@ -201,7 +221,8 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
     cpu = (cpu_s(pid) - cpu0) if pid else None
     good = sorted(x for lst in lat for x in lst)
     other = sorted(x for lst in bad_lat for x in lst)
-    errs = [e for lst in errors for e in lst]
+    errs = [e for lst in errors for e in lst] + health_errors
+    health.sort()
     codes: dict[str, int] = {}
     for d in statuses:
         for code, count in d.items():
@@ -214,6 +235,8 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
             "mean_ms": statistics.fmean(good) if good else None,
             "hostile_p50_ms": pct(other, 50), "hostile_max_ms": other[-1] if other else None,
             "samples": samples, "offered_rps": rate,
+            **({"healthz_probes": len(health), "healthz_p50_ms": pct(health, 50), "healthz_p99_ms": pct(health, 99),
+                "healthz_max_ms": health[-1] if health else None} if probe_healthz else {}),
             "server_cpu_ms_per_request": (cpu * 1e3 / total) if cpu and total else None}
 
 
@@ -342,7 +365,9 @@ def main() -> None:
         rate = args.rate * len(mix) / c
         runs["hostile_mix_paced"] = drive(srv.url, mix, args.seconds, rate=rate, sample=srv.rss_kib, pid=srv.pid)
         rss_hostile_mid = srv.rss_kib()  # the first pass filled the caches for the hostile grids
-        runs["hostile_mix_closed"] = drive(srv.url, mix, args.seconds, sample=srv.rss_kib, pid=srv.pid)
+        # closed loop: the hostile clients' 128x128 plan_path requests keep the heavy pool saturated
+        runs["hostile_mix_closed"] = drive(srv.url, mix, args.seconds, sample=srv.rss_kib, pid=srv.pid,
+                                           probe_healthz=True)
         rss_hostile1 = srv.rss_kib()
         if args.soak > 0:
             soak = drive(srv.url, split(warm, c), args.soak, sample=srv.rss_kib, rate=args.rate, pid=srv.pid)
@@ -358,7 +383,7 @@ def main() -> None:
         r.pop("samples", None)
 
     w1, wc, wp, fc, fp = (runs[k] for k in ("warm_1", "warm_closed", "warm_paced", "floor_closed", "floor_paced"))
-    hp = runs["hostile_mix_paced"]
+    hp, hc = runs["hostile_mix_paced"], runs["hostile_mix_closed"]
     hostile_5xx = runs["hostile_mix_paced"]["server_errors"] + runs["hostile_mix_closed"]["server_errors"]
     filled = (rss_hostile_mid - rss_hostile0) / 1024
     grown = (max(second_pass or [rss_hostile1]) - rss_hostile_mid) / 1024
@@ -370,6 +395,7 @@ def main() -> None:
         "hostile mix (paced): good p99 <= 3x warm p99": (hp["p99_ms"], 3 * wp["p99_ms"],
                                                           hp["p99_ms"] <= 3 * wp["p99_ms"]),
         "hostile mix: RSS flat (2nd pass growth <= 16 MiB)": (grown, 16.0, grown <= 16.0),
+        "/healthz p99 <= 50 ms, heavy pool saturated": (hc["healthz_p99_ms"], 50.0, hc["healthz_p99_ms"] <= 50.0),
     }
     result = {
         "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
@@ -396,7 +422,10 @@ def main() -> None:
     for name, r in runs.items():
         print(f"{name:<34}{r['requests']:>9}{r['errors']:>7}{r['server_errors']:>5}{f(r['rps'])}{f(r['p50_ms'])}"
               f"{f(r['p99_ms'])}{f(r['max_ms'])}{f(r['server_cpu_ms_per_request'], 15)}")
-    print(f"\nhostile mix statuses: paced {hp['statuses']}, closed {runs['hostile_mix_closed']['statuses']}")
+    print(f"\n/healthz during the closed hostile mix: {hc['healthz_probes']} probes, p50 "
+          f"{f(hc['healthz_p50_ms']).strip()} ms, p99 {f(hc['healthz_p99_ms']).strip()} ms, max "
+          f"{f(hc['healthz_max_ms']).strip()} ms")
+    print(f"hostile mix statuses: paced {hp['statuses']}, closed {runs['hostile_mix_closed']['statuses']}")
     print(f"server RSS (MiB): start {rss_start / 1024:.1f}, before hostile {rss_hostile0 / 1024:.1f}, after the "
           f"1st hostile pass {rss_hostile_mid / 1024:.1f} (+{filled:.1f}: caches filled for the hostile grids, "
           f"bounded in bytes), after the 2nd {rss_hostile1 / 1024:.1f}, end {rss_end / 1024:.1f}")
