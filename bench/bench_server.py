@@ -30,6 +30,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -324,6 +325,7 @@ def main() -> None:
     ap.add_argument("--soak", type=float, default=30.0, help="duration of the soak run (0 to skip)")
     ap.add_argument("--rate", type=float, default=150.0,
                     help="offered load (req/s) of the paced runs (below capacity on a busy 2-core machine)")
+    ap.add_argument("--serve-args", default="", help="extra options for hide serve, e.g. '--inline-cells 0'")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "server.json")
     args = ap.parse_args()
 
@@ -347,7 +349,7 @@ def main() -> None:
         runs["floor_paced"] = drive(floor.url, split(floor_calls, c), args.seconds, rate=args.rate,
                                     pid=floor.proc.pid)
 
-    with ServerProcess(registry, log=Path(tmp.name) / "server.log") as srv:
+    with ServerProcess(registry, log=Path(tmp.name) / "server.log", extra=shlex.split(args.serve_args)) as srv:
         import httpx
 
         assert httpx.get(srv.url + "/readyz", timeout=30).status_code == 200
@@ -401,6 +403,7 @@ def main() -> None:
         "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
         "clients": c, "hostile_clients": args.hostile, "seconds": args.seconds, "rate": args.rate,
         "server": "hide serve: 1 uvicorn worker, uvloop, httptools, 2 light + 1 heavy worker threads",
+        "serve_args": args.serve_args,
         "floor": "FastAPI POST /floor parsing the same body into dict, same uvicorn settings",
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     # other processes share the cores: the load average says how busy they were

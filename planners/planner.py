@@ -307,7 +307,7 @@ class HiDePlanner(nn.Module):
 
     # ---- numpy convenience ------------------------------------------------------------------------
 
-    @torch.no_grad()
+    @torch.inference_mode()  # no autograd bookkeeping at all: ~10 % of a small plan's time (bench_server)
     def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray, *,
              value_map: ValueMapFn | None = None) -> PlanResult:
         """One greedy decision for world positions (m); see :class:`PlanResult`.

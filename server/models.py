@@ -310,6 +310,16 @@ class ModelCache:
             for key in [k for k, (_, r) in self._refs.items() if r.kind == kind and r.name == name]:
                 del self._refs[key]
 
+    def planner_in_memory(self, text: str) -> LoadedPlanner | None:
+        """The planner ``text`` names if answering needs neither the disk nor a load: its reference resolved
+        less than ``ref_ttl_s`` ago and that version loaded. ``None`` otherwise (then :meth:`planner`, in the
+        worker pool, resolves and loads it)."""
+        hit = self._refs.get(("planner", text))
+        if hit is None or time.monotonic() - hit[0] >= self.ref_ttl_s:
+            return None
+        resolved = hit[1]
+        return self._planners.get((resolved.name, resolved.version, resolved.sha256))
+
     def planner(self, text: str) -> LoadedPlanner:
         resolved = self.resolve(text, "planner")
         key = (resolved.name, resolved.version, resolved.sha256)

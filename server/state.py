@@ -55,6 +55,11 @@ class ServerConfig:
     light_cells: int = 4096
     """A request whose grid cells × planner calls is at most this runs in the light pool (``threads``), else in
     the heavy one (64×64 cells for one subgoal, 16×16 cells for 16 plan_path steps)."""
+    inline_cells: int = 64
+    """A 2-D ``/v1/subgoal`` on at most this many cells, for a planner already in memory, is answered on the
+    event loop instead of in the light pool, while both pools are idle (:meth:`ServerState.may_run_inline`): its
+    work is bounded (one plan on an 8×8 maze at most, about 1-6 ms) and the two thread hand-offs it saves cost
+    about as much again. 0: every request goes to a pool."""
     request_budget_s: float = 10.0
     """Time budget of one request's CPU work (503 ``time_budget_exceeded`` beyond)."""
     planner_cache: int = 8
@@ -110,6 +115,12 @@ class ServerState:
         if self.shared is not None:
             return "redis"
         return "signed tokens" if self.signed is not None else "in memory"
+
+    def may_run_inline(self, cells: int) -> bool:
+        """Whether a small request (``cells`` ≤ ``inline_cells``) may run on the event loop now: only while
+        both pools are idle. A worker thread holding the GIL would stretch the inline work, and ``/healthz``
+        and every other request on the loop would wait for it."""
+        return cells <= self.config.inline_cells and self.pool.admitted == 0 and self.heavy.admitted == 0
 
     def pool_for(self, cells: int, calls: int = 1) -> WorkPool:
         """The pool for a request on a grid of ``cells`` cells making ``calls`` planner calls."""

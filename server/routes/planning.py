@@ -166,8 +166,10 @@ def _subgoal(state: ServerState, req: SubgoalRequest, _: Deadline) -> bytes:
 @router.post("/v1/subgoal", response_model=SubgoalResponse, responses=ERROR_RESPONSES)
 async def subgoal(req: SubgoalRequest, state: State) -> Response:
     """The planner's next subgoal for ``pose`` toward ``goal`` on ``grid`` (contract)."""
-    pool = state.pool_for(grid_cells(req.grid))
-    return json_bytes(await pool.run(partial(_subgoal, state, req)))
+    cells = grid_cells(req.grid)
+    if state.may_run_inline(cells) and not is_3d(req.grid) and state.models.planner_in_memory(req.planner):
+        return json_bytes(_subgoal(state, req, Deadline(state.config.request_budget_s)))  # small: on the loop
+    return json_bytes(await state.pool_for(cells).run(partial(_subgoal, state, req)))
 
 
 MAP_MAX_SIDE = 512
