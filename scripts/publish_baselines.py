@@ -39,9 +39,11 @@ def _publish(registry: Any, layer: Any, name: str, training: dict[str, Any]) -> 
     from hide.layers import export_layer, sealed_config
 
     kind = layer.interface().kind
+    config = layer.config.to_dict()
     for manifest in _published(registry, kind, name):
-        if manifest["config"] == layer.config.to_dict() and manifest.get("training", {}).get("seed") == training.get(
-                "seed"):
+        # compared as read back today: a field added to the config class since (at its default) is no change
+        published = type(layer.config).from_dict(manifest["config"]).to_dict()
+        if published == config and manifest.get("training", {}).get("seed") == training.get("seed"):
             print(f"{kind}/{name}@{manifest['version']}: already published")
             return
     tensors, manifest = export_layer(layer, name=name, training=training)
