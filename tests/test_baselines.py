@@ -215,3 +215,33 @@ def test_classical_planners_serve_over_rest_and_the_server_lists_compat(tmp_path
         assert matrix.status_code == 200, matrix.text
         pairs = json.dumps(matrix.json())
         assert "planner/shortest-path" in pairs and "controller/ball" in pairs
+
+
+def test_publish_baselines_skips_layers_published_before_a_config_field_was_added(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """A field added to ``PlannerConfig`` since (at its default) is not a new config: nothing is republished."""
+    import importlib.util
+    import shutil
+
+    from hide.planners.planner import PlannerConfig
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("publish_baselines", root / "scripts" / "publish_baselines.py")
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    registry = tmp_path / "registry"
+    for ref in script.INIT_FROM.values():  # the configs the initialised planners copy
+        name, version = ref.split("/")[1].split("@")
+        shutil.copytree(MODELS / "planner" / name / version, registry / "planner" / name / version)
+    real = PlannerConfig.to_dict
+    newer = ("reach_map", "reach_hidden", "reach_samples", "reach_q_init", "learned")
+    with monkeypatch.context() as m:  # first publish: as the code was before those fields existed
+        m.setattr(PlannerConfig, "to_dict", lambda self: {k: v for k, v in real(self).items() if k not in newer})
+        script.main(["--registry", str(registry)])
+    first = capsys.readouterr().out
+    assert first.count("published ") == 11, first
+    script.main(["--registry", str(registry)])
+    second = capsys.readouterr().out
+    assert "published " not in second.replace("already published", ""), second
+    assert Registry(registry).versions("planner", "ball-init") == [1, 2, 3]
