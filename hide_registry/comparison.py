@@ -112,9 +112,13 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
     default threads on a loaded 2-core machine)."""
     import torch
 
+    from hide.artifact import code_version
+
     torch.set_num_threads(1)
+    code = {k: v for k, v in code_version().items() if k in ("version", "git_commit", "git_dirty")}
     done = _load_checkpoint(checkpoint, split, episodes)
-    out: dict[str, Any] = {"split": split, "sets": sets, "rows": []}
+    out: dict[str, Any] = {"split": split, "sets": sets, "code": code, "rows": []}
+    cell_codes: set[tuple[Any, ...]] = set()
     for row in rows:
         members = []
         for spec in row.members:
@@ -125,11 +129,17 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
                 if key in done:
                     results[name] = done[key]["result"]
                     resolved = done[key]["resolved"]
+                    was = results[name].get("code", {})
+                    cell_codes.add(tuple(sorted(was.items())))
+                    if progress is not None and was != code:
+                        progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} resumed: measured with code "
+                                 f"{was or 'unrecorded'}, this run is {code}")
                     continue
                 if agent is None:
                     agent, resolved = build_member(registry, spec)
                 t0 = time.perf_counter()
-                results[name] = evaluate_member(agent, name, split, episodes)
+                results[name] = {**evaluate_member(agent, name, split, episodes), "code": code}
+                cell_codes.add(tuple(sorted(code.items())))
                 done[key] = {"result": results[name], "resolved": resolved}
                 _save_checkpoint(checkpoint, split, episodes, done)
                 if progress is not None:
@@ -140,6 +150,8 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
                 resolved = build_member(registry, spec)[1]
             members.append({"spec": spec, "resolved": resolved, "results": results})
         out["rows"].append({"label": row.label, "members": members, "summary": summarise_row(members, sets)})
+    # more than one entry: some results came from a partial record written by other code (see each cell's code)
+    out["codes"] = [dict(c) for c in sorted(cell_codes, key=str)]
     return out
 
 

@@ -183,6 +183,17 @@ def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None
     assert again["rows"][0]["summary"]["complex/training"]["successes"] == 1
     other = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, checkpoint=checkpoint)
     assert other["rows"][0]["summary"]["complex/training"]["episodes"] == 3  # other episodes: not reused
+    # every result says which code measured it; a record resumed from another commit's results says so
+    cell = first["rows"][0]["members"][0]["results"]["complex/training"]
+    assert cell["code"] == first["code"] and first["codes"] == [first["code"]]
+    saved = json.loads(checkpoint.read_text())
+    key = "planner/shortest-path+controller/ball | complex/training"
+    saved["done"][key]["result"]["code"] = {"git_commit": "0" * 40}
+    checkpoint.write_text(json.dumps(saved))
+    lines: list[str] = []
+    mixed = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, checkpoint=checkpoint,
+                          progress=lines.append)
+    assert {"git_commit": "0" * 40} in mixed["codes"] and any("resumed: measured with code" in x for x in lines)
 
 
 @pytest.mark.slow

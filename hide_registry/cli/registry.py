@@ -510,7 +510,9 @@ def eval_cmd(
             result = _evaluate_with_progress(agent, body, layouts, n, seed, max_steps, label)
             source, where = str(mazes), {"mazes": str(mazes), "layouts": len(layouts)}
     record = result.to_dict(with_records=True)
-    record.update({"seed": seed, "resolved": resolved, **where,
+    from hide.artifact import code_version
+
+    record.update({"seed": seed, "resolved": resolved, **where, "code": code_version(),
                    "max_steps": max_steps, "body": body, "horizon": agent.horizon,
                    "adapter": getattr(agent.adapter, "to_dict", lambda: None)()})
     table = Table(title=f"eval {label} on {source} ({body})", title_justify="left", show_header=False)
