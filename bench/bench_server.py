@@ -241,17 +241,24 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
             "server_cpu_ms_per_request": (cpu * 1e3 / total) if cpu and total else None}
 
 
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its child processes (the server's heavy workers with ``--heavy-processes``)."""
+    out = [pid]
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(v) for v in (task / "children").read_text().split()]
+    return out
+
+
 def cpu_s(pid: int) -> float:
-    """CPU seconds (user + system) a process has used, from /proc."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise RuntimeError("VmRSS not found")
+    """CPU seconds (user + system) a process and its live children have used, from /proc."""
+    total = 0.0
+    for p in _tree(pid):
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except FileNotFoundError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def pct(sorted_values: list[float], q: float) -> float | None:

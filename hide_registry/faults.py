@@ -1,4 +1,5 @@
-"""Fault-injection points for the crash tests: publishing can be paused inside its critical window.
+"""Fault-injection points for the crash tests: publishing can be paused inside its critical window, and a heavy
+worker process inside a job (to be killed there).
 
 Production code calls :func:`pause_point` at the places a crash matters (the artifact written but the
 manifest not yet; a version staged but not yet claimed). Without the environment variables below it does
@@ -21,4 +22,14 @@ def pause_point(stage: str) -> None:
         import time
 
         print(f"hide: paused after {stage} (HIDE_TEST_PUBLISH_PAUSE)", file=sys.stderr, flush=True)
+        time.sleep(float(delay))
+
+
+def worker_job_pause() -> None:
+    """Test hook: ``HIDE_TEST_WORKER_PAUSE=<seconds>`` makes a heavy worker process (``hide.server.worker``)
+    sleep at the start of every job, without checking its deadline: a runaway job, for the budget kill."""
+    delay = os.environ.get("HIDE_TEST_WORKER_PAUSE")
+    if delay:
+        import time
+
         time.sleep(float(delay))

@@ -62,9 +62,12 @@ Health
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import logging
 import os
+from collections.abc import AsyncIterator
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
@@ -84,17 +87,23 @@ CONFIG_ENV = "HIDE_SERVE_CONFIG"
 log = logging.getLogger("hide.server")
 
 
-def create_app(config: ServerConfig | None = None) -> FastAPI:
-    """Build the FastAPI app for ``config`` (see the module docstring for the API)."""
-    config = config or ServerConfig()
+def build_state(config: ServerConfig, *, worker: bool = False) -> ServerState:
+    """What one server (or one of its heavy worker processes, ``worker=True``) holds. A worker does not clean
+    the registry's staging folder: its server may be uploading into it."""
     if config.torch_threads:
         import torch
 
         torch.set_num_threads(config.torch_threads)
     reg = Registry(config.registry)
-    if reg.root.is_dir():
+    if reg.root.is_dir() and not worker:
         reg.clean_staging()  # uploads of a killed predecessor
-    state = ServerState(
+    procs = None
+    if config.heavy_processes and not worker:
+        from hide.server.procpool import ProcessPool
+
+        procs = ProcessPool(config.heavy_processes, config.heavy_queue, config.request_budget_s,
+                            json.dumps(dataclasses.asdict(config), default=str))
+    return ServerState(
         config, reg,
         ModelCache(reg, planners=config.planner_cache, agents=config.agent_cache, ref_ttl_s=config.ref_ttl_s),
         GridCache(config.grid_cache_bytes, config.max_grid_side),
@@ -105,15 +114,34 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret and not config.session_store else None),
         (RedisSessions(config.session_store, ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
-                       timeout_s=config.session_store_timeout_s) if config.session_store else None),
+                       timeout_s=config.session_store_timeout_s) if config.session_store and not worker else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
         WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s, nice=config.heavy_nice),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
+        procs,
     )
+
+
+def create_app(config: ServerConfig | None = None) -> FastAPI:
+    """Build the FastAPI app for ``config`` (see the module docstring for the API)."""
+    config = config or ServerConfig()
+    state = build_state(config)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        if state.procs is not None:
+            await state.procs.start()  # before the first request: a worker takes seconds to load
+        try:
+            yield
+        finally:
+            if state.procs is not None:
+                state.procs.shutdown()
+
     app = FastAPI(
         title="hide", version="1", docs_url=None, redoc_url=None,  # the Swagger UI needs a CDN
         description="HiDe planners and controllers as a service: subgoals from a grid and a pose, acting "
                     "with composed agents, the layer registry. Errors: {\"error\": {code, message, field}}.",
+        lifespan=lifespan,
     )
     app.state.hide = state
     install_error_handlers(app)

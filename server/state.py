@@ -3,16 +3,21 @@ dependencies through which the routers get at it."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Request
+from pydantic import BaseModel
 
 from hide.registry import Registry
 from hide.server.models import GridCache, ModelCache, OccupancyCache, ValueCache
-from hide.server.pool import Gate, WorkPool
+from hide.server.pool import Deadline, Gate, WorkPool
 from hide.server.sessions import RedisSessions, SessionStore, SignedSessions
+
+if TYPE_CHECKING:
+    from hide.server.procpool import ProcessPool
 
 
 @dataclass
@@ -50,6 +55,10 @@ class ServerConfig:
     """Threads for heavy requests (see ``light_cells``): big grids run there, so they cannot delay small ones."""
     heavy_queue: int = 8
     """Heavy jobs that may wait for a heavy thread (503 beyond)."""
+    heavy_processes: int = 0
+    """Heavy planning (``/v1/subgoal``, ``/v1/plan_path``, ``/v1/subgoal/map`` above ``light_cells``) in this many
+    worker processes instead of the heavy threads (:mod:`hide.server.procpool`): no GIL shared with the event
+    loop, and a job past its budget is killed. 0: heavy threads. Acting and publishing stay in threads."""
     heavy_nice: int = 10
     """Scheduling priority (Linux ``nice``) of the heavy threads: the event loop and light requests go first."""
     light_cells: int = 4096
@@ -108,6 +117,17 @@ class ServerState:
     """Heavy requests and publishing."""
     uploads: Gate
     """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
+    procs: ProcessPool | None = None
+    """Heavy planning in worker processes (``heavy_processes``), or ``None``: in the ``heavy`` threads."""
+
+    async def run_planning(self, route: str, req: BaseModel, fn: Callable[[Deadline], bytes], cells: int,
+                           calls: int = 1) -> bytes:
+        """A planning job (``fn``, the route function bound to this state and ``req``) in its pool; a heavy one
+        in the worker processes when there are some (they run the same function on ``req``'s JSON)."""
+        pool = self.pool_for(cells, calls)
+        if pool is self.heavy and self.procs is not None:
+            return await self.procs.run(route, req.model_dump_json().encode())
+        return await pool.run(fn)
 
     @property
     def session_mode(self) -> str:

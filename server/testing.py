@@ -104,12 +104,24 @@ class ServerProcess:
         assert self.proc is not None
         return self.proc.pid
 
+    def children(self) -> list[int]:
+        """Pids of the server's child processes (its heavy workers, ``--heavy-processes``)."""
+        out: list[int] = []
+        for task in Path(f"/proc/{self.pid}/task").iterdir():
+            text = (task / "children").read_text().split()
+            out += [int(v) for v in text]
+        return out
+
     def rss_kib(self) -> int:
-        """The server's resident set size (KiB) from /proc."""
-        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-        raise RuntimeError("VmRSS not found")
+        """The resident set size (KiB) of the server and its worker processes, from /proc."""
+        total = 0
+        for pid in [self.pid, *self.children()]:
+            try:
+                lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+            except FileNotFoundError:  # a worker that just ended
+                continue
+            total += next(int(line.split()[1]) for line in lines if line.startswith("VmRSS:"))
+        return total
 
     def __exit__(self, *exc: Any) -> None:
         if self.proc is not None and self.proc.poll() is None:

@@ -240,6 +240,9 @@ def register(app: typer.Typer) -> None:
         heavy_threads: Annotated[int, typer.Option(help="threads for big grids (cells x planner calls above "
                                                    "--light-cells) and publishing")] = 1,
         heavy_queue: Annotated[int, typer.Option(help="heavy requests that may wait (503 beyond)")] = 8,
+        heavy_processes: Annotated[int, typer.Option(help="plan on big grids in this many worker processes (no "
+                                                     "GIL shared with small requests; a job past its budget "
+                                                     "is killed) instead of the heavy threads; 0: threads")] = 0,
         light_cells: Annotated[int, typer.Option(help="grid cells x planner calls up to which a request is "
                                                  "light")] = 4096,
         inline_cells: Annotated[int, typer.Option(help="a /v1/subgoal on at most this many cells, planner loaded, "
@@ -277,10 +280,10 @@ def register(app: typer.Typer) -> None:
             token = os.environ.get(token_env)
             if not token:
                 _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
-        if (min(threads, heavy_threads) < 1 or min(queue, heavy_queue, light_cells, inline_cells) < 0
+        if (min(threads, heavy_threads) < 1 or min(queue, heavy_queue, light_cells, inline_cells, heavy_processes) < 0
                 or min(request_budget, read_timeout, upload_timeout) <= 0 or max_plan_work < 1 or cache_mb < 0):
-            _fail("--threads and --heavy-threads must be >= 1, --queue, --heavy-queue, --light-cells, --inline-cells "
-                  ">= 0, "
+            _fail("--threads and --heavy-threads must be >= 1, --queue, --heavy-queue, --heavy-processes, "
+                  "--light-cells, --inline-cells >= 0, "
                   "--request-budget, --read-timeout, --upload-timeout and "
                   "--max-plan-work > 0, --cache-mb >= 0", 2)
         if registry is not None and not registry.is_dir():
@@ -307,6 +310,7 @@ def register(app: typer.Typer) -> None:
                               max_body_bytes=max_body_kb * 1024,
                               max_upload_bytes=int(max_upload_mb * (1 << 20)), threads=threads,
                               queue_depth=queue, heavy_threads=heavy_threads, heavy_queue=heavy_queue,
+                              heavy_processes=heavy_processes,
                               light_cells=light_cells, inline_cells=inline_cells,
                               request_budget_s=request_budget,
                               read_timeout_s=read_timeout, upload_timeout_s=upload_timeout,

@@ -46,8 +46,10 @@ def _ready(state: ServerState) -> Response:
         return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
     return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
                   "pid": os.getpid(), "sessions": state.session_mode,
-                  "pools": {name: {"threads": p.workers, "admitted": p.admitted, "capacity": p.capacity}
-                            for name, p in (("light", state.pool), ("heavy", state.heavy))}})
+                  "pools": {**{name: {"threads": p.workers, "admitted": p.admitted, "capacity": p.capacity}
+                               for name, p in (("light", state.pool), ("heavy", state.heavy))},
+                            **({"heavy_processes": {"processes": state.procs.workers, "admitted": state.procs.admitted,
+                                                    "capacity": state.procs.capacity}} if state.procs else {})}})
 
 
 @router.get("/v1/layouts", tags=["viewer"])

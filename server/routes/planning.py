@@ -169,7 +169,7 @@ async def subgoal(req: SubgoalRequest, state: State) -> Response:
     cells = grid_cells(req.grid)
     if state.may_run_inline(cells) and not is_3d(req.grid) and state.models.planner_in_memory(req.planner):
         return json_bytes(_subgoal(state, req, Deadline(state.config.request_budget_s)))  # small: on the loop
-    return json_bytes(await state.pool_for(cells).run(partial(_subgoal, state, req)))
+    return json_bytes(await state.run_planning("subgoal", req, partial(_subgoal, state, req), cells))
 
 
 MAP_MAX_SIDE = 512
@@ -207,7 +207,7 @@ async def subgoal_on_map(req: MapSubgoalRequest, state: State) -> Response:
     """The planner's next subgoal on a ROS ``nav_msgs/OccupancyGrid`` map (``hide.agents.external_maps``: occupied at
     ``occupied_at``, unknown cells as walls unless ``unknown="free"``), pose, goal and answer in the map frame."""
     cells = len(req.occupancy_grid.get("data", [])) if isinstance(req.occupancy_grid.get("data"), list) else 0
-    return json_bytes(await state.pool_for(cells).run(partial(_map_subgoal, state, req)))
+    return json_bytes(await state.run_planning("subgoal_map", req, partial(_map_subgoal, state, req), cells))
 
 
 def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> bytes:
@@ -249,5 +249,5 @@ def _plan_path(state: ServerState, req: PlanPathRequest, deadline: Deadline) -> 
 @router.post("/v1/plan_path", response_model=PlanPathResponse, responses=ERROR_RESPONSES)
 async def plan_path(req: PlanPathRequest, state: State) -> Response:
     """The chain of subgoals from ``pose`` to ``goal``: plan, jump to the absolute subgoal, repeat."""
-    pool = state.pool_for(len(req.grid) * len(req.grid[0]), req.max_steps)
-    return json_bytes(await pool.run(partial(_plan_path, state, req)))
+    return json_bytes(await state.run_planning("plan_path", req, partial(_plan_path, state, req),
+                                               len(req.grid) * len(req.grid[0]), req.max_steps))
