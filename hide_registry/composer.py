@@ -464,9 +464,10 @@ def check_pair(registry: Store, planner_ref: str | Ref, controller_ref: str | Re
         notes.append(f"planner trained with H={p.horizon}, controller with H={c.horizon}; "
                      f"the agent uses H={h}")
     if chosen is not None:
+        units = c.subgoal.units  # rad for a joint-space controller
         notes.append(f"adapter: planner_xy = {chosen.scale:g} * controller_xy + {list(chosen.offset)}"
-                     + (f"; obstacles grown by {chosen.clearance:g} m" if chosen.clearance else "")
-                     + (f"; subgoals cut to {chosen.reach:g} m ahead" if chosen.reach else "")
+                     + (f"; obstacles grown by {chosen.clearance:g} {units}" if chosen.clearance else "")
+                     + (f"; subgoals cut to {chosen.reach:g} {units} ahead" if chosen.reach else "")
                      + (f"; plans on {chosen.margin} free cell(s) around the layout" if chosen.margin else ""))
     return Composition(p_res, c_res, p, c, mismatches, chosen, proposed, h, notes=notes, derivation=lines)
 
