@@ -67,7 +67,7 @@ def test_corrected_interfaces_keep_the_weights_and_are_stable() -> None:
 
 
 # The README's commands name these agents by bare reference; composing or importing must not move them.
-PUBLISHED = {"ball-ball": 1, "ant-ball": 3, "ant-ant": 4, "ball-ant": 4, "ball-arm": 3}
+PUBLISHED = {"ball-ball": 1, "ant-ball": 3, "ant-ant": 4, "ball-ant": 5, "ball-arm": 3}  # ball-ant@5: no flags
 
 
 def test_bare_agent_refs_resolve_to_the_published_agents() -> None:
@@ -104,7 +104,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "ball-ball": (500, 0.8),    # measured 1.0 on these layouts
     "ant-ball": (500, 0.8),     # 1.0
     "ant-ant": (1000, 0.5),     # 1.0 (@4: ant@3 layers, clearance 1 m; @3 without it: 0.9, 1 flipped)
-    "ball-ant": (1000, 0.6),    # 1.0 (@4: reach 4.5 m, controller/ant@3)
+    "ball-ant": (1000, 0.6),    # 1.0 (@5: the no-flag composition, clearance 1.136 m, reach 4.6 m, controller/ant@4)
     "ball-arm": (500, 0.6),     # 0.9375 (15 of 16; @3: controller/arm@3, margin 1, reach 8 cm)
     # the reacher's baseline agents, on the first 8 validation tasks (docs/reacher3d.md)
     "shortest-path-3d-pd": (300, 0.75),  # 8 of 8
