@@ -238,16 +238,22 @@ def test_small_grids_do_not_wait_behind_big_ones(registry: Path) -> None:
         small = {"grid": ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"], "pose": [-6.0, 6.0],
                  "goal": [2.0, 6.0]}
         assert c.post("/v1/subgoal", json=small).status_code == 200  # warm
-        with ThreadPoolExecutor(3) as ex:
-            big = [ex.submit(httpx.post, srv.url + "/v1/plan_path", json=big_request(max_steps=16,
-                                                                                    goal=[250.0 - 8 * k, -250.0]),
-                             timeout=60) for k in range(3)]
-            time.sleep(0.5)
+        def plan_path(k: int) -> tuple[int, float]:
+            resp = httpx.post(srv.url + "/v1/plan_path", json=big_request(max_steps=16, goal=[250.0 - 8 * k, -250.0]),
+                              timeout=60)
+            return resp.status_code, time.perf_counter()
+
+        with ThreadPoolExecutor(6) as ex:
+            # six of them queue in the one heavy thread: seconds of work (0.15-1 s each), whatever the machine
+            big = [ex.submit(plan_path, k) for k in range(6)]
+            time.sleep(0.2)
             took = []
             for _ in range(10):
                 t0 = time.perf_counter()
                 assert c.post("/v1/subgoal", json=small).status_code == 200
                 took.append(time.perf_counter() - t0)
-            assert not all(f.done() for f in big)  # the big ones were still running meanwhile
-            assert {f.result().status_code for f in big} <= {200, 503}
+            smalls_done = time.perf_counter()
+            results = [f.result() for f in big]
+        assert max(t for _, t in results) > smalls_done  # the heavy pool was still busy while they were answered
+        assert {code for code, _ in results} <= {200, 503}
         assert statistics.median(took) < 0.1, took
