@@ -46,7 +46,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hide.server.testing import ServerProcess, free_port, make_tiny_registry  # noqa: E402
+from hide.server.testing import ServerProcess, child_pids, free_port, make_tiny_registry  # noqa: E402
 
 GRID = ["######", "#S#G.#", "#.##.#", "#..#.#", "#....#", "######"]
 CELL = 4.0
@@ -241,18 +241,10 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
             "server_cpu_ms_per_request": (cpu * 1e3 / total) if cpu and total else None}
 
 
-def _tree(pid: int) -> list[int]:
-    """``pid`` and its child processes (the server's heavy workers with ``--heavy-processes``)."""
-    out = [pid]
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(v) for v in (task / "children").read_text().split()]
-    return out
-
-
 def cpu_s(pid: int) -> float:
     """CPU seconds (user + system) a process and its live children have used, from /proc."""
     total = 0.0
-    for p in _tree(pid):
+    for p in [pid, *child_pids(pid)]:
         try:
             fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
         except FileNotFoundError:

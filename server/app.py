@@ -63,8 +63,6 @@ Health
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import json
 import logging
 import os
 from collections.abc import AsyncIterator
@@ -101,8 +99,7 @@ def build_state(config: ServerConfig, *, worker: bool = False) -> ServerState:
     if config.heavy_processes and not worker:
         from hide.server.procpool import ProcessPool
 
-        procs = ProcessPool(config.heavy_processes, config.heavy_queue, config.request_budget_s,
-                            json.dumps(dataclasses.asdict(config), default=str))
+        procs = ProcessPool(config.heavy_processes, config.heavy_queue, config.request_budget_s, config.to_json())
     return ServerState(
         config, reg,
         ModelCache(reg, planners=config.planner_cache, agents=config.agent_cache, ref_ttl_s=config.ref_ttl_s),
@@ -157,4 +154,4 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 def app_from_env() -> FastAPI:
     """The app for one of several uvicorn worker processes: its :class:`ServerConfig` comes as JSON in
     ``$HIDE_SERVE_CONFIG`` (``uvicorn.run("hide.server.app:app_from_env", factory=True, workers=N)``)."""
-    return create_app(ServerConfig(**json.loads(os.environ[CONFIG_ENV])))
+    return create_app(ServerConfig.from_json(os.environ[CONFIG_ENV]))

@@ -3,6 +3,8 @@ dependencies through which the routers get at it."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,6 +95,14 @@ class ServerConfig:
     """Connect and reply timeout towards the session store (an outage is a 503 after about twice this)."""
     torch_threads: int | None = 1
     """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
+
+    def to_json(self) -> str:
+        """This config as JSON, for the processes that rebuild it (``hide serve --workers``, heavy workers)."""
+        return json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(self).items()})
+
+    @classmethod
+    def from_json(cls, text: str) -> ServerConfig:
+        return cls(**json.loads(text))
 
 
 @dataclass

@@ -56,6 +56,25 @@ def hide_executable() -> list[str]:
     return [sys.executable, "-c", "from hide.cli import main; main()"]
 
 
+def child_pids(pid: int) -> list[int]:
+    """Pids of the live child processes of ``pid``, from /proc."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(v) for v in (task / "children").read_text().split()]
+    return out
+
+
+def stop_process(proc: subprocess.Popen[bytes]) -> None:
+    """Terminate ``proc``, and kill it if it has not ended 10 s later."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class ServerProcess:
     """``hide serve`` in a subprocess on a free loopback port; a context manager that waits for /healthz."""
 
@@ -106,11 +125,7 @@ class ServerProcess:
 
     def children(self) -> list[int]:
         """Pids of the server's child processes (its heavy workers, ``--heavy-processes``)."""
-        out: list[int] = []
-        for task in Path(f"/proc/{self.pid}/task").iterdir():
-            text = (task / "children").read_text().split()
-            out += [int(v) for v in text]
-        return out
+        return child_pids(self.pid)
 
     def rss_kib(self) -> int:
         """The resident set size (KiB) of the server and its worker processes, from /proc."""
@@ -124,13 +139,8 @@ class ServerProcess:
         return total
 
     def __exit__(self, *exc: Any) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        if self.proc is not None:
+            stop_process(self.proc)
 
 
 def copy_registry(src: str | Path, dst: str | Path) -> Path:
@@ -182,13 +192,8 @@ class RedisServer:
         raise RuntimeError(f"redis-server did not answer on port {self.port} within {timeout} s")
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        if self.proc is not None:
+            stop_process(self.proc)
         self.proc = None
 
     def __enter__(self) -> RedisServer:

@@ -90,7 +90,7 @@ def main() -> None:
     from hide.server.procpool import WORKER_CONFIG_ENV, read_frame, write_frame
     from hide.server.state import ServerConfig
 
-    config = ServerConfig(**json.loads(os.environ[WORKER_CONFIG_ENV]))
+    config = ServerConfig.from_json(os.environ[WORKER_CONFIG_ENV])
     if config.heavy_nice > 0 and hasattr(os, "nice"):
         os.nice(config.heavy_nice)  # the event loop and light requests get the CPU first, as with heavy threads
     state = build_state(config, worker=True)

@@ -332,13 +332,9 @@ def register(app: typer.Typer) -> None:
             uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
                         access_log=access_log, log_level=log_level)
             return
-        import dataclasses
-        import json
-
         from hide.server.app import CONFIG_ENV
 
-        fields = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
-        os.environ[CONFIG_ENV] = json.dumps(fields)  # each worker process builds its app from it
+        os.environ[CONFIG_ENV] = config.to_json()  # each worker process builds its app from it
         typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions "
                    f"{'in ' + sessions if sessions else 'are signed tokens'}", err=True)
         uvicorn.run("hide.server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
