@@ -141,7 +141,7 @@ codes = []
 
 def grid(i):
     rows = ["#" * n] + ["#" + "." * (n - 2) + "#" for _ in range(n - 2)] + ["#" * n]
-    k = 1 + i % 120
+    k = 2 + i % 120  # rows 2..121: never the start row (1) or the goal row (126), so no pose lands in a wall
     rows[k] = "#" + "." * (i % 90) + "#" + "." * (n - 3 - i % 90) + "#"
     return rows
 
