@@ -98,3 +98,57 @@ def test_training_checkpoints_resumes_and_exports_layers_that_compose(tmp_path):
         art = load_artifact(exported[kind])
         reg.publish(kind, "reacher3d", art.tensors, art.manifest)
     assert compose(reg, "planner/reacher3d", "controller/reacher3d").ok
+
+
+def test_kept_snapshots_are_scored_on_validation_and_the_best_is_selected(tmp_path):
+    """``--keep-snapshots`` exports the layers at every evaluation; ``scripts/select_snapshot.py`` scores each on
+    validation tasks, resumes its record, picks the most successes (ties: the latest) and refuses a test set."""
+    import importlib.util
+    from pathlib import Path
+
+    from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
+
+    spec = importlib.util.spec_from_file_location(
+        "select_snapshot", Path(__file__).resolve().parents[1] / "scripts" / "select_snapshot.py")
+    select = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(select)
+
+    config = Reacher3DTrainConfig(episodes=4, eval_every=2, eval_episodes=1, pool_sets=1, warmup_transitions=50,
+                                  episode_step_cap=40, planner_batch=8, controller_batch=32)
+    run = tmp_path / "run"
+    trainer = Reacher3DTrainer(config, run)
+    trainer.keep_snapshots = True
+    trainer.train(progress=False)
+    kept = select.kept_snapshots(run, 0)
+    assert [e for e, _ in kept] == [2, 4]
+    assert select.kept_snapshots(run, 3) == kept[1:]
+    # The snapshots differ: training went on between them.
+    a, b = ((d / "controller" / "manifest.json").read_text() for _, d in kept)
+    assert json.loads(a)["sha256"] != json.loads(b)["sha256"]
+
+    assert select.choose({2: {"successes": 3}, 4: {"successes": 3}, 6: {"successes": 1}}) == 4
+    assert select.choose({2: {"successes": 5}, 4: {"successes": 3}}) == 2
+
+    validation = tmp_path / "validation" / "tasks.json"
+    validation.parent.mkdir()
+    save_tasks(validation, generate_tasks(2, seed=7), {"command": "test"})
+    out = tmp_path / "selection.json"
+    args = [str(run), "--tasks", str(validation), "--episodes", "2", "--max-steps", "40", "--json", str(out)]
+    assert select.main(args) == 0
+    record = json.loads(out.read_text())
+    assert set(record["scores"]) == {"2", "4"} and record["episodes"] == 2
+    chosen = record["chosen_episode"]
+    assert chosen == select.choose({int(e): s for e, s in record["scores"].items()})
+    selected = run / "selected"
+    chosen_dir = dict(kept)[chosen]
+    for kind in ("planner", "controller"):
+        assert (selected / kind / "manifest.json").read_bytes() == (chosen_dir / kind / "manifest.json").read_bytes()
+    # Resumed: a scored snapshot is not evaluated again (its recorded score is kept as written).
+    record["scores"]["2"]["successes"] = 99
+    out.write_text(json.dumps(record))
+    assert select.main(args) == 0
+    assert json.loads(out.read_text())["chosen_episode"] == 2
+    # A test set is refused.
+    test_file = tmp_path / "tasks.json"
+    save_tasks(test_file, generate_tasks(1, seed=8), {"command": "test"})
+    assert select.main([str(run), "--tasks", str(test_file), "--json", str(tmp_path / "x.json")]) == 2

@@ -81,6 +81,9 @@ def register(app: typer.Typer) -> None:
         stop_after: float = typer.Option(None, help="Stop (after checkpointing) after this many minutes."),
         until_episode: int = typer.Option(None, min=1, help="Pause (after checkpointing) at this episode; run "
                                                             "again with a larger value, or without, to go on."),
+        keep_snapshots: bool = typer.Option(False, help="At every evaluation also export the layers to "
+                                            "<run_dir>/kept/episode-N/ (to choose a checkpoint on validation "
+                                            "afterwards: scripts/select_snapshot.py)."),
         progress: bool = typer.Option(True, help="Show the progress line (episodes, ETA, success)."),
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
@@ -115,6 +118,7 @@ def register(app: typer.Typer) -> None:
             trainer: Any = {"arm": PushTrainer, "reacher3d": Reacher3DTrainer}.get(body, Trainer)(config, run_dir)
         except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
             raise _fail(str(exc).strip('"')) from None
+        trainer.keep_snapshots = keep_snapshots
         k = trainer.counters
         if k.episode:
             typer.echo(f"resuming {run_dir} at episode {k.episode} ({k.env_steps:,} env steps, "

@@ -51,9 +51,10 @@ def training_record(trainer: Any) -> dict[str, Any]:
             "command": train_command(trainer.config)}
 
 
-def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str, Path]:
-    """Write ``<run_dir>/export/{planner,controller}`` artifacts (weights + manifest, hashed); a
-    controller-only run (the arm) exports just ``controller``."""
+def export_run(trainer: Any, results: dict[str, Any] | None = None, into: Path | None = None) -> dict[str, Path]:
+    """Write ``<run_dir>/export/{planner,controller}`` artifacts (weights + manifest, hashed), or under
+    ``into`` instead (the kept snapshots of :func:`keep_snapshot`); a controller-only run (the arm) exports
+    just ``controller``."""
     out = {}
     record = training_record(trainer)
     layers = [("controller", trainer.controller)]
@@ -61,7 +62,7 @@ def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str,
         layers.insert(0, ("planner", trainer.planner))
     for kind, layer in layers:
         tensors, manifest = export_layer(layer, training=record, results=results or {})
-        directory = Path(trainer.run_dir) / "export" / kind
+        directory = Path(into or Path(trainer.run_dir) / "export") / kind
         # A run's export is its latest state: build the new one beside the old, then swap them in.
         fresh = directory.with_name(f".{kind}.new")
         shutil.rmtree(fresh, ignore_errors=True)
@@ -76,3 +77,14 @@ def export_run(trainer: Any, results: dict[str, Any] | None = None) -> dict[str,
             fresh.rename(directory)
         out[kind] = directory
     return out
+
+
+KEPT_DIR = "kept"
+"""``<run_dir>/kept/episode-NNNNNNNN/{planner,controller}``: the layers as they were at each evaluation
+(``hide train --keep-snapshots``), for choosing a checkpoint on validation afterwards
+(``scripts/select_snapshot.py``)."""
+
+
+def keep_snapshot(trainer: Any) -> dict[str, Path]:
+    """Export the trainer's layers, as they are now, to ``<run_dir>/kept/episode-<episode>/``."""
+    return export_run(trainer, into=Path(trainer.run_dir) / KEPT_DIR / f"episode-{trainer.counters.episode:08d}")

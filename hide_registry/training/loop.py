@@ -41,6 +41,7 @@ from hide.training.checkpoint import (
     save_checkpoint,
     write_progress,
 )
+from hide.training.export import keep_snapshot
 from hide.training.progress import ProgressLine, eta_seconds
 
 ROLLING = 50
@@ -133,6 +134,8 @@ class TrainingLoop(ABC):
         self.interrupted: int | None = None
         """The signal number that stopped the last :meth:`train` (``None``: it ran to its end or pause)."""
         self.tensorboard = TensorBoardLog(self.run_dir)
+        self.keep_snapshots = False
+        """Export the layers at every evaluation to ``<run_dir>/kept/episode-N/`` (``--keep-snapshots``)."""
         self._last_checkpoint = time.perf_counter()
 
     # --- hooks --------------------------------------------------------------------------------
@@ -206,6 +209,8 @@ class TrainingLoop(ABC):
                     line.update(k.episode, c.episodes, k.wall_clock_s, eta, self.progress_metrics(report, rolling))
                     if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
                         self._log(report.losses, rolling)
+                        if self.keep_snapshots:
+                            keep_snapshot(self)
                         self.save_checkpoint()
                         line.update(k.episode, c.episodes, k.wall_clock_s, eta,
                                     self.progress_metrics(report, rolling), force=True)
