@@ -2,7 +2,8 @@
 """Early stopping on validation: choose one of a run's kept snapshots by its success on validation tasks.
 
 ``hide train ... --keep-snapshots`` exports the layers at every evaluation to
-``<run_dir>/kept/episode-N/{planner,controller}``. This script evaluates each snapshot from ``--from-episode``
+``<run_dir>/kept/episode-N/{planner,controller}``; the run's final ``export/`` counts as the snapshot of its last
+episode. This script evaluates each snapshot from ``--from-episode``
 on (the planner and controller composed as ``hide compose`` does with no flags) greedily on the first
 ``--episodes`` tasks of a **validation** file, and chooses the one with the most successes (ties: the latest).
 It writes a JSON record of every snapshot's score and the choice, and copies the chosen pair to
@@ -32,13 +33,18 @@ from hide.training.export import KEPT_DIR
 
 
 def kept_snapshots(run_dir: Path, from_episode: int) -> list[tuple[int, Path]]:
-    """``[(episode, directory)]`` of the run's kept snapshots at or after ``from_episode``, oldest first."""
-    found = []
+    """``[(episode, directory)]`` of the run's kept snapshots at or after ``from_episode``, oldest first; the
+    run's final export (``<run_dir>/export``, written when training stopped) is one of them when no evaluation
+    fell on its episode (a run paused by ``--until-episode`` between evaluations)."""
+    found: dict[int, Path] = {}
     for d in sorted((run_dir / KEPT_DIR).glob("episode-*")):
-        episode = int(d.name.split("-", 1)[1])
-        if episode >= from_episode and (d / "planner").is_dir() and (d / "controller").is_dir():
-            found.append((episode, d))
-    return found
+        if (d / "planner").is_dir() and (d / "controller").is_dir():
+            found[int(d.name.split("-", 1)[1])] = d
+    final = run_dir / "export"
+    if (final / "planner").is_dir() and (final / "controller").is_dir():
+        manifest = json.loads((final / "controller" / "manifest.json").read_text(encoding="utf-8"))
+        found.setdefault(int(manifest["training"]["episodes"]), final)
+    return [(episode, found[episode]) for episode in sorted(found) if episode >= from_episode]
 
 
 def evaluate_snapshot(directory: Path, tasks: list[Any], seed: int, max_steps: int) -> dict[str, Any]:

@@ -104,6 +104,7 @@ def test_kept_snapshots_are_scored_on_validation_and_the_best_is_selected(tmp_pa
     """``--keep-snapshots`` exports the layers at every evaluation; ``scripts/select_snapshot.py`` scores each on
     validation tasks, resumes its record, picks the most successes (ties: the latest) and refuses a test set."""
     import importlib.util
+    import shutil
     from pathlib import Path
 
     from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
@@ -113,15 +114,25 @@ def test_kept_snapshots_are_scored_on_validation_and_the_best_is_selected(tmp_pa
     select = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(select)
 
-    config = Reacher3DTrainConfig(episodes=4, eval_every=2, eval_episodes=1, pool_sets=1, warmup_transitions=50,
+    config = Reacher3DTrainConfig(episodes=6, eval_every=2, eval_episodes=1, pool_sets=1, warmup_transitions=50,
                                   episode_step_cap=40, planner_batch=8, controller_batch=32)
     run = tmp_path / "run"
     trainer = Reacher3DTrainer(config, run)
     trainer.keep_snapshots = True
-    trainer.train(progress=False)
+    trainer.train(progress=False, until_episode=4)
     kept = select.kept_snapshots(run, 0)
     assert [e for e, _ in kept] == [2, 4]
     assert select.kept_snapshots(run, 3) == kept[1:]
+    # A run paused between evaluations: its final export is the last snapshot.
+    from hide.training.export import export_run
+
+    export_run(trainer)
+    assert select.kept_snapshots(run, 0) == kept  # episode 4 was evaluated: its kept copy stands
+    trainer.train(progress=False, until_episode=5)
+    export_run(trainer)
+    assert [e for e, _ in select.kept_snapshots(run, 0)] == [2, 4, 5]
+    assert select.kept_snapshots(run, 5) == [(5, run / "export")]
+    shutil.rmtree(run / "export")
     # The snapshots differ: training went on between them.
     a, b = ((d / "controller" / "manifest.json").read_text() for _, d in kept)
     assert json.loads(a)["sha256"] != json.loads(b)["sha256"]
