@@ -27,9 +27,16 @@ TINY = dict(episodes=6, controller_updates=4, planner_updates=2, controller_batc
             warmup_transitions=50, eval_every=3, eval_episodes=1, episode_step_cap=200, horizon=10,
             controller_buffer=20_000, planner_buffer=5_000, rehearsal_every=4)
 
-PINNED = "ce77b4d8f754c88741dfb83adeccf1ac59f7b7352bf27f70087126a89d5a8d21"
-"""sha256 of the final checkpoint tensors of :func:`_tiny_run`, computed with the hand-written loop
-before the shared one replaced it (commit 531d374), torch 2.13.0 CPU."""
+PINNED = {
+    "AVX512": "ce77b4d8f754c88741dfb83adeccf1ac59f7b7352bf27f70087126a89d5a8d21",
+    "AVX2": "671138de6e4e87966646b500b5cd46e220cd2c3cb90101421b7c57cdf7337d9f",
+}
+"""sha256 of the final checkpoint tensors of :func:`_tiny_run` as the hand-written loop wrote them before the
+shared one replaced it (commit 531d374), torch 2.13.0 CPU, by the kernels torch picks for the CPU
+(``torch.backends.cpu.get_cpu_capability()``): float reductions round differently with AVX2 and AVX-512.
+The AVX2 digest was computed on 2026-12-18 by running commit 531d374's own ``Trainer`` on an AMD EPYC
+(AVX2, no AVX-512). The other was pinned on an earlier machine whose capability was not recorded; it is not
+the AVX2 one, so it is filed under AVX512."""
 ADDED_SINCE = ("planner_replay/data.reached",)
 """Checkpoint tensors added after the digest was pinned (the reachability labels, all 0/1/NaN of a run without a
 learned reachability map); left out of the digest, which still covers every tensor that existed then."""
@@ -80,7 +87,10 @@ def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> 
     assert result["digests"][0] == result["digests"][1]
     if torch.__version__.split("+")[0] != "2.13.0":
         pytest.skip(f"the pinned digest was computed with torch 2.13.0, this is {torch.__version__}")
-    assert result["digests"][0] == PINNED
+    capability = torch.backends.cpu.get_cpu_capability()
+    if capability not in PINNED:
+        pytest.skip(f"no digest pinned for CPU capability {capability} (pinned: {', '.join(PINNED)})")
+    assert result["digests"][0] == PINNED[capability]
 
 
 def test_resume_keeps_the_elapsed_time(tmp_path: Path) -> None:
