@@ -110,7 +110,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "shortest-path-3d-pd": (300, 0.75),  # 8 of 8
     "reacher3d-init-pd": (300, 0.6),     # 8 of 8 (untrained 3-D planner)
     "direct-3d-pd": (300, 0.25),         # 4 of 8: every second task is blocked on the straight line
-    "reacher3d": (300, 0.6),             # 7 of 8 (@2, seed 0 at 740 episodes: 92.6 % on all 500 validation tasks)
+    "reacher3d": (300, 0.6),             # @5 (seed 0, episode 600: 95.4 % on all 500 validation tasks)
 }
 
 
