@@ -73,6 +73,13 @@ class ControllerConfig:
     norm_clip: float = 5.0
     norm_max_count: float = 1e6
     """Cap on the normaliser's sample count, so that its statistics keep tracking a changing buffer."""
+    observes_position: bool = False
+    """The policy also sees the body's world position (``goal_dims``, in ``goal_units``) — the flat HRL
+    baselines' controller (HAC: both levels see the same state) and, with ``goal_frame="absolute"``, the
+    HiDe-A ablation. The network's input is then ``[position, obs, goal]``; ``obs_dim`` and ``observation``
+    stay the proprioception alone, and :class:`~hide.hierarchy.HierarchicalAgent` passes the position
+    (declared in the interface: ``extra["observes"]``). Left out of :meth:`to_dict` when off, so the
+    controllers published before it existed serialise as before."""
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)
@@ -131,14 +138,26 @@ class ControllerConfig:
             if not float(self.reach) > 0:
                 raise ValueError(f"ControllerConfig.reach must be > 0, got {self.reach!r}")
             set_("reach", float(self.reach))
+        if not isinstance(self.observes_position, bool):
+            raise ValueError(f"ControllerConfig.observes_position must be a bool, got {self.observes_position!r}")
         if self.free_margin is not None:
             if not float(self.free_margin) >= 0:
                 raise ValueError(f"ControllerConfig.free_margin must be >= 0 metres, got {self.free_margin!r}")
             set_("free_margin", float(self.free_margin))
 
     @property
+    def position_dim(self) -> int:
+        """Width of the position input: ``goal_dim`` when :attr:`observes_position`, else 0."""
+        return self.goal_dim if self.observes_position else 0
+
+    @property
+    def input_obs_dim(self) -> int:
+        """Width of the network's observation input: the position (if observed), then the proprioception."""
+        return self.position_dim + self.obs_dim
+
+    @property
     def input_dim(self) -> int:
-        return self.obs_dim + self.goal_dim
+        return self.input_obs_dim + self.goal_dim
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -146,6 +165,8 @@ class ControllerConfig:
             d[k] = list(d[k])
         d["observation"] = [[n, s] for n, s in self.observation]
         d["goal_bounds"] = [[a, b] for a, b in self.goal_bounds]
+        if not self.observes_position:
+            del d["observes_position"]
         return d
 
     @classmethod

@@ -5,7 +5,9 @@ achieved positions ``xy[0..n]`` (world xy of the body, or of the cube for the ar
 actions between them. :func:`add_hindsight_segment` stores the ``n`` transitions three times — for
 the goal that was asked for, for a goal achieved later in the segment ("future"), and for where
 the segment ended ("final") — with the sparse reward ``0`` (and ``done``) when the next position is
-within ``threshold`` (L∞) of the goal, else ``−1``. Goals are relative: ``target − xy``.
+within ``threshold`` (L∞) of the goal, else ``−1``. Goals are relative (``target − xy``), or the target
+itself for a controller of absolute goals (``goal_frame="absolute"``, whose observation then holds its
+position: :attr:`~hide.controllers.configs.ControllerConfig.observes_position`).
 """
 
 from __future__ import annotations
@@ -25,13 +27,15 @@ def controller_replay(obs_dim: int, action_dim: int, capacity: int, goal_dim: in
 
 def add_hindsight_segment(replay: ReplayBuffer, obs: np.ndarray, xy: np.ndarray, actions: np.ndarray,
                           subgoal: np.ndarray, threshold: float, rng: np.random.Generator,
-                          fell: float | None = None) -> int:
+                          fell: float | None = None, goal_frame: str = "relative") -> int:
     """Store one segment with its asked-for, future and final goals; returns the transitions added.
 
     ``fell`` (a penalty, e.g. H): the segment's last step put the body where it cannot go on from (the
     ant on its back). That step is stored, for every goal, as reward ``−fell`` and ``done`` — never as a
     goal reached — and the hindsight goals come only from positions before it.
     """
+    if goal_frame not in ("relative", "absolute"):
+        raise ValueError(f"goal_frame must be 'relative' or 'absolute', got {goal_frame!r}")
     n = len(actions)
     if n == 0:
         return 0
@@ -46,9 +50,13 @@ def add_hindsight_segment(replay: ReplayBuffer, obs: np.ndarray, xy: np.ndarray,
     if last > 1:
         targets.append(np.repeat(xy[last][None], n, axis=0))
     for target in targets:
-        goal = (target - xy[:-1]).astype(np.float32)
-        next_goal = (target - xy[1:]).astype(np.float32)
-        hit = np.max(np.abs(next_goal), axis=1) <= threshold
+        if goal_frame == "absolute":
+            goal = next_goal = target.astype(np.float32)
+            hit = np.max(np.abs(target - xy[1:]), axis=1) <= threshold
+        else:
+            goal = (target - xy[:-1]).astype(np.float32)
+            next_goal = (target - xy[1:]).astype(np.float32)
+            hit = np.max(np.abs(next_goal), axis=1) <= threshold
         reward = np.where(hit, 0.0, -1.0).astype(np.float32)
         done = hit.astype(np.float32)
         if fell is not None:

@@ -257,8 +257,9 @@ class DDPGLearner:
         g = torch.as_tensor(np.asarray(goal, dtype=np.float32))
         single = g.ndim == 1
         g = g.reshape(-1, cc.goal_dim)
-        o = torch.as_tensor(np.asarray(obs if cc.obs_dim else np.zeros((g.shape[0], 0)), dtype=np.float32))
-        o = o.reshape(g.shape[0], cc.obs_dim)
+        width = cc.input_obs_dim  # [position, proprioception] for a controller that observes its position
+        o = torch.as_tensor(np.asarray(obs if width else np.zeros((g.shape[0], 0)), dtype=np.float32))
+        o = o.reshape(g.shape[0], width)
         x = self.target_actor.normalize_input(o, g)
         a = (self.target_actor.act_input(x) if action is None
              else torch.as_tensor(np.asarray(action, dtype=np.float32)).reshape(g.shape[0], cc.action_dim))

@@ -72,6 +72,11 @@ def mlp_backward(mlp: MLP, inputs: list[torch.Tensor], grad_out: torch.Tensor,
     return d
 
 
+CONTROLLER_OBSERVES_POSITION = ("position", "proprioception", "goal")
+"""``interface.extra["observes"]`` of a controller that sees its world position (absent: proprioception and
+goal only, every controller published before the option existed)."""
+
+
 class Controller(nn.Module):
     """The goal-conditioned actor: ``π(obs, goal_rel) = tanh(MLP([obs, goal])) · scale + offset``."""
 
@@ -99,8 +104,9 @@ class Controller(nn.Module):
 
     # ---------------------------------------------------------------- torch path
     def normalize_input(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """``[obs, goal]`` concatenated (and standardised when the config asks for it)."""
-        x = torch.cat([obs, goal], dim=-1) if self.config.obs_dim else goal
+        """``[obs, goal]`` concatenated (and standardised when the config asks for it); ``obs`` is
+        ``[position, proprioception]`` (``input_obs_dim`` wide) for a controller that observes its position."""
+        x = torch.cat([obs, goal], dim=-1) if self.config.input_obs_dim else goal
         if self.config.normalize:
             std = self.norm_var.clamp_min(1e-8).sqrt()
             x = ((x - self.norm_mean) / std).clamp_(-self.config.norm_clip, self.config.norm_clip)
@@ -122,7 +128,7 @@ class Controller(nn.Module):
         """Fold a batch into the running mean/variance (Chan's parallel formula); no-op unless normalising."""
         if not self.config.normalize:
             return
-        x = torch.cat([obs, goal], dim=-1) if self.config.obs_dim else goal
+        x = torch.cat([obs, goal], dim=-1) if self.config.input_obs_dim else goal
         x = x.reshape(-1, self.config.input_dim).float()
         n_b = float(x.shape[0])
         if n_b == 0:
@@ -157,9 +163,11 @@ class Controller(nn.Module):
             self._np_key = key
         return self._np_layers
 
-    def act(self, obs: Any, goal: Any) -> np.ndarray:
+    def act(self, obs: Any, goal: Any, position: Any = None) -> np.ndarray:
         """Greedy action(s), numpy in and out: ``obs (obs_dim,)`` + ``goal (goal_dim,)`` → ``(action_dim,)``,
-        or batched ``(B, ·)`` → ``(B, action_dim)``. ``obs`` may be ``None`` when ``obs_dim == 0``."""
+        or batched ``(B, ·)`` → ``(B, action_dim)``. ``obs`` may be ``None`` when ``obs_dim == 0``.
+        ``position`` (``(goal_dim,)`` or ``(B, goal_dim)``, world): required by a controller that
+        :attr:`~ControllerConfig.observes_position`, refused by one that does not."""
         cfg = self.config
         g = np.asarray(goal, dtype=np.float32)
         single = g.ndim == 1
@@ -167,13 +175,22 @@ class Controller(nn.Module):
         if g2.shape[-1] != cfg.goal_dim:
             raise ValueError(f"Controller.act: goal has shape {g.shape}, expected (…, {cfg.goal_dim})")
         b = g2.shape[0]
+        parts = []
+        if cfg.observes_position:
+            if position is None:
+                raise ValueError("Controller.act: this controller observes its position; pass position=")
+            p = np.asarray(position, dtype=np.float32)
+            if p.size != b * cfg.goal_dim:
+                raise ValueError(f"Controller.act: position has shape {p.shape}, expected ({b}, {cfg.goal_dim})")
+            parts.append(p.reshape(b, cfg.goal_dim))
+        elif position is not None:
+            raise ValueError("Controller.act: this controller does not observe its position (position= given)")
         if cfg.obs_dim:
             o = np.asarray(obs, dtype=np.float32)
             if o.size != b * cfg.obs_dim:
                 raise ValueError(f"Controller.act: obs has shape {o.shape}, expected ({b}, {cfg.obs_dim})")
-            x = np.concatenate([o.reshape(b, cfg.obs_dim), g2], axis=1)
-        else:
-            x = g2
+            parts.append(o.reshape(b, cfg.obs_dim))
+        x = np.concatenate([*parts, g2], axis=1) if parts else g2
         layers = self._numpy_params()
         if self._np_norm is not None:
             mean, var = self._np_norm
@@ -197,7 +214,10 @@ class Controller(nn.Module):
             body=cfg.body,
             subgoal=SubgoalSpec(dims=cfg.goal_dims, frame=cfg.goal_frame, units=cfg.goal_units,
                                 bounds=cfg.goal_bounds, threshold=cfg.goal_threshold),
-            inputs=(TensorSpec("observation", (cfg.obs_dim,), "float32",
+            inputs=(*((TensorSpec("position", (cfg.goal_dim,), "float32",
+                                  f"the body's world position ({', '.join(cfg.goal_dims)}, {cfg.goal_units})"),)
+                      if cfg.observes_position else ()),
+                    TensorSpec("observation", (cfg.obs_dim,), "float32",
                                "proprioceptive observation, laid out as `observation`"),
                     TensorSpec("goal", (cfg.goal_dim,), "float32",
                                f"subgoal ({cfg.goal_frame} to the body position, {cfg.goal_units})")),
@@ -208,7 +228,9 @@ class Controller(nn.Module):
             control_period=cfg.control_period,
             horizon=cfg.horizon,
             extra={"hidden": list(cfg.hidden), "normalize": cfg.normalize,
-                   "policy": "tanh(MLP([obs, goal])) * scale + offset",
+                   **({"policy": "tanh(MLP([position, obs, goal])) * scale + offset",
+                       "observes": list(CONTROLLER_OBSERVES_POSITION)} if cfg.observes_position else
+                      {"policy": "tanh(MLP([obs, goal])) * scale + offset"}),
                    **({} if cfg.cell_size is None else {"cell_size": cfg.cell_size}),
                    **{k: getattr(cfg, k) for k in ("footprint_radius", "reach", "free_margin")
                       if getattr(cfg, k) is not None}},

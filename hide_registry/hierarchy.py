@@ -4,6 +4,16 @@ This is the one code path for acting — training evaluation, ``hide eval``, and
 endpoint all go through :class:`HierarchicalAgent`. The functional decomposition is enforced here:
 the planner gets only the occupancy grid, the body's world xy and the goal; the controller gets only
 the body's proprioception and the subgoal relative to its current position.
+
+A layer may declare that it sees more, in its interface's ``extra["observes"]`` — what the flat HRL
+baselines need (HAC: both levels see the same state, :mod:`hide.planners.flat`), and nothing else gets:
+
+* a planner that observes ``"proprioception"`` is also handed the body's proprioception
+  (``plan(..., observation=...)``);
+* a controller that observes ``"position"`` is also handed the body's world position
+  (``act(obs, goal, position=xy)``, :attr:`~hide.controllers.configs.ControllerConfig.observes_position`);
+* a controller whose ``subgoal.frame`` is ``absolute`` gets the subgoal in world coordinates instead of
+  relative to its position.
 """
 
 from __future__ import annotations
@@ -43,6 +53,11 @@ def shorten(relative: np.ndarray, reach: float) -> np.ndarray:
     return relative * (reach / distance)
 
 
+def observes(spec: Any) -> tuple[str, ...]:
+    """What a layer declares it sees beyond its kind's usual inputs (``interface.extra["observes"]``)."""
+    return tuple(str(v) for v in (spec.extra.get("observes") or ()))
+
+
 @dataclass
 class PlanStep:
     """One planner decision, kept for pictures and the REST API."""
@@ -80,6 +95,12 @@ class HierarchicalAgent:
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
         self.margin = int(getattr(adapter, "margin", 0) or 0)
+        self.planner_observes_proprioception = "proprioception" in observes(planner.interface())
+        """Hand the planner the body's proprioception (a flat HRL planner's declared input)."""
+        self.controller_observes_position = "position" in observes(ctrl_iface)
+        """Hand the controller the body's world position (in controller units)."""
+        self.controller_goal_absolute = ctrl_iface.subgoal.frame == "absolute"
+        """Hand the controller the subgoal as a world point rather than relative to its position."""
         self._grid: np.ndarray | None = None
         self._frame: Any = None
         """A :class:`~hide.agents.grid.GridFrame` (mazes) or :class:`~hide.agents.voxels.VoxelFrame` (joint-space
@@ -129,12 +150,18 @@ class HierarchicalAgent:
         self.subgoal = None if sub is None else np.asarray(sub, dtype=np.float64).reshape(len(self.offset))
         self._since_plan, self._steps = int(state["since_plan"]), int(state["steps"])
 
-    def replan(self, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``."""
+    def replan(self, xy: np.ndarray, goal: np.ndarray, observation: np.ndarray | None = None) -> np.ndarray:
+        """Ask the planner for a new absolute subgoal (body world, metres) from position ``xy``;
+        ``observation``: the body's proprioception, for a planner that declares it observes it."""
         if self._grid is None or self._frame is None:
             raise RuntimeError("call reset(layout, cell_size) before acting")
+        seen = {}
+        if self.planner_observes_proprioception:
+            if observation is None:
+                raise ValueError("this planner observes the body's proprioception: replan(..., observation=)")
+            seen["observation"] = np.asarray(observation, dtype=np.float32)
         result = self.planner.plan(self._grid, self._frame, self._inside(self.to_planner(xy)),
-                                   self._inside(self.to_planner(goal)))
+                                   self._inside(self.to_planner(goal)), **seen)
         self.subgoal = (np.asarray(result.absolute, dtype=np.float64) - self.offset) / self.scale
         cov = getattr(result, "covariance", None)
         self.plans.append(PlanStep(self._steps, tuple(float(v) for v in xy), tuple(float(v) for v in self.subgoal),
@@ -159,13 +186,16 @@ class HierarchicalAgent:
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The primitive action for a dict observation (``observation``, ``achieved_goal``, ``desired_goal``)."""
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+        proprio = np.asarray(obs["observation"], dtype=np.float32)
         if self.needs_plan(xy):
-            self.replan(xy, np.asarray(obs["desired_goal"], dtype=np.float64))
+            self.replan(xy, np.asarray(obs["desired_goal"], dtype=np.float64), proprio)
         relative = shorten(self.subgoal - xy, self.reach)
         self._since_plan += 1
         self._steps += 1
-        return self.controller.act(np.asarray(obs["observation"], dtype=np.float32),
-                                   relative.astype(np.float32))
+        goal = xy + relative if self.controller_goal_absolute else relative
+        if self.controller_observes_position:
+            return self.controller.act(proprio, goal.astype(np.float32), position=xy.astype(np.float32))
+        return self.controller.act(proprio, goal.astype(np.float32))
 
 
 @dataclass
