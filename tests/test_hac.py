@@ -124,12 +124,12 @@ def test_tiny_run_exports_reports_and_draws(tmp_path: Path) -> None:
 
 def test_hindsight_relabelling_rewards(tmp_path: Path) -> None:
     """Controller and planner hindsight copies get reward 0/done exactly when the relabelled goal is met."""
-    from hide.training.hac import _Segment
+    from hide.training.hac import Segment
 
     trainer = Trainer(TrainConfig(body="ball", maze="complex", seed=0, **TINY), tmp_path)
     obs = [np.zeros(4, np.float32) for _ in range(4)]
     xy = [np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([2.0, 0.0]), np.array([3.0, 0.0])]
-    seg = _Segment(obs=obs, xy=xy, actions=[np.ones(2, np.float32)] * 3)
+    seg = Segment(obs=obs, xy=xy, actions=[np.ones(2, np.float32)] * 3)
     trainer._store_controller_segment(seg, subgoal=np.array([10.0, 0.0]))   # never reached
     rows = trainer.controller_replay.arrays()
     goal, next_goal, reward, done = rows["goal"], rows["next_goal"], rows["reward"], rows["done"]

@@ -13,24 +13,32 @@ from hide.layers import export_layer
 def train_command(config: Any) -> str:
     """The ``hide train`` command line that reproduces ``config`` (a TrainConfig or PushTrainConfig;
     defaults left out)."""
-    if hasattr(config, "train_command"):  # a trainer with its own command line (the reacher)
+    if hasattr(config, "train_command"):  # a trainer with its own command line (the reacher, flat HRL)
         return config.train_command()
-    default = type(config)().to_dict()
     c = config.to_dict()
     if "body" in c:
-        parts = [f"hide train {c['body']} --maze {c['maze']} --seed {c['seed']}"]
+        head = f"hide train {c['body']} --maze {c['maze']} --seed {c['seed']}"
     else:
-        parts = [f"hide train arm --seed {c['seed']}"]
+        head = f"hide train arm --seed {c['seed']}"
+    return " ".join([head, *option_texts(config, given=("body", "maze", "seed"))])
+
+
+def option_texts(config: Any, given: tuple[str, ...]) -> list[str]:
+    """``--episodes N`` and the ``--set key=value`` options for the fields of ``config`` that differ from
+    their defaults, except the ``given`` ones (already on the command line)."""
+    default = type(config)().to_dict()
+    c = config.to_dict()
+    parts = []
     if c["episodes"] != default["episodes"]:
         parts.append(f"--episodes {c['episodes']}")
     for key, value in c.items():
-        if key in ("body", "maze", "seed", "episodes") or value == default[key]:
+        if key in (*given, "episodes") or value == default[key]:
             continue
         if key in LEARNER_PREFIX:  # learner knobs: --set controller.lr_actor=...
             parts += [f"--set {LEARNER_PREFIX[key]}.{k}={_text(v)}" for k, v in value.items()]
         else:
             parts.append(f"--set {key}={_text(value)}")
-    return " ".join(parts)
+    return parts
 
 
 LEARNER_PREFIX = {"controller_learner": "controller", "planner_learner": "planner", "planner_config": "planner_layer"}

@@ -232,12 +232,49 @@ class _Arena:
 
 
 @dataclass
-class _Segment:
+class Segment:
     """One controller attempt toward one subgoal (the unit of the controller's hindsight)."""
 
     obs: list[np.ndarray] = field(default_factory=list)
     xy: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
+
+
+Attempt = tuple[np.ndarray, np.ndarray, np.ndarray, bool]
+"""One planner decision of an episode: ``(position at issue, subgoal, position at its end, reached)``."""
+
+
+@dataclass(frozen=True)
+class PlannerHindsight:
+    """One top-level transition HAC's hindsight makes from an episode's attempts (:func:`planner_hindsight`)."""
+
+    attempt: int
+    """Index of the attempt it is made from."""
+    action: np.ndarray
+    """The hindsight action: the subgoal if the controller reached it, else where the body got."""
+    goal: np.ndarray
+    """The episode's goal, or a hindsight goal (where a later attempt, or the last one, ended)."""
+    reward: float
+    """0 when the attempt ended within the goal threshold of ``goal``, else −1."""
+    done: bool
+    first: bool
+    """The transition for the episode's own goal (the one a reachability label goes with)."""
+
+
+def planner_hindsight(attempts: list[Attempt], goal: np.ndarray, goal_threshold: float,
+                      rng: np.random.Generator) -> list[PlannerHindsight]:
+    """HAC's hindsight for the top level: every attempt, as the hindsight action that was achieved, for the
+    episode's goal and two hindsight goals (the end of a random later-or-same attempt, and of the last one)."""
+    n, out = len(attempts), []
+    for k, (_xy0, subgoal, xy1, reached) in enumerate(attempts):
+        action = subgoal if reached else xy1
+        goals = [goal, attempts[int(rng.integers(k, n))][2]]
+        if n > 1:
+            goals.append(attempts[-1][2])
+        for j, g in enumerate(goals):
+            hit = bool(np.max(np.abs(g - xy1)) <= goal_threshold)
+            out.append(PlannerHindsight(k, action, g, 0.0 if hit else -1.0, hit, j == 0))
+    return out
 
 
 def _scheme(config: TrainConfig) -> tuple[str, float, int]:
@@ -384,14 +421,14 @@ class Trainer(JointTrainingLoop):
             obs, _ = env.reset(seed=episode_seed)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
-        attempts: list[tuple[np.ndarray, np.ndarray, np.ndarray, bool]] = []  # (xy0, subgoal, xy1, reached)
+        attempts: list[Attempt] = []
         steps, success = 0, False
 
         for _attempt in range(H):
             subgoal = self.propose_subgoal(xy, goal, rehearsal)
             xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
             believed = 0.0 if frozen else self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
-            seg = _Segment(obs=[obs0], xy=[xy0])
+            seg = Segment(obs=[obs0], xy=[xy0])
             reached = flipped = False
             for _ in range(H):
                 rel = (subgoal - xy).astype(np.float32)
@@ -424,7 +461,7 @@ class Trainer(JointTrainingLoop):
         return {"success": float(success), "steps": float(steps), "subgoal_reach": reach}
 
     # --- transitions -------------------------------------------------------------------------
-    def _store_controller_segment(self, seg: _Segment, subgoal: np.ndarray, fell: bool = False) -> None:
+    def _store_controller_segment(self, seg: Segment, subgoal: np.ndarray, fell: bool = False) -> None:
         """Primitive transitions toward ``subgoal`` plus hindsight copies (future and final goals);
         ``fell``: the segment ended with the body flipping over (a −H failure)."""
         from hide.controllers.hindsight import add_hindsight_segment
@@ -464,19 +501,13 @@ class Trainer(JointTrainingLoop):
         controller.eval()
         return controller
 
-    def _store_planner_attempts(self, attempts: list, goal: np.ndarray) -> None:
+    def _store_planner_attempts(self, attempts: list[Attempt], goal: np.ndarray) -> None:
         """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
-        c, n = self.config, len(attempts)
-        for k, (xy0, subgoal, xy1, reached) in enumerate(attempts):
-            action = subgoal if reached else xy1
-            goals = [goal, attempts[int(self.rng.integers(k, n))][2]]
-            if n > 1:
-                goals.append(attempts[-1][2])
-            for j, g in enumerate(goals):
-                hit = bool(np.max(np.abs(g - xy1)) <= c.goal_threshold)
-                # the action pixel was reached (the subgoal, or where the body got): one label per attempt
-                self._store_planner(xy0, action, xy1, g, reward=0.0 if hit else -1.0, done=hit,
-                                    reached=True if j == 0 else None)
+        for t in planner_hindsight(attempts, goal, self.config.goal_threshold, self.rng):
+            xy0, _, xy1, _ = attempts[t.attempt]
+            # the action pixel was reached (the subgoal, or where the body got): one label per attempt
+            self._store_planner(xy0, t.action, xy1, t.goal, reward=t.reward, done=t.done,
+                                reached=True if t.first else None)
 
     # --- learning ----------------------------------------------------------------------------
     def update(self, controller_only: bool = False) -> dict[str, float]:

@@ -234,15 +234,11 @@ class Reacher3DTrainer(JointTrainingLoop):
 
     def _store_planner_attempts(self, grid_id: int, attempts: list, goal: np.ndarray) -> None:
         """Hindsight-action transitions for the task's target and two hindsight goals per attempt."""
-        c, n = self.config, len(attempts)
-        for k, (q0, subgoal, q1, reached) in enumerate(attempts):
-            action = subgoal if reached else q1
-            goals = [goal, attempts[int(self.rng.integers(k, n))][2]]
-            if n > 1:
-                goals.append(attempts[-1][2])
-            for g in goals:
-                hit = bool(np.max(np.abs(g - q1)) <= c.goal_threshold)
-                self._store_planner(grid_id, q0, action, q1, g, reward=0.0 if hit else -1.0, done=hit)
+        from hide.training.hac import planner_hindsight
+
+        for t in planner_hindsight(attempts, goal, self.config.goal_threshold, self.rng):
+            q0, _, q1, _ = attempts[t.attempt]
+            self._store_planner(grid_id, q0, t.action, q1, t.goal, reward=t.reward, done=t.done)
 
     def update(self) -> dict[str, float]:
         c, out = self.config, {}
