@@ -47,6 +47,7 @@ _BUILTIN: dict[str, str] = {
     "hide.planner.mvprop": "hide.planners.planner:HiDePlanner",
     "hide.controller.ddpg": "hide.controllers.ddpg:Controller",
     "hide.planner.classical": "hide.planners.classical:ClassicalPlanner",
+    "hide.planner.hac": "hide.planners.flat:FlatPlanner",
     "hide.planner.mvprop3d": "hide.planners.planner3d:HiDePlanner3D",
     "hide.planner.classical3d": "hide.planners.classical3d:ClassicalPlanner3D",
     "hide.controller.scripted_pusher": "hide.agents.arm.scripted:PusherController",
