@@ -220,6 +220,7 @@ class Controller(nn.Module):
                     TensorSpec("observation", (cfg.obs_dim,), "float32",
                                "proprioceptive observation, laid out as `observation`"),
                     TensorSpec("goal", (cfg.goal_dim,), "float32",
+                               f"subgoal (world position, {cfg.goal_units})" if cfg.goal_frame == "absolute" else
                                f"subgoal ({cfg.goal_frame} to the body position, {cfg.goal_units})")),
             outputs=(TensorSpec("action", (cfg.action_dim,), "float32",
                                 f"action in [{cfg.action_low}, {cfg.action_high}]"),),

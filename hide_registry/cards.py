@@ -32,6 +32,26 @@ WHAT = {
 }
 
 
+def _what(m: dict[str, Any]) -> str:
+    """What the artifact is, for the card's first line: a layer that declares it sees more than its kind's
+    usual inputs (``interface.extra["observes"]``, the flat HRL baselines) says what it sees instead."""
+    kind = str(m.get("kind"))
+    iface = m.get("interface") if isinstance(m.get("interface"), dict) else {}
+    extra = iface.get("extra") if isinstance(iface.get("extra"), dict) else {}
+    observes = extra.get("observes")
+    if not isinstance(observes, list) or kind not in ("planner", "controller"):
+        return WHAT.get(kind, "a hide artifact")
+    frame = (iface.get("subgoal") or {}).get("frame", "relative")
+    names = [f"the body's {'world ' if v == 'position' else ''}{v}" if v != "goal" else "the goal" for v in observes]
+    seen = " and ".join([", ".join(names[:-1]), names[-1]]) if len(names) > 1 else "".join(names)
+    if kind == "planner":
+        grid = ", never the occupancy grid" if extra.get("reads_grid") is False else ""
+        return (f"a **flat HRL top level** ({extra.get('method', 'flat')}): it sees {seen}{grid}, and proposes the "
+                f"next subgoal ({frame}) for a control layer")
+    return (f"a goal-conditioned **control layer** that sees {seen} (subgoals {frame}) — the flat HRL "
+            "baselines' low level, not HiDe's proprioceptive one — and outputs the body's actions")
+
+
 def _ref(m: dict[str, Any]) -> str:
     return f"{m.get('kind')}/{m.get('name')}@{m.get('version')}"
 
@@ -163,7 +183,7 @@ def render_card(manifest: dict[str, Any]) -> str:
     tags = ", ".join(["hide", "hierarchical-rl", kind] + ([body] if body else []))
     header = ["---", "library_name: hide", f"tags: [{tags}]",
               f"hide_ref: {_ref(m)}", f"sha256: {m.get('sha256')}", "---", ""]
-    out = header + [f"# {_ref(m)}", "", f"This is {WHAT.get(kind, 'a hide artifact')}"
+    out = header + [f"# {_ref(m)}", "", f"This is {_what(m)}"
                     + (f", for the **{body}** body." if body and kind != "agent" else "."), ""]
     for title, section in (("Interface", _interface_section(m)), ("How it was trained", _training_section(m)),
                            ("Results", _results_section(m)), ("How to use it", _usage_section(m))):

@@ -26,7 +26,7 @@ def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
     from hide.training.export import LEARNER_PREFIX
 
     classes = {"controller_learner": DDPGConfig, "planner_learner": PlannerLearnerConfig,
-               "planner_config": PlannerConfig}
+               "planner_config": PlannerConfig, **getattr(config_cls, "LEARNER_CONFIGS", {})}
     learners = {prefix: (name, classes[name])
                 for name, prefix in LEARNER_PREFIX.items() if name in field_types(config_cls)}
     plain = sorted(k for k in field_types(config_cls) if k not in LEARNER_PREFIX)
@@ -71,6 +71,10 @@ def register(app: typer.Typer) -> None:
         maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, arena "
                                                  "(controller pre-training) or random (a new random layout "
                                                  "every episode)."),
+        method: str = typer.Option("hide", help="hide (the functional decomposition: a planner over the map on "
+                                                "a proprioceptive controller) or hac (the flat HRL baseline of "
+                                                "the paper's Table I: both levels see the body's state, no map; "
+                                                "ball, ant or humanoid on a simple/complex training layout)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
         episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
@@ -87,12 +91,14 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, help="Show the progress line (episodes, ETA, success)."),
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
-        for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles).
+        for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles); with
+        ``--method hac``, the flat HRL baseline (both levels see the body's state and no map).
 
         Ctrl-C or SIGTERM stops after the current episode and writes a checkpoint first; run the same
         command again to resume (the elapsed time carries on)."""
         from hide.extras import MissingExtraError
         from hide.training.export import export_run
+        from hide.training.flat_hrl import METHODS, FlatTrainConfig, FlatTrainer
         from hide.training.hac import TrainConfig, Trainer
         from hide.training.progress import format_duration
         from hide.training.push_training import PushTrainConfig, PushTrainer
@@ -100,7 +106,13 @@ def register(app: typer.Typer) -> None:
 
         if body not in BODIES:
             raise _fail(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
-        config_cls = {"arm": PushTrainConfig, "reacher3d": Reacher3DTrainConfig}.get(body, TrainConfig)
+        if method != "hide" and method not in METHODS:
+            raise _fail(f"unknown method {method!r}; expected hide or one of {', '.join(METHODS)}")
+        flat = method != "hide"
+        if flat and body in ("arm", "reacher3d"):
+            raise _fail(f"--method {method} trains the maze bodies (ball, ant, humanoid), not {body}")
+        config_cls = FlatTrainConfig if flat else {"arm": PushTrainConfig,
+                                                   "reacher3d": Reacher3DTrainConfig}.get(body, TrainConfig)
         try:
             overrides = parse_overrides(set_, config_cls)
             if episodes is not None:
@@ -111,11 +123,16 @@ def register(app: typer.Typer) -> None:
             elif body == "reacher3d":
                 config = Reacher3DTrainConfig(seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"reacher3d-s{seed}"
+            elif flat:
+                config = FlatTrainConfig(method=method, body=body, maze=maze, seed=seed, **overrides)
+                run_dir = run_dir or Path("runs") / f"{method}-{body}-{maze}-s{seed}"
             else:
                 config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
             # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
-            trainer: Any = {"arm": PushTrainer, "reacher3d": Reacher3DTrainer}.get(body, Trainer)(config, run_dir)
+            trainer_cls = FlatTrainer if flat else {"arm": PushTrainer,
+                                                    "reacher3d": Reacher3DTrainer}.get(body, Trainer)
+            trainer: Any = trainer_cls(config, run_dir)
         except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
             raise _fail(str(exc).strip('"')) from None
         trainer.keep_snapshots = keep_snapshots
