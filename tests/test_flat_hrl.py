@@ -229,3 +229,36 @@ def test_hide_train_method_hac_exports_layers_that_compose_and_evaluate(tmp_path
     layer_types = {json.loads((reg.root / kind / "hac-ball" / "1" / "manifest.json").read_text())["layer_type"]
                    for kind in ("planner", "controller")}
     assert layer_types == {"hide.planner.hac", "hide.controller.ddpg"}
+
+
+# ------------------------------------------------------------------------------------ the REST server
+def test_the_server_acts_with_a_hac_agent_and_says_why_its_planner_cannot_answer_a_subgoal_call(
+        tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from hide.composer import compose
+    from hide.server.app import ServerConfig, create_app
+
+    reg = Registry(tmp_path / "registry")
+    for kind, layer in (("planner", _ball_flat_planner(seed=5)), ("controller", _position_controller(seed=6))):
+        tensors, manifest = export_layer(layer, name="hac")
+        reg.publish(kind, "hac", tensors, manifest)
+    assert compose(reg, "planner/hac", "controller/hac", name="hac").ok
+    grid = CORRIDOR.strip().splitlines()
+    start, goal = [-7.5, 0.25], [8.0, 0.0]
+    with TestClient(create_app(ServerConfig(registry=reg.root))) as client:
+        refused = client.post("/v1/subgoal", json={"planner": "planner/hac", "grid": grid, "pose": start,
+                                                   "goal": goal})
+        assert refused.status_code == 422 and refused.json()["error"]["code"] == "planner_needs_state", refused.text
+        session = client.post("/v1/sessions", json={"agent": "agent/hac", "grid": grid, "cell_size": 4.0})
+        assert session.status_code == 201, session.text
+        agent = reg.load_agent("agent/hac")
+        agent.reset(parse_maze(CORRIDOR)[0], 4.0)
+        for k in range(3):
+            obs = [0.1 * k, 0.0, 0.2, 0.0]
+            out = client.post("/v1/act", json={"session": session.json()["session"], "observation": obs,
+                                               "position": start, "goal": goal})
+            assert out.status_code == 200, out.text
+            want = agent.act({"observation": np.array(obs), "achieved_goal": np.array(start),
+                              "desired_goal": np.array(goal)})
+            np.testing.assert_allclose(out.json()["action"], want, rtol=1e-5, atol=1e-6)

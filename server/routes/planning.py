@@ -17,6 +17,7 @@ from fastapi.responses import Response
 
 from hide.agents.grid import GridFrame
 from hide.artifact import ArtifactError
+from hide.hierarchy import observes
 from hide.server.errors import model_error
 from hide.server.models import InputError, LoadedPlanner, ParsedGrid
 from hide.server.pool import Deadline
@@ -36,11 +37,17 @@ router = APIRouter(tags=["planning"])
 
 
 def loaded_planner(state: ServerState, ref: str) -> LoadedPlanner:
-    """The planner ``ref`` names; 404/422 in the error shape otherwise."""
+    """The planner ``ref`` names; 404/422 in the error shape otherwise — also 422 ``planner_needs_state`` for a
+    planner that observes the body's proprioception (a flat HRL top level), which these calls do not carry."""
     try:
-        return state.models.planner(ref)
+        lp = state.models.planner(ref)
     except (ArtifactError, OSError) as exc:
         raise model_error(exc, "planner") from exc
+    if "proprioception" in observes(lp.planner.interface()):
+        raise InputError(f"{lp.resolved.ref} observes the body's proprioception, which a subgoal call does not "
+                         "carry; run it in a composed agent (/v1/sessions and /v1/act)", "planner",
+                         "planner_needs_state")
+    return lp
 
 
 @dataclass
