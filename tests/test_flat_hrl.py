@@ -181,6 +181,30 @@ def test_a_tiny_hac_run_pauses_resumes_like_an_unbroken_one_and_exports(tmp_path
         FlatTrainer(FlatTrainConfig(seed=3, **TINY), tmp_path / "broken")
 
 
+def test_subgoal_testing_penalises_missed_tests_and_a_flip_ends_the_episode(tmp_path: Path) -> None:
+    config = FlatTrainConfig(seed=5, subgoal_test_prob=1.0, flip_ends_episode=True, **TINY)
+    trainer = FlatTrainer(config, tmp_path)
+    stats = trainer.run_episode()                  # every attempt a test: the untrained controller misses most
+    rows = trainer.planner_replay.arrays()
+    penalties = int((rows["reward"] == -config.horizon).sum())
+    assert stats["tests"] > 0 and penalties >= 1
+    assert np.all(rows["done"][rows["reward"] == -config.horizon] == 1.0)
+    # the penalty's action is the offset the top level chose, within its box
+    assert np.all(np.abs(rows["action"]) <= config.subgoal_bound + 1e-6)
+    step, calls = trainer.env.step, []
+
+    def step_that_flips_on_the_fifth_call(action):
+        obs, reward, terminated, truncated, info = step(action)
+        calls.append(1)
+        return obs, reward, terminated, truncated, {**info, "flipped": len(calls) == 5}
+
+    trainer.env.step = step_that_flips_on_the_fifth_call
+    before = int((trainer.controller_replay.arrays()["reward"] == -config.horizon).sum())
+    assert trainer.run_episode()["steps"] == 5
+    after = int((trainer.controller_replay.arrays()["reward"] == -config.horizon).sum())
+    assert after - before == 3                     # the flip step, in each of its three hindsight copies
+
+
 def test_the_train_command_round_trips() -> None:
     from hide.cli.train import parse_overrides
 
@@ -229,6 +253,12 @@ def test_hide_train_method_hac_exports_layers_that_compose_and_evaluate(tmp_path
     layer_types = {json.loads((reg.root / kind / "hac-ball" / "1" / "manifest.json").read_text())["layer_type"]
                    for kind in ("planner", "controller")}
     assert layer_types == {"hide.planner.hac", "hide.controller.ddpg"}
+    # hide report runs it as a row like any other (a run folder's export)
+    report = CliRunner().invoke(app, ["report", str(run_dir), "--label", "HAC", "--out", str(tmp_path / "table"),
+                                      "--sets", "simple", "--episodes", "1"])
+    assert report.exit_code == 0, report.output
+    table = json.loads((tmp_path / "table.json").read_text())
+    assert "HAC" in json.dumps(table) and (tmp_path / "table.md").exists()
 
 
 # ------------------------------------------------------------------------------------ the REST server

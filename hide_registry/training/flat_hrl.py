@@ -95,6 +95,10 @@ class FlatTrainConfig:
     eval_every: int = 100
     eval_episodes: int = 10
     checkpoint_every_s: float = 120.0
+    flip_ends_episode: bool = False
+    """Training only: a body that flips (the ant on its back) ends its episode, the step into the flip stored as
+    a −H failure for every goal — as :attr:`hide.training.hac.TrainConfig.flip_ends_episode` (HiDe's ant runs
+    use it; give the HAC ant the same)."""
     physics: str = ""
     """The body's integration scheme (``""``: the body's own), as :class:`hide.training.hac.TrainConfig`."""
     torch_threads: int = 1
@@ -231,7 +235,7 @@ class FlatTrainer(TrainingLoop):
             tests += testing
             xy0, top0 = xy.copy(), self._top_input(xy, proprio)
             seg = Segment(obs=[self._controller_input(xy, proprio)], xy=[xy0])
-            reached = False
+            reached = flipped = False
             for _ in range(H):
                 action = self.controller.act(proprio, subgoal.astype(np.float32), position=xy.astype(np.float32))
                 if not testing:
@@ -243,18 +247,19 @@ class FlatTrainer(TrainingLoop):
                 seg.actions.append(np.asarray(action, dtype=np.float32))
                 seg.obs.append(self._controller_input(xy, proprio))
                 seg.xy.append(xy)
-                reached = bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
-                success = bool(info.get("is_success", False))
-                if reached or success or truncated or steps >= c.episode_step_cap:
+                flipped = c.flip_ends_episode and bool(info.get("flipped", False))
+                reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
+                success = not flipped and bool(info.get("is_success", False))
+                if reached or success or flipped or truncated or steps >= c.episode_step_cap:
                     break
-            self._store_controller_segment(seg, subgoal)
+            self._store_controller_segment(seg, subgoal, fell=flipped)
             top1 = self._top_input(xy, proprio)
             if testing and not reached and not success:  # HAC's subgoal-testing penalty
                 self.planner_replay.add(obs=top0, goal=goal.astype(np.float32), action=offset.astype(np.float32),
                                         reward=-float(H), next_obs=top1, next_goal=goal.astype(np.float32), done=1.0)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             top_inputs.append((top0, top1))
-            if success or steps >= c.episode_step_cap:
+            if success or flipped or steps >= c.episode_step_cap:
                 break
         self._store_planner_attempts(attempts, top_inputs, goal)
         k.env_steps += steps
@@ -262,12 +267,14 @@ class FlatTrainer(TrainingLoop):
                 "subgoal_reach": float(np.mean([a[3] for a in attempts])), "tests": float(tests)}
 
     # --- transitions -------------------------------------------------------------------------
-    def _store_controller_segment(self, seg: Segment, subgoal: np.ndarray) -> None:
-        """Primitive transitions toward the absolute ``subgoal`` plus hindsight copies (future, final)."""
+    def _store_controller_segment(self, seg: Segment, subgoal: np.ndarray, fell: bool = False) -> None:
+        """Primitive transitions toward the absolute ``subgoal`` plus hindsight copies (future, final);
+        ``fell``: the segment ended with the body flipping over (a −H failure)."""
         from hide.controllers.hindsight import add_hindsight_segment
 
         add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
-                              subgoal, self.config.subgoal_threshold, self.rng, goal_frame="absolute")
+                              subgoal, self.config.subgoal_threshold, self.rng,
+                              fell=float(self.config.horizon) if fell else None, goal_frame="absolute")
 
     def _store_planner_attempts(self, attempts: list[Attempt], top_inputs: list[tuple[np.ndarray, np.ndarray]],
                                 goal: np.ndarray) -> None:
