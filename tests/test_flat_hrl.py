@@ -191,6 +191,9 @@ def test_subgoal_testing_penalises_missed_tests_and_a_flip_ends_the_episode(tmp_
     assert np.all(rows["done"][rows["reward"] == -config.horizon] == 1.0)
     # the penalty's action is the offset the top level chose, within its box
     assert np.all(np.abs(rows["action"]) <= config.subgoal_bound + 1e-6)
+    # subgoals (the controller's absolute goals) stay on the maze, as in evaluation
+    goals = trainer.controller_replay.arrays()["goal"]
+    assert np.all(np.abs(goals) <= np.array(trainer.frame.half_extent) + 1e-6)
     step, calls = trainer.env.step, []
 
     def step_that_flips_on_the_fifth_call(action):

@@ -33,6 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from hide.agents.grid import GridFrame
 from hide.agents.maze import Layout
 from hide.configs import check_overrides, config_from_dict
 from hide.controllers.ddpg import DDPGConfig
@@ -191,6 +192,8 @@ class FlatTrainer(TrainingLoop):
             control_period=spec.control_period, goal_threshold=c.subgoal_threshold, goal_bounds=box,
             goal_frame="absolute", observes_position=True, cell_size=self.cell_size,
             footprint_radius=body.footprint_radius))
+        self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.planner.config.pixels_per_cell)
+        """The training maze's grid frame: subgoals are kept on it, as :meth:`FlatPlanner.plan` keeps them."""
         self.planner_learner = DDPGLearner(self.planner.actor, c.learner_config("planner"))
         self.controller_learner = DDPGLearner(self.controller, c.learner_config("controller"))
         self.planner_replay = controller_replay(self.planner.actor.config.input_obs_dim, 2, c.planner_buffer)
@@ -213,9 +216,11 @@ class FlatTrainer(TrainingLoop):
         return np.concatenate([xy.astype(np.float32), proprio])
 
     def propose_subgoal(self, xy: np.ndarray, proprio: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Explored top-level decision: the subgoal offset (m, within ± ``subgoal_bound``)."""
+        """Explored top-level decision: an absolute subgoal within ± ``subgoal_bound`` of ``xy``, kept on the
+        maze's grid (as in evaluation)."""
         offset = self.planner.offset(xy, goal, proprio if self.config.planner_observes_proprioception else None)
-        return self.planner_learner.explore(offset, self.rng).astype(np.float64)
+        explored = self.planner_learner.explore(offset, self.rng).astype(np.float64)
+        return self.frame.clip_inside(xy + explored)
 
     # --- one training episode ----------------------------------------------------------------
     def run_episode(self) -> dict[str, float]:
@@ -229,8 +234,8 @@ class FlatTrainer(TrainingLoop):
         top_inputs: list[tuple[np.ndarray, np.ndarray]] = []  # the top level's observation at issue / at the end
         steps, success, tests = 0, False, 0
         for _attempt in range(H):
-            offset = self.propose_subgoal(xy, proprio, goal)
-            subgoal = xy + offset
+            subgoal = self.propose_subgoal(xy, proprio, goal)
+            offset = subgoal - xy  # the top level's action, as stored for its penalty
             testing = bool(self.rng.random() < c.subgoal_test_prob)
             tests += testing
             xy0, top0 = xy.copy(), self._top_input(xy, proprio)
