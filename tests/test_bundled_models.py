@@ -111,6 +111,10 @@ CHECKS: dict[str, tuple[int, float]] = {
     "reacher3d-init-pd": (300, 0.6),     # 8 of 8 (untrained 3-D planner)
     "direct-3d-pd": (300, 0.25),         # 4 of 8: every second task is blocked on the straight line
     "reacher3d": (300, 0.6),             # @5 (seed 0, episode 600: 95.4 % on all 500 validation tasks)
+    # the flat HRL baselines (docs/baselines-hrl.md) do not reach these goals: the check only runs them, so a
+    # layer that no longer builds, composes or acts (its declared position / proprioception inputs) fails
+    "hac-ball": (200, 0.0),              # fails most test episodes (results/baselines/hac-ball-test.md)
+    "hac-ball-simple": (200, 0.0),
 }
 
 
