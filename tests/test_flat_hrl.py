@@ -136,15 +136,18 @@ def test_controllers_without_the_option_are_as_before() -> None:
     assert ControllerConfig.from_dict(new.config.to_dict()) == new.config
     assert new.net.layers[0].in_features == 2 + 4 + 2
     # every published DDPG controller's config serialises back to its manifest's (older manifests lack some
-    # later fields, at their defaults), never with the new option
+    # later fields, at their defaults); only those published with the option (the flat baselines) carry it
     manifests = sorted(REPO.glob("models/controller/*/*/manifest.json"))
     assert manifests
+    without = 0
     for path in manifests:
         manifest = json.loads(path.read_text())
         if manifest["layer_type"] == "hide.controller.ddpg":
             again = ControllerConfig.from_dict(manifest["config"]).to_dict()
-            assert "observes_position" not in again, path
+            assert ("observes_position" in again) == bool(manifest["config"].get("observes_position")), path
             assert {k: again[k] for k in manifest["config"]} == manifest["config"], path
+            without += "observes_position" not in again
+    assert without >= 10  # the controllers published before the option existed
 
 
 def test_hindsight_of_absolute_goals_keeps_the_target() -> None:
