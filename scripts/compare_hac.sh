@@ -2,11 +2,13 @@
 # HAC (issue #18, the paper's Table I "HAC" row; docs/baselines-hrl.md) on the test split, beside HiDe's published
 # agent of the same body, on the paper's suites (100 episodes per fixed layout). The recipe was written to
 # results/baselines/choices.md before training. A killed run resumes when rerun.
-#   scripts/compare_hac.sh ball      # agent/hac-ball@1..3 (trained on the complex maze) against agent/ball-ball
+#   scripts/compare_hac.sh ball                    # agent/hac-ball@1..3 (trained on the complex maze)
+#   scripts/compare_hac.sh ball hac-ball-simple    # agent/hac-ball-simple@1..3 (trained on the simple maze)
 set -euo pipefail
 HIDE=${HIDE:-hide}
-BODY=${1:?usage: $0 BODY}
+BODY=${1:?usage: $0 BODY [NAME]}
+NAME=${2:-hac-$BODY}
 HIDE_AGENT=${HIDE_AGENT:-agent/$BODY-$BODY}
-$HIDE report --out "results/baselines/hac-$BODY-test" --sets complex,simple --split test \
+$HIDE report --out "results/baselines/$NAME-test" --sets complex,simple --split test \
   --row "HiDe ($HIDE_AGENT)=$HIDE_AGENT" \
-  --row "HAC (3 seeds)=agent/hac-$BODY@1,agent/hac-$BODY@2,agent/hac-$BODY@3"
+  --row "HAC (3 seeds)=agent/$NAME@1,agent/$NAME@2,agent/$NAME@3"
