@@ -13,7 +13,13 @@ baselines need (HAC: both levels see the same state, :mod:`hide.planners.flat`),
 * a controller that observes ``"position"`` is also handed the body's world position
   (``act(obs, goal, position=xy)``, :attr:`~hide.controllers.configs.ControllerConfig.observes_position`);
 * a controller whose ``subgoal.frame`` is ``absolute`` gets the subgoal in world coordinates instead of
-  relative to its position.
+  relative to its position;
+* a planner that declares ``extra["replan"] = "every_horizon"`` (HIRO's) is asked again only every
+  ``horizon`` steps, not also when its subgoal is reached.
+
+A relative-frame controller is handed ``subgoal − xy`` at every step, the subgoal a fixed world point
+``s_t + g_t`` between two plans: that is HIRO's goal transition ``h(s, g, s') = s + g − s'`` applied step
+after step (``g_i = s_t + g_t − s_i``), so a HIRO-trained pair acts here exactly as it was trained.
 """
 
 from __future__ import annotations
@@ -95,8 +101,12 @@ class HierarchicalAgent:
         self.clearance = float(getattr(adapter, "clearance", 0.0) or 0.0)
         self.reach = float(getattr(adapter, "reach", 0.0) or 0.0)
         self.margin = int(getattr(adapter, "margin", 0) or 0)
-        self.planner_observes_proprioception = "proprioception" in observes(planner.interface())
+        planner_iface = planner.interface()
+        self.planner_observes_proprioception = "proprioception" in observes(planner_iface)
         """Hand the planner the body's proprioception (a flat HRL planner's declared input)."""
+        self.replan_on_reach = planner_iface.extra.get("replan") != "every_horizon"
+        """Re-plan once the subgoal is reached as well as every ``horizon`` steps; off for a planner that
+        declares ``extra["replan"] = "every_horizon"`` (HIRO: a new goal every ``c`` steps, no earlier)."""
         self.controller_observes_position = "position" in observes(ctrl_iface)
         """Hand the controller the body's world position (in controller units)."""
         self.controller_goal_absolute = ctrl_iface.subgoal.frame == "absolute"
@@ -178,10 +188,11 @@ class HierarchicalAgent:
         return self._frame.clip_inside(xy)
 
     def needs_plan(self, xy: np.ndarray) -> bool:
-        """True at the start, after ``horizon`` steps on one subgoal, or once the subgoal is reached."""
+        """True at the start, after ``horizon`` steps on one subgoal, or once the subgoal is reached (unless
+        the planner re-plans only every ``horizon`` steps: :attr:`replan_on_reach`)."""
         if self.subgoal is None or self._since_plan >= self.horizon:
             return True
-        return bool(np.max(np.abs(self.subgoal - xy)) <= self.threshold)
+        return self.replan_on_reach and bool(np.max(np.abs(self.subgoal - xy)) <= self.threshold)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The primitive action for a dict observation (``observation``, ``achieved_goal``, ``desired_goal``)."""

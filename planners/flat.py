@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from torch import nn
@@ -36,6 +36,11 @@ from hide.planners.planner import PlanResult
 
 OBSERVES_WITH_PROPRIOCEPTION = ("position", "proprioception", "goal")
 OBSERVES_POSITION_ONLY = ("position", "goal")
+METHODS = ("hac", "hiro")
+"""The flat HRL methods whose top level this is (the layer type is the same: ``hide.planner.hac``)."""
+REPLAN_EVERY_HORIZON = "every_horizon"
+"""``interface.extra["replan"]`` of a top level that re-plans only every ``horizon`` steps (HIRO's fixed
+``c``), not also when the subgoal is reached (HAC's): :class:`~hide.hierarchy.HierarchicalAgent` reads it."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,15 @@ class FlatPlannerConfig:
     """Reach test |subgoal − position|∞ ≤ this (metres), as its controller's."""
     maze: str = ""
     """The layout it was trained on (a record: a map-blind policy is tied to it)."""
+    method: str = "hac"
+    """How it was trained: ``hac`` (Levy et al.; :mod:`hide.training.flat_hrl`) or ``hiro`` (Nachum et al.;
+    :mod:`hide.training.hiro`: TD3, off-policy goal correction, re-plans only every ``horizon`` steps).
+    Left out of :meth:`to_dict` at ``hac``, so HAC's layers serialise as before the option existed."""
+    subgoal_frame: Literal["absolute", "relative"] = "absolute"
+    """The frame of the subgoal it emits (``interface.subgoal.frame``): ``absolute`` (HAC's, a world point
+    for an absolute-goal controller) or ``relative`` (HIRO's offset ``g``, for a relative-goal controller
+    that is handed ``subgoal − position`` every step: HIRO's goal transition). The decision is the same
+    offset either way. Left out of :meth:`to_dict` at ``absolute``."""
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)
@@ -87,6 +101,11 @@ class FlatPlannerConfig:
         if len(bounds) != 2 or any(not lo < hi for lo, hi in bounds):
             raise ValueError(f"FlatPlannerConfig.world_bounds must be two (low, high) pairs, got {self.world_bounds!r}")
         set_("world_bounds", bounds)
+        if self.method not in METHODS:
+            raise ValueError(f"FlatPlannerConfig.method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.subgoal_frame not in ("absolute", "relative"):
+            raise ValueError(f"FlatPlannerConfig.subgoal_frame must be absolute or relative, "
+                             f"got {self.subgoal_frame!r}")
 
     @property
     def metres_per_pixel(self) -> float:
@@ -110,6 +129,10 @@ class FlatPlannerConfig:
         d["hidden"] = list(self.hidden)
         d["observation"] = [[n, s] for n, s in self.observation]
         d["world_bounds"] = [[lo, hi] for lo, hi in self.world_bounds]
+        if self.method == "hac":
+            del d["method"]
+        if self.subgoal_frame == "absolute":
+            del d["subgoal_frame"]
         return d
 
     @classmethod
@@ -119,7 +142,7 @@ class FlatPlannerConfig:
 
 
 class FlatPlanner(nn.Module):
-    """HAC's top level as a planner layer: sees the body's state and the goal, never the map."""
+    """HAC's (or HIRO's) top level as a planner layer: sees the body's state and the goal, never the map."""
 
     LAYER_TYPE = "hide.planner.hac"
 
@@ -156,7 +179,9 @@ class FlatPlanner(nn.Module):
         row, col = (int(v) for v in frame.pixel_index(target))
         relative = target - pos
         blank = np.zeros(occ.shape, dtype=np.float32)
-        return PlanResult(subgoal=target, frame="absolute", relative=relative, absolute=target, pixel=(row, col),
+        frame_ = self.config.subgoal_frame
+        return PlanResult(subgoal=target if frame_ == "absolute" else relative, frame=frame_, relative=relative,
+                          absolute=target, pixel=(row, col),
                           covariance=np.zeros((2, 2)), covariance_px=np.zeros((2, 2)), value_map=blank,
                           mask=blank, q=0.0)
 
@@ -167,16 +192,24 @@ class FlatPlanner(nn.Module):
             inputs.append(TensorSpec("observation", (c.obs_dim,), "float32",
                                      "the body's proprioception, laid out as extra.observation"))
         inputs.append(TensorSpec("goal", (2,), "float32", "goal world xy (m)"))
+        relative = c.subgoal_frame == "relative"
+        box = ((-c.subgoal_bound, c.subgoal_bound),) * 2
+        extra: dict[str, Any] = {"method": c.method}
+        if c.method == "hiro":
+            extra["trained_with"] = ("TD3 at both levels, off-policy goal correction, L2-shaped controller "
+                                     "reward (Nachum et al. 2018)")
+            extra["replan"] = REPLAN_EVERY_HORIZON
         return InterfaceSpec(
             kind="planner", body=c.body,
-            subgoal=SubgoalSpec(dims=("x", "y"), frame="absolute", units="m", bounds=c.world_bounds,
-                                threshold=c.subgoal_threshold),
+            subgoal=SubgoalSpec(dims=("x", "y"), frame=c.subgoal_frame, units="m",
+                                bounds=box if relative else c.world_bounds, threshold=c.subgoal_threshold),
             inputs=tuple(inputs),
             outputs=(TensorSpec("subgoal", (2,), "float32",
+                                f"subgoal xy relative to the body (m), within ±{c.subgoal_bound:g} m" if relative else
                                 f"absolute subgoal xy (m), within ±{c.subgoal_bound:g} m of the body"),),
             grid=GridSpec(cell_size=c.cell_size, pixels_per_cell=c.pixels_per_cell),
             horizon=c.horizon,
-            extra={"method": "hac", "reads_grid": False, "observes": list(c.observes),
+            extra={**extra, "reads_grid": False, "observes": list(c.observes),
                    "observation": [[n, s] for n, s in c.observation], "subgoal_box_m": c.subgoal_bound,
                    "hidden": list(c.hidden), "learned": ["reach", "clearance"], "trained_maze": c.maze,
                    "policy": "position + tanh(MLP([position, observation, goal])) * subgoal_box_m"},
