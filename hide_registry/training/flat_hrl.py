@@ -50,8 +50,8 @@ from hide.training.hac import (
 )
 from hide.training.loop import EpisodeReport, TrainingLoop
 
-METHODS = ("hac",)
-"""Flat HRL methods this trainer runs (HIRO would be the second)."""
+METHODS = ("hac", "hiro")
+"""Flat HRL methods ``hide train --method`` runs: ``hac`` here, ``hiro`` in :mod:`hide.training.hiro`."""
 MAZES = ("simple", "complex")
 LEARNER_SET_HERE = ("batch_size", "warmup")
 """DDPGConfig fields the config sets itself (``*_batch``, ``warmup_transitions``)."""
@@ -62,7 +62,7 @@ class FlatTrainConfig:
     """Everything that defines a flat HRL training run (recorded in checkpoints and manifests)."""
 
     method: str = "hac"
-    """The flat HRL method: ``hac``."""
+    """The flat HRL method: ``hac`` (this config; ``hiro``: :class:`hide.training.hiro.HiroTrainConfig`)."""
     body: str = "ball"
     """Body to train: ``ball``, ``ant`` or ``humanoid``."""
     maze: str = "complex"
@@ -111,10 +111,15 @@ class FlatTrainConfig:
 
     LEARNER_CONFIGS: ClassVar[dict[str, type]] = {"controller_learner": DDPGConfig, "planner_learner": DDPGConfig}
     """The config class of each ``--set PREFIX.knob`` group (both levels learn with DDPG)."""
+    METHOD: ClassVar[str] = "hac"
+    """The one ``method`` this config class trains."""
+    LEARNER_SET_HERE: ClassVar[tuple[str, ...]] = LEARNER_SET_HERE
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"unknown flat HRL method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if self.method != self.METHOD:
+            raise ValueError(f"{type(self).__name__} trains --method {self.METHOD}, not {self.method!r}")
         if self.body not in BODIES:
             raise ValueError(f"unknown body {self.body!r}; expected one of {', '.join(BODIES)}")
         if self.maze not in MAZES:
@@ -127,14 +132,16 @@ class FlatTrainConfig:
             raise ValueError(f"subgoal_test_prob must be in [0, 1], got {self.subgoal_test_prob!r}")
         if not self.subgoal_bound > 0:
             raise ValueError(f"subgoal_bound must be > 0 metres, got {self.subgoal_bound!r}")
-        check_overrides("controller_learner", self.controller_learner, DDPGConfig, set_here=LEARNER_SET_HERE)
-        check_overrides("planner_learner", self.planner_learner, DDPGConfig, set_here=LEARNER_SET_HERE)
+        for name, cls in self.LEARNER_CONFIGS.items():
+            check_overrides(name, getattr(self, name), cls, set_here=self.LEARNER_SET_HERE)
 
-    def learner_config(self, level: str) -> DDPGConfig:
-        """The DDPG config of ``level`` (``controller`` or ``planner``)."""
+    def learner_config(self, level: str, **set_here: Any) -> Any:
+        """The learner config of ``level`` (``controller`` or ``planner``): a :class:`DDPGConfig` here;
+        ``set_here``: more fields the trainer sets itself (named in :attr:`LEARNER_SET_HERE`)."""
         overrides = self.controller_learner if level == "controller" else self.planner_learner
         batch = self.controller_batch if level == "controller" else self.planner_batch
-        return DDPGConfig.from_dict({**overrides, "batch_size": batch, "warmup": self.warmup_transitions})
+        cls = self.LEARNER_CONFIGS[f"{level}_learner"]
+        return cls.from_dict({**overrides, "batch_size": batch, "warmup": self.warmup_transitions, **set_here})
 
     def train_command(self) -> str:
         """The ``hide train`` command line that reproduces this config (defaults left out)."""
@@ -162,10 +169,14 @@ def world_bounds(layout: Layout, cell_size: float) -> tuple[tuple[float, float],
 class FlatTrainer(TrainingLoop):
     """Owns the environment, both levels, their DDPG learners and replay buffers; the loop is shared."""
 
+    PLANNER_METHOD: ClassVar[dict[str, str]] = {}
+    """:class:`FlatPlannerConfig` fields that say how the top level was trained (HAC: the defaults); the
+    controller's goal frame follows the planner's ``subgoal_frame``."""
+
     def __init__(self, config: FlatTrainConfig, run_dir: str | Path) -> None:
         from hide.agents.bodies import get_body
         from hide.agents.maze_env import MazeEnv
-        from hide.controllers.ddpg import Controller, ControllerConfig, DDPGLearner
+        from hide.controllers.ddpg import Controller, ControllerConfig
         from hide.controllers.hindsight import controller_replay
         from hide.planners.flat import FlatPlanner, FlatPlannerConfig
 
@@ -185,22 +196,37 @@ class FlatTrainer(TrainingLoop):
         self.planner = FlatPlanner(FlatPlannerConfig(
             body=c.body, obs_dim=obs_dim if sees else 0, observation=tuple(spec.observation) if sees else (),
             horizon=c.horizon, subgoal_bound=c.subgoal_bound, world_bounds=box, cell_size=self.cell_size,
-            subgoal_threshold=c.subgoal_threshold, maze=self.layout.name or c.maze))
+            subgoal_threshold=c.subgoal_threshold, maze=self.layout.name or c.maze, **self.PLANNER_METHOD))
+        goal_frame = self.PLANNER_METHOD.get("subgoal_frame", "absolute")
         self.controller = Controller(ControllerConfig(
             obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
             action_high=spec.action_high, horizon=c.horizon, body=c.body, observation=tuple(spec.observation),
-            control_period=spec.control_period, goal_threshold=c.subgoal_threshold, goal_bounds=box,
-            goal_frame="absolute", observes_position=True, cell_size=self.cell_size,
+            control_period=spec.control_period, goal_threshold=c.subgoal_threshold,
+            goal_bounds=box if goal_frame == "absolute" else ((-c.subgoal_bound, c.subgoal_bound),) * 2,
+            goal_frame=goal_frame, observes_position=True, cell_size=self.cell_size,
             footprint_radius=body.footprint_radius))
         self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.planner.config.pixels_per_cell)
         """The training maze's grid frame: subgoals are kept on it, as :meth:`FlatPlanner.plan` keeps them."""
-        self.planner_learner = DDPGLearner(self.planner.actor, c.learner_config("planner"))
-        self.controller_learner = DDPGLearner(self.controller, c.learner_config("controller"))
-        self.planner_replay = controller_replay(self.planner.actor.config.input_obs_dim, 2, c.planner_buffer)
+        self.planner_learner, self.controller_learner = self.make_learners()
+        self.planner_replay = self.make_planner_replay()
         self.controller_replay = controller_replay(self.controller.config.input_obs_dim, spec.action_dim,
                                                    c.controller_buffer)
         self.counters = Counters()
         self.load_checkpoint()
+
+    def make_learners(self) -> tuple[Any, Any]:
+        """The top level's and the controller's learners (HAC: DDPG at both)."""
+        from hide.controllers.ddpg import DDPGLearner
+
+        c = self.config
+        return (DDPGLearner(self.planner.actor, c.learner_config("planner")),
+                DDPGLearner(self.controller, c.learner_config("controller")))
+
+    def make_planner_replay(self) -> Any:
+        """The top level's replay buffer (HAC: DDPG's transition fields)."""
+        from hide.controllers.hindsight import controller_replay
+
+        return controller_replay(self.planner.actor.config.input_obs_dim, 2, self.config.planner_buffer)
 
     # --- what each level sees ------------------------------------------------------------------
     def _top_input(self, xy: np.ndarray, proprio: np.ndarray) -> np.ndarray:
