@@ -212,5 +212,6 @@ class FlatPlanner(nn.Module):
             extra={**extra, "reads_grid": False, "observes": list(c.observes),
                    "observation": [[n, s] for n, s in c.observation], "subgoal_box_m": c.subgoal_bound,
                    "hidden": list(c.hidden), "learned": ["reach", "clearance"], "trained_maze": c.maze,
-                   "policy": "position + tanh(MLP([position, observation, goal])) * subgoal_box_m"},
+                   "policy": ("tanh(MLP([position, observation, goal])) * subgoal_box_m, relative to the body"
+                              if relative else "position + tanh(MLP([position, observation, goal])) * subgoal_box_m")},
         )

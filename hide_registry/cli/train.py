@@ -72,8 +72,8 @@ def register(app: typer.Typer) -> None:
                                                  "(controller pre-training) or random (a new random layout "
                                                  "every episode)."),
         method: str = typer.Option("hide", help="hide (the functional decomposition: a planner over the map on "
-                                                "a proprioceptive controller) or hac (the flat HRL baseline of "
-                                                "the paper's Table I: both levels see the body's state, no map; "
+                                                "a proprioceptive controller), hac or hiro (the flat HRL baselines "
+                                                "of the paper's Table I: both levels see the body's state, no map; "
                                                 "ball, ant or humanoid on a simple/complex training layout)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
         episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
@@ -92,7 +92,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Train planner and controller jointly (HAC hindsight, resumable checkpoints, periodic evaluation);
         for ``arm``, the push controller alone (HER with scripted demonstrations, no obstacles); with
-        ``--method hac``, the flat HRL baseline (both levels see the body's state and no map).
+        ``--method hac`` / ``--method hiro``, the flat HRL baselines (both levels see the body's state and no map).
 
         Ctrl-C or SIGTERM stops after the current episode and writes a checkpoint first; run the same
         command again to resume (the elapsed time carries on)."""
@@ -100,6 +100,7 @@ def register(app: typer.Typer) -> None:
         from hide.training.export import export_run
         from hide.training.flat_hrl import METHODS, FlatTrainConfig, FlatTrainer
         from hide.training.hac import TrainConfig, Trainer
+        from hide.training.hiro import HiroTrainConfig, HiroTrainer
         from hide.training.progress import format_duration
         from hide.training.push_training import PushTrainConfig, PushTrainer
         from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
@@ -111,7 +112,8 @@ def register(app: typer.Typer) -> None:
         flat = method != "hide"
         if flat and body in ("arm", "reacher3d"):
             raise _fail(f"--method {method} trains the maze bodies (ball, ant, humanoid), not {body}")
-        config_cls = FlatTrainConfig if flat else {"arm": PushTrainConfig,
+        flat_config = HiroTrainConfig if method == "hiro" else FlatTrainConfig
+        config_cls = flat_config if flat else {"arm": PushTrainConfig,
                                                    "reacher3d": Reacher3DTrainConfig}.get(body, TrainConfig)
         try:
             overrides = parse_overrides(set_, config_cls)
@@ -124,13 +126,13 @@ def register(app: typer.Typer) -> None:
                 config = Reacher3DTrainConfig(seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"reacher3d-s{seed}"
             elif flat:
-                config = FlatTrainConfig(method=method, body=body, maze=maze, seed=seed, **overrides)
+                config = flat_config(method=method, body=body, maze=maze, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{method}-{body}-{maze}-s{seed}"
             else:
                 config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
             # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
-            trainer_cls = FlatTrainer if flat else {"arm": PushTrainer,
+            trainer_cls = (HiroTrainer if method == "hiro" else FlatTrainer) if flat else {"arm": PushTrainer,
                                                     "reacher3d": Reacher3DTrainer}.get(body, Trainer)
             trainer: Any = trainer_cls(config, run_dir)
         except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
