@@ -39,8 +39,8 @@ from hide.controllers.networks import Controller, Critic
 
 @dataclass(frozen=True)
 class TD3Config(DDPGConfig):
-    """TD3 hyper-parameters: DDPG's fields (defaults here those of the TD3 paper where it sets them) plus
-    TD3's own."""
+    """TD3 hyper-parameters: DDPG's fields plus TD3's own. Defaults: γ, τ and the smoothing/delay knobs are
+    the TD3 paper's; the learning rates HIRO's; Gaussian-only exploration."""
 
     lr_actor: float = 1e-4
     lr_critic: float = 1e-3

@@ -313,3 +313,45 @@ def test_hide_train_method_hiro_exports_layers_that_compose_and_evaluate(tmp_pat
     agent = reg.load_agent("agent/hiro-ball")
     assert agent.planner.config.method == "hiro" and agent.replan_on_reach is False
     assert agent.controller.config.goal_frame == "relative" and agent.controller.config.observes_position
+    # hide report runs it as a row like any other (a run folder's export)
+    report = CliRunner().invoke(app, ["report", str(run_dir), "--label", "HIRO", "--out", str(tmp_path / "table"),
+                                      "--sets", "simple", "--episodes", "1"])
+    assert report.exit_code == 0, report.output
+    assert "HIRO" in (tmp_path / "table.json").read_text()
+
+
+def test_the_server_acts_with_a_hiro_agent_as_the_agent_does(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from hide.composer import compose
+    from hide.layers import export_layer
+    from hide.server.app import ServerConfig, create_app
+
+    reg = Registry(tmp_path / "registry")
+    planner = FlatPlanner(FlatPlannerConfig(obs_dim=4, observation=BALL_OBS, world_bounds=((-12, 12), (-12, 12)),
+                                            horizon=4, method="hiro", subgoal_frame="relative"), seed=5)
+    controller = Controller(ControllerConfig(obs_dim=4, action_dim=2, observation=BALL_OBS, observes_position=True,
+                                             goal_bounds=((-8, 8), (-8, 8)), horizon=4, cell_size=4.0), seed=6)
+    for kind, layer in (("planner", planner), ("controller", controller)):
+        tensors, manifest = export_layer(layer, name="hiro")
+        reg.publish(kind, "hiro", tensors, manifest)
+    assert compose(reg, "planner/hiro", "controller/hiro", name="hiro").ok
+    grid = CORRIDOR.strip().splitlines()
+    goal = [8.0, 0.0]
+    with TestClient(create_app(ServerConfig(registry=reg.root))) as client:
+        refused = client.post("/v1/subgoal", json={"planner": "planner/hiro", "grid": grid, "pose": [-7.5, 0.0],
+                                                   "goal": goal})
+        assert refused.status_code == 422 and refused.json()["error"]["code"] == "planner_needs_state", refused.text
+        session = client.post("/v1/sessions", json={"agent": "agent/hiro", "grid": grid, "cell_size": 4.0})
+        assert session.status_code == 201, session.text
+        agent = reg.load_agent("agent/hiro")
+        agent.reset(parse_maze(CORRIDOR)[0], 4.0)
+        for k in range(6):                                             # past one plan of c = 4 steps
+            obs, pos = [0.1 * k, 0.0, 0.2, 0.0], [-7.5 + 0.5 * k, 0.25]
+            out = client.post("/v1/act", json={"session": session.json()["session"], "observation": obs,
+                                               "position": pos, "goal": goal})
+            assert out.status_code == 200, out.text
+            want = agent.act({"observation": np.array(obs), "achieved_goal": np.array(pos),
+                              "desired_goal": np.array(goal)})
+            np.testing.assert_allclose(out.json()["action"], want, rtol=1e-5, atol=1e-6)
+    assert [p.step for p in agent.plans] == [0, 4]
