@@ -32,7 +32,7 @@ def option_texts(config: Any, given: tuple[str, ...]) -> list[str]:
     if c["episodes"] != default["episodes"]:
         parts.append(f"--episodes {c['episodes']}")
     for key, value in c.items():
-        if key in (*given, "episodes") or value == default[key]:
+        if key in (*given, "episodes") or (key in default and value == default[key]):
             continue
         if key in LEARNER_PREFIX:  # learner knobs: --set controller.lr_actor=...
             parts += [f"--set {LEARNER_PREFIX[key]}.{k}={_text(v)}" for k, v in value.items()]

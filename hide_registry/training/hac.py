@@ -14,6 +14,11 @@ Read top to bottom: :class:`TrainConfig` (every knob, documented), then :class:`
    (the reference's ``Q_penalize`` rule, which stands in for subgoal testing at the top level);
 4. after the episode both layers are updated (jointly, every episode).
 
+The paper's ablations (Table III, ``docs/ablations.md``) are options of the same episode: ``window=fixed3|5|9``
+(a fixed attention window), ``subgoals=absolute`` (HiDe-A: the controller gets world subgoals and observes its
+world position) and ``planner_from=planner/rrt@1`` (HiDe-RRT: a frozen published planner proposes the subgoals,
+only the controller learns).
+
 Training state (weights, optimisers, replay buffers, RNGs, counters) is checkpointed atomically to
 ``<run_dir>/checkpoint.safetensors`` + ``checkpoint.json``; running the same command again resumes.
 """
@@ -143,6 +148,19 @@ class TrainConfig:
     planner_learner: dict[str, Any] = field(default_factory=dict)
     """Any other :class:`~hide.planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
     ``batch_size``, ``window_loss`` and ``min_buffer`` come from the fields above."""
+    subgoals: str = "relative"
+    """How the planner's subgoal reaches the controller: ``relative`` (HiDe: subgoal − position; the controller
+    sees its proprioception only) or ``absolute`` — the paper's **HiDe-A** ablation (Table III): the subgoal as a
+    world position, and the controller also observes its own world position
+    (``ControllerConfig(observes_position=True, goal_frame="absolute")``), with absolute hindsight goals; the
+    planner publishes absolute subgoals (``PlannerConfig.subgoal_frame``). Left out of :meth:`to_dict` when
+    ``relative``, so the runs made before it existed record the same config."""
+    planner_from: str = ""
+    """A published planner (registry ref, e.g. ``planner/rrt@1``) that proposes every subgoal instead of a learned
+    one, **frozen** and greedy, exactly as it plans under :class:`~hide.hierarchy.HierarchicalAgent` — the paper's
+    **HiDe-RRT** ablation (Table III): only the controller learns (no planner transitions, updates or
+    checkpointed planner state). In rehearsal episodes its subgoals are random free pixels inside its declared
+    subgoal box. Left out of :meth:`to_dict` when empty."""
 
     def __post_init__(self) -> None:
         from hide.agents.layouts import SUITES
@@ -160,6 +178,14 @@ class TrainConfig:
         from hide.planners.planner import PlannerConfig
 
         check_overrides("planner_config", self.planner_config, PlannerConfig, set_here=PLANNER_LAYER_SET_HERE)
+        if self.subgoals not in SUBGOAL_FRAMES:
+            raise ValueError(f"subgoals must be one of {', '.join(SUBGOAL_FRAMES)}, got {self.subgoals!r}")
+        if self.subgoals == ABSOLUTE and self.controller_symmetry:
+            raise ValueError("controller_symmetry maps relative goals and proprioception; it cannot map the world "
+                             "position an absolute-subgoal controller (subgoals=absolute) observes")
+        if self.planner_from and self.planner_config:
+            raise ValueError(f"planner_config {sorted(self.planner_config)} configures a learned planner; "
+                             f"planner_from={self.planner_from!r} uses a published one as it is")
         if self.maze == RANDOM:
             from hide.agents.generator import _check_args
 
@@ -176,7 +202,11 @@ class TrainConfig:
             "min_buffer": self.warmup_transitions})
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        for name, default in OMITTED_WHEN_DEFAULT.items():
+            if out[name] == default:
+                del out[name]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
@@ -190,8 +220,14 @@ class TrainConfig:
 BODIES = ("ball", "ant", "humanoid")
 ARENA = "arena"
 RANDOM = "random"
-PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_threshold")
-"""PlannerConfig fields that TrainConfig sets itself."""
+PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_threshold", "subgoal_frame")
+"""PlannerConfig fields that TrainConfig sets itself (``subgoal_frame``: from ``subgoals``)."""
+RELATIVE, ABSOLUTE = "relative", "absolute"
+SUBGOAL_FRAMES = (RELATIVE, ABSOLUTE)
+"""``TrainConfig.subgoals``: HiDe's relative subgoals, or HiDe-A's absolute ones."""
+OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": ""}
+"""The ablation fields (Table III), left out of ``TrainConfig.to_dict`` at their defaults: a default run's
+checkpoint and manifests stay byte-identical to those written before the fields existed."""
 RANDOM_LAYOUT_SEED = 900_000
 """``maze=random`` draws its layouts from ``default_rng([RANDOM_LAYOUT_SEED + seed, ...])``: other streams
 than the bundled sets' generator seeds (2000-8000)."""
@@ -337,26 +373,36 @@ class Trainer(JointTrainingLoop):
         spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
 
-        self.planner = HiDePlanner(PlannerConfig.from_dict({
-            **c.planner_config, "body": c.body, "horizon": c.horizon, "window": c.window,
-            "cell_size": self.cell_size, "subgoal_threshold": c.subgoal_threshold}))
-        self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
+        self.planner: Any
+        self.planner_learner: PlannerLearner | None = None
+        """``None`` when the planner is a frozen, published one (``planner_from``): it learns nothing."""
+        self.planner_replay: PlannerReplay | None = None
+        if c.planner_from:
+            self.planner = self._published_planner(c.planner_from)
+        else:
+            self.planner = HiDePlanner(PlannerConfig.from_dict({
+                **c.planner_config, "body": c.body, "horizon": c.horizon, "window": c.window,
+                "cell_size": self.cell_size, "subgoal_threshold": c.subgoal_threshold, "subgoal_frame": c.subgoals}))
+            self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
+            self.planner_replay = PlannerReplay(c.planner_buffer)
         self.ppc = self.planner.config.pixels_per_cell
         self.grid = occupancy(self.layout, self.ppc)
         self.grid_t = torch.from_numpy(self.grid)[None]
         self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.ppc)
-        self.planner_replay = PlannerReplay(c.planner_buffer)
-        self.grid_id = self.planner_replay.add_grid(self.grid)
+        if self.planner_replay is not None:
+            self.grid_id = self.planner_replay.add_grid(self.grid)
 
         obs_dim = sum(size for _, size in spec.observation)
         # The controller sees the subgoals its co-trained planner proposes: the planner's subgoal box.
+        # (absolute subgoals, HiDe-A: the planner's box of world positions; the controller observes its own)
         bounds = self.planner.interface().subgoal.bounds
+        absolute = {"observes_position": True, "goal_frame": ABSOLUTE} if c.subgoals == ABSOLUTE else {}
         self.controller = Controller(ControllerConfig(
             obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
             action_high=spec.action_high, horizon=c.horizon, body=c.body,
             observation=tuple(spec.observation), control_period=spec.control_period,
             goal_threshold=c.subgoal_threshold, goal_bounds=bounds, cell_size=self.cell_size,
-            footprint_radius=get_body(c.body).footprint_radius))
+            footprint_radius=get_body(c.body).footprint_radius, **absolute))
         augment = None
         if c.controller_symmetry:
             from hide.controllers.symmetry import SymmetryAugmentation
@@ -365,7 +411,8 @@ class Trainer(JointTrainingLoop):
         if c.controller_from:
             self.controller = self._published_controller(c.controller_from)
         self.controller_learner = DDPGLearner(self.controller, c.controller_learner_config(), augment=augment)
-        self.controller_replay = controller_replay(obs_dim, spec.action_dim, c.controller_buffer)
+        self.controller_replay = controller_replay(self.controller.config.input_obs_dim, spec.action_dim,
+                                                   c.controller_buffer)
         self.counters = Counters()
         self._arena_cache: _Arena | None = None
         if not self.load_checkpoint() and c.controller_init:
@@ -379,15 +426,52 @@ class Trainer(JointTrainingLoop):
 
     def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray, rehearsal: bool = False) -> np.ndarray:
         """Explored planner decision: an absolute subgoal (world metres) at a pixel centre; in a
-        rehearsal episode a uniformly random free pixel of the arena inside the planner's window."""
+        rehearsal episode a uniformly random free pixel of the arena inside the planner's window.
+        A frozen published planner (``planner_from``) plans greedily, as under ``HierarchicalAgent``."""
         c = self.config
         grid_t, frame = (self._arena.grid_t, self._arena.frame) if rehearsal else (self.grid_t, self.frame)
+        if self.planner_learner is None:
+            if rehearsal:
+                return self._random_subgoal(xy, grid_t[0].numpy(), frame)
+            result = self.planner.plan(self.grid, frame, frame.clip_inside(xy), frame.clip_inside(goal))
+            return np.asarray(result.absolute, dtype=np.float64)
         pixel = self.planner.explore(
             grid_t, torch.from_numpy(self._pixel(goal, frame))[None],
             torch.from_numpy(frame.world_to_pixel(xy)).float()[None], self.rng,
             random_prob=1.0 if rehearsal else c.planner_random_prob,
             noise_px=c.planner_noise / frame.metres_per_pixel)
         return frame.pixel_center(pixel[0].numpy())
+
+    def _random_subgoal(self, xy: np.ndarray, grid: np.ndarray, frame: GridFrame) -> np.ndarray:
+        """A uniformly random free pixel's centre inside the frozen planner's declared subgoal box around ``xy``
+        (where nothing is free, ``xy`` itself)."""
+        (x_lo, x_hi), (y_lo, y_hi) = self.planner.interface().subgoal.bounds
+        centres = frame.pixel_center(np.argwhere(grid > 0.5))
+        offset = centres - xy
+        inside = centres[(offset[:, 0] >= x_lo) & (offset[:, 0] <= x_hi) & (offset[:, 1] >= y_lo)
+                         & (offset[:, 1] <= y_hi)]
+        return inside[int(self.rng.integers(len(inside)))] if len(inside) else np.asarray(xy, dtype=np.float64)
+
+    # --- what the controller sees -------------------------------------------------------------
+    @property
+    def _absolute(self) -> bool:
+        """HiDe-A (``subgoals=absolute``): the controller gets world subgoals and observes its world position."""
+        return self.controller.config.goal_frame == ABSOLUTE
+
+    def _controller_obs(self, xy: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+        """The controller's observation row as its replay stores it: the proprioception, or (HiDe-A)
+        ``[world xy, proprioception]``."""
+        return np.concatenate([xy.astype(np.float32), proprio]) if self._absolute else proprio
+
+    def _controller_goal(self, subgoal: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """The subgoal as the controller gets it at ``xy``: relative (HiDe), or the world point (HiDe-A)."""
+        return subgoal.astype(np.float32) if self._absolute else (subgoal - xy).astype(np.float32)
+
+    def _act(self, proprio: np.ndarray, xy: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        """The controller's greedy action toward ``subgoal``, handed what its interface declares."""
+        if self._absolute:
+            return self.controller.act(proprio, self._controller_goal(subgoal, xy), position=xy.astype(np.float32))
+        return self.controller.act(proprio, self._controller_goal(subgoal, xy))
 
     @property
     def _arena(self) -> _Arena:
@@ -413,6 +497,7 @@ class Trainer(JointTrainingLoop):
         H = c.horizon
         k = self.counters
         frozen = bool(c.controller_from)
+        planner_learns = self.planner_learner is not None
         episode_seed = int(c.seed * 1_000_003 + (2_000_000_000 + k.rehearsal_episodes if rehearsal else k.episode))
         if c.maze == RANDOM and not rehearsal:
             self._use_layout(random_training_layout(c, k.episode))
@@ -426,20 +511,22 @@ class Trainer(JointTrainingLoop):
 
         for _attempt in range(H):
             subgoal = self.propose_subgoal(xy, goal, rehearsal)
-            xy0, obs0 = xy.copy(), np.asarray(obs["observation"], dtype=np.float32)
-            believed = 0.0 if frozen else self.controller_learner.q_value(obs0, (subgoal - xy0).astype(np.float32))
+            proprio = np.asarray(obs["observation"], dtype=np.float32)
+            xy0, obs0 = xy.copy(), self._controller_obs(xy, proprio)
+            believed = (0.0 if frozen or not planner_learns else
+                        self.controller_learner.q_value(obs0, self._controller_goal(subgoal, xy0)))
             seg = Segment(obs=[obs0], xy=[xy0])
             reached = flipped = False
             for _ in range(H):
-                rel = (subgoal - xy).astype(np.float32)
-                action = self.controller.act(seg.obs[-1], rel)
+                action = self._act(proprio, xy, subgoal)
                 if not frozen:
                     action = self.controller_learner.explore(action, self.rng)
                 obs, _, terminated, truncated, info = env.step(action)
                 steps += 1
                 xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+                proprio = np.asarray(obs["observation"], dtype=np.float32)
                 seg.actions.append(np.asarray(action, dtype=np.float32))
-                seg.obs.append(np.asarray(obs["observation"], dtype=np.float32))
+                seg.obs.append(self._controller_obs(xy, proprio))
                 seg.xy.append(xy)
                 flipped = c.flip_ends_episode and bool(info.get("flipped", False))
                 reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
@@ -450,11 +537,12 @@ class Trainer(JointTrainingLoop):
                 self._store_controller_segment(seg, subgoal, fell=flipped)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             failed_all_steps = not reached and len(seg.actions) >= H
-            if not rehearsal and failed_all_steps and believed >= -H + c.penalty_margin:
+            if (planner_learns and not rehearsal and failed_all_steps
+                    and believed >= -H + c.penalty_margin):
                 self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True, reached=False)
             if success or flipped or steps >= c.episode_step_cap:
                 break
-        if not rehearsal:
+        if planner_learns and not rehearsal:
             self._store_planner_attempts(attempts, goal)
         self.counters.env_steps += steps
         reach = float(np.mean([a[3] for a in attempts]))
@@ -468,7 +556,8 @@ class Trainer(JointTrainingLoop):
 
         add_hindsight_segment(self.controller_replay, np.stack(seg.obs), np.stack(seg.xy), np.stack(seg.actions),
                               subgoal, self.config.subgoal_threshold, self.rng,
-                              fell=float(self.config.horizon) if fell else None)
+                              fell=float(self.config.horizon) if fell else None,
+                              goal_frame=self.controller.config.goal_frame)
 
     def _store_planner(self, xy0: np.ndarray, action_xy: np.ndarray, xy1: np.ndarray, goal: np.ndarray,
                        reward: float, done: bool, reached: bool | None = None) -> None:
@@ -485,7 +574,8 @@ class Trainer(JointTrainingLoop):
         self.grid = occupancy(layout, self.ppc)
         self.grid_t = torch.from_numpy(self.grid)[None]
         self.frame = GridFrame.for_layout(layout, self.cell_size, self.ppc)
-        self.grid_id = self.planner_replay.add_grid(self.grid)
+        if self.planner_replay is not None:
+            self.grid_id = self.planner_replay.add_grid(self.grid)
 
     def _published_controller(self, ref: str) -> Any:
         """The frozen controller of ``controller_from`` (``$HIDE_REGISTRY`` or the bundled registry)."""
@@ -498,8 +588,34 @@ class Trainer(JointTrainingLoop):
             raise ValueError(f"controller_from: {ref} is body={iface.body} H={iface.horizon} threshold="
                              f"{iface.subgoal.threshold}; this run needs body={c.body} H={c.horizon} "
                              f"threshold={c.subgoal_threshold}")
+        if iface.subgoal.frame != c.subgoals or getattr(controller.config, "observes_position", False) != (
+                c.subgoals == ABSOLUTE):
+            raise ValueError(f"controller_from: {ref} takes {iface.subgoal.frame} subgoals; this run hands the "
+                             f"controller {c.subgoals} ones (subgoals={c.subgoals})")
         controller.eval()
         return controller
+
+    def _published_planner(self, ref: str) -> Any:
+        """The frozen planner of ``planner_from`` (``$HIDE_REGISTRY`` or the bundled registry): it must plan on
+        this run's grid (cell size) and hand out subgoals in the frame the controller is trained on."""
+        from hide.hierarchy import observes
+        from hide.registry import Registry
+
+        planner = Registry().load_layer(ref, kind="planner")
+        iface = planner.interface()
+        c = self.config
+        if iface.grid is None or iface.grid.cell_size != self.cell_size:
+            cell = None if iface.grid is None else iface.grid.cell_size
+            raise ValueError(f"planner_from: {ref} plans on {cell} m cells; this run's maze has {self.cell_size} m "
+                             "cells")
+        if iface.subgoal.frame != c.subgoals:
+            raise ValueError(f"planner_from: {ref} hands out {iface.subgoal.frame} subgoals; this run trains the "
+                             f"controller on {c.subgoals} ones (subgoals={c.subgoals})")
+        if observes(iface):
+            raise ValueError(f"planner_from: {ref} observes {list(observes(iface))} beyond the grid, position and "
+                             "goal; HiDe's trainer hands a planner only those")
+        planner.eval()
+        return planner
 
     def _store_planner_attempts(self, attempts: list[Attempt], goal: np.ndarray) -> None:
         """Hindsight-action transitions for the episode's goal and two hindsight goals per attempt."""
@@ -516,7 +632,8 @@ class Trainer(JointTrainingLoop):
             stats = self.controller_learner.updates(self.controller_replay, c.controller_updates, self.rng)
             self.counters.controller_updates += c.controller_updates
             out.update({f"controller/{k}": v for k, v in stats.items()})
-        if not controller_only and len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0:
+        if (not controller_only and self.planner_learner is not None
+                and len(self.planner_replay) >= c.warmup_transitions and c.planner_updates > 0):
             for _ in range(c.planner_updates):
                 stats = self.planner_learner.update(self.planner_replay.sample(c.planner_batch, self.rng))
             self.counters.planner_updates += c.planner_updates
@@ -576,7 +693,10 @@ class Trainer(JointTrainingLoop):
                 "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
 
     def _snapshot_planner(self) -> None:
-        """Planner weights at each evaluation (small): what the window-over-training pictures read."""
+        """Planner weights at each evaluation (small): what the window-over-training pictures read (none for a
+        frozen published planner, which does not change)."""
+        if self.planner_learner is None:
+            return
         snapshots = self.run_dir / "snapshots"
         snapshots.mkdir(parents=True, exist_ok=True)
         name = f"planner-{self.counters.episode:06d}"
@@ -597,6 +717,9 @@ class Trainer(JointTrainingLoop):
             raise ValueError(f"controller_init: {run_dir} trained body={other.body} H={other.horizon} "
                              f"threshold={other.subgoal_threshold}, this run needs body={self.config.body} "
                              f"H={self.config.horizon} threshold={self.config.subgoal_threshold}")
+        if other.subgoals != self.config.subgoals:
+            raise ValueError(f"controller_init: {run_dir} trained a controller of {other.subgoals} subgoals, this run "
+                             f"needs one of {self.config.subgoals} subgoals (subgoals={self.config.subgoals})")
         self.controller_learner.load_checkpoint_tensors(prefixed(tensors, "controller_learner"))
 
     def after_resume(self, saved: TrainConfig) -> None:

@@ -270,7 +270,8 @@ __all__ = ["EpisodeReport", "StopOnSignal", "TensorBoardLog", "TrainingLoop", "p
 class JointTrainingLoop(TrainingLoop):
     """A loop that trains a planner and a controller together (HAC, the reacher): their two learners and two
     replay buffers are what it checkpoints. Subclasses set ``planner_learner``, ``controller_learner``,
-    ``planner_replay`` and ``controller_replay``."""
+    ``planner_replay`` and ``controller_replay``; a planner that does not learn (a frozen, published one: HiDe-RRT)
+    has ``planner_learner`` and ``planner_replay`` ``None``, and nothing of it is checkpointed."""
 
     planner_learner: Any
     controller_learner: Any
@@ -278,13 +279,16 @@ class JointTrainingLoop(TrainingLoop):
     controller_replay: Any
 
     def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
-        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
-                "controller_learner": self.controller_learner.checkpoint_tensors(),
-                "planner_replay": self.planner_replay.state_dict(),
+        planner = ({} if self.planner_learner is None else
+                   {"planner_learner": self.planner_learner.checkpoint_tensors()})
+        return {**planner, "controller_learner": self.controller_learner.checkpoint_tensors(),
+                **({} if self.planner_replay is None else {"planner_replay": self.planner_replay.state_dict()}),
                 "controller_replay": self.controller_replay.state_tensors()}
 
     def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
-        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
+        if self.planner_learner is not None:
+            self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
         self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
-        self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
+        if self.planner_replay is not None:
+            self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
         self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))
