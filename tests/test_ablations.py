@@ -67,11 +67,14 @@ def test_hide_a_controller_gets_absolute_goals_and_its_position_in_training(tmp_
     assert trainer.planner.config.subgoal_frame == "absolute"
     assert trainer.controller.interface().subgoal.frame == trainer.planner.interface().subgoal.frame == "absolute"
     positions = _positions(trainer.env)
-    propose = Spy(trainer.propose_subgoal)
-    act = Spy(trainer.controller.act)
-    trainer.propose_subgoal = propose
-    trainer.controller.act = lambda *a, **kw: (issued.append(propose.calls[-1][2]), act(*a, **kw))[1]
+    propose, act = Spy(trainer.propose_subgoal), Spy(trainer.controller.act)
     issued: list[np.ndarray] = []  # the subgoal in force at each controller call
+
+    def act_noting_the_subgoal(*args: Any, **kwargs: Any) -> Any:
+        issued.append(propose.calls[-1][2])
+        return act(*args, **kwargs)
+
+    trainer.propose_subgoal, trainer.controller.act = propose, act_noting_the_subgoal
     trainer.run_episode()
     subgoals = [out for _, _, out in propose.calls]
     assert len(act.calls) == len(positions) - 1 > 0 and len(subgoals) > 1
@@ -103,22 +106,26 @@ def test_hide_a_acts_under_hierarchical_agent_as_trained(tmp_path: Path) -> None
     export = export_run(trainer)
     reg = ["--registry", str(tmp_path / "registry")]
     for kind in ("planner", "controller"):
-        _cli(["import", str(export[kind]), "--kind", kind, "--name", "ant-absolute", *reg])
-    _cli(["compose", "--planner", "planner/ant-absolute", "--controller", "controller/ant-absolute",
-          "--name", "ablation-a", *reg])
-    agent = Registry(tmp_path / "registry").load_agent("agent/ablation-a")
+        _cli(["import", str(export[kind]), "--kind", kind, "--name", "ball-absolute", *reg])
+    _cli(["compose", "--planner", "planner/ball-absolute", "--controller", "controller/ball-absolute",
+          "--name", "ball-absolute", *reg])
+    agent = Registry(tmp_path / "registry").load_agent("agent/ball-absolute")
     assert agent.controller_goal_absolute and agent.controller_observes_position
-    act = Spy(agent.controller.act)
-    agent.controller.act = act
+    act, held = Spy(agent.controller.act), []
+
+    def act_noting_the_subgoal(*args: Any, **kwargs: Any) -> Any:
+        held.append(agent.subgoal.copy())
+        return act(*args, **kwargs)
+
+    agent.controller.act = act_noting_the_subgoal
     env = MazeEnv(body="ball", layouts=get_layout("simple", "training"), max_steps=30)
     positions = _positions(env)
     run_episode(env, agent, get_layout("simple", "training"), seed=0, max_steps=30)
-    assert len(act.calls) == 30
+    assert len(act.calls) == 30 and len(agent.plans) >= 1
     for i, ((_, goal), kwargs, _) in enumerate(act.calls):
-        np.testing.assert_allclose(kwargs["position"], positions[i].astype(np.float32))
-        # the world subgoal the agent holds (relative would be goal == subgoal - xy)
-        assert any(np.allclose(goal, p.subgoal, atol=1e-5) for p in agent.plans)
-    assert not np.allclose(act.calls[0][0][1], agent.plans[0].subgoal - positions[0])
+        np.testing.assert_array_equal(kwargs["position"], positions[i].astype(np.float32))
+        np.testing.assert_allclose(goal, held[i], atol=1e-5)  # the world subgoal (relative: held[i] − xy)
+        assert not np.allclose(goal, held[i] - positions[i], atol=1e-3)
 
 
 def test_hide_rrt_subgoals_are_the_rrt_planners_and_the_planner_never_learns(tmp_path: Path) -> None:
