@@ -39,17 +39,22 @@ def _what(m: dict[str, Any]) -> str:
     iface = m.get("interface") if isinstance(m.get("interface"), dict) else {}
     extra = iface.get("extra") if isinstance(iface.get("extra"), dict) else {}
     observes = extra.get("observes")
+    frame = (iface.get("subgoal") or {}).get("frame", "relative")
+    if kind == "planner" and not isinstance(observes, list) and frame == "absolute":  # HiDe-A's planner
+        return WHAT["planner"].replace("(relative to the body)", "(as a world position: the HiDe-A ablation)")
     if not isinstance(observes, list) or kind not in ("planner", "controller"):
         return WHAT.get(kind, "a hide artifact")
-    frame = (iface.get("subgoal") or {}).get("frame", "relative")
     names = [f"the body's {'world ' if v == 'position' else ''}{v}" if v != "goal" else "the goal" for v in observes]
     seen = " and ".join([", ".join(names[:-1]), names[-1]]) if len(names) > 1 else "".join(names)
     if kind == "planner":
         grid = ", never the occupancy grid" if extra.get("reads_grid") is False else ""
         return (f"a **flat HRL top level** ({extra.get('method', 'flat')}): it sees {seen}{grid}, and proposes the "
                 f"next subgoal ({frame}) for a control layer")
-    return (f"a goal-conditioned **control layer** that sees {seen} (subgoals {frame}) — the flat HRL "
-            "baselines' low level, not HiDe's proprioceptive one — and outputs the body's actions")
+    training = m.get("training") if isinstance(m.get("training"), dict) else {}
+    hide_a = (training.get("config") or {}).get("subgoals") == "absolute"
+    role = ("HiDe-A's, the ablation of HiDe with absolute subgoals" if hide_a else "the flat HRL baselines' low level")
+    return (f"a goal-conditioned **control layer** that sees {seen} (subgoals {frame}) — {role}, not HiDe's "
+            "proprioceptive one — and outputs the body's actions")
 
 
 def _ref(m: dict[str, Any]) -> str:

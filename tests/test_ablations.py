@@ -109,6 +109,10 @@ def test_hide_a_acts_under_hierarchical_agent_as_trained(tmp_path: Path) -> None
         _cli(["import", str(export[kind]), "--kind", kind, "--name", "ball-absolute", *reg])
     _cli(["compose", "--planner", "planner/ball-absolute", "--controller", "controller/ball-absolute",
           "--name", "ball-absolute", *reg])
+    cards = {kind: (tmp_path / "registry" / kind / "ball-absolute" / "1" / "README.md").read_text()
+             for kind in ("planner", "controller")}
+    assert "as a world position: the HiDe-A ablation" in cards["planner"]     # the model cards say what they are
+    assert "HiDe-A's" in cards["controller"] and "world position" in cards["controller"]
     agent = Registry(tmp_path / "registry").load_agent("agent/ball-absolute")
     assert agent.controller_goal_absolute and agent.controller_observes_position
     act, held = Spy(agent.controller.act), []
