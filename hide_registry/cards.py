@@ -52,7 +52,8 @@ def _what(m: dict[str, Any]) -> str:
                 f"next subgoal ({frame}) for a control layer")
     training = m.get("training") if isinstance(m.get("training"), dict) else {}
     hide_a = (training.get("config") or {}).get("subgoals") == "absolute"
-    role = ("HiDe-A's, the ablation of HiDe with absolute subgoals" if hide_a else "the flat HRL baselines' low level")
+    role = ("HiDe-A's low level (HiDe's ablation with absolute subgoals)" if hide_a
+            else "the flat HRL baselines' low level")
     return (f"a goal-conditioned **control layer** that sees {seen} (subgoals {frame}) — {role}, not HiDe's "
             "proprioceptive one — and outputs the body's actions")
 
