@@ -173,9 +173,12 @@ def test_ablation_options_are_checked(tmp_path: Path) -> None:
 
     assert parse_overrides(["subgoals=absolute", f"planner_from={RRT}"], TrainConfig) == {
         "subgoals": "absolute", "planner_from": RRT}
+    with pytest.raises(ValueError, match="not one of relative, absolute"):
+        parse_overrides(["subgoals=world"], TrainConfig)
     for bad, why in (({"subgoals": "polar"}, "subgoals must be one of relative, absolute"),
                      ({"subgoals": "absolute", "controller_symmetry": True}, "controller_symmetry"),
                      ({"planner_from": RRT, "planner_config": {"reach_map": True}}, "configures a learned planner"),
+                     ({"planner_from": RRT, "window": "fixed5"}, "window=fixed5 configures a learned planner"),
                      ({"planner_config": {"subgoal_frame": "absolute"}}, "cannot be set here")):
         with pytest.raises(ValueError, match=why):
             TrainConfig(**bad)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -148,7 +148,7 @@ class TrainConfig:
     planner_learner: dict[str, Any] = field(default_factory=dict)
     """Any other :class:`~hide.planners.learner.PlannerLearnerConfig` field (``--set planner.lr=3e-4``);
     ``batch_size``, ``window_loss`` and ``min_buffer`` come from the fields above."""
-    subgoals: str = "relative"
+    subgoals: Literal["relative", "absolute"] = "relative"
     """How the planner's subgoal reaches the controller: ``relative`` (HiDe: subgoal − position; the controller
     sees its proprioception only) or ``absolute`` — the paper's **HiDe-A** ablation (Table III): the subgoal as a
     world position, and the controller also observes its own world position
@@ -183,9 +183,10 @@ class TrainConfig:
         if self.subgoals == ABSOLUTE and self.controller_symmetry:
             raise ValueError("controller_symmetry maps relative goals and proprioception; it cannot map the world "
                              "position an absolute-subgoal controller (subgoals=absolute) observes")
-        if self.planner_from and self.planner_config:
-            raise ValueError(f"planner_config {sorted(self.planner_config)} configures a learned planner; "
-                             f"planner_from={self.planner_from!r} uses a published one as it is")
+        if self.planner_from and (self.planner_config or self.window != "learned"):
+            what = f"planner_config {sorted(self.planner_config)}" if self.planner_config else f"window={self.window}"
+            raise ValueError(f"{what} configures a learned planner; planner_from={self.planner_from!r} uses a "
+                             "published one as it is")
         if self.maze == RANDOM:
             from hide.agents.generator import _check_args
 
