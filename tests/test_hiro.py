@@ -53,6 +53,7 @@ def _td3(**knobs) -> TD3Learner:
 
 # ------------------------------------------------------------------------------------ TD3
 def test_td3_takes_the_smaller_of_its_twin_target_critics() -> None:
+    torch.manual_seed(0)  # the critics' initialisation draws from torch's global generator
     learner = _td3(q_bound=5.0)
     b = _batch()
     x_next = learner.target_actor.normalize_input(b["next_obs"], b["next_goal"])
@@ -63,7 +64,14 @@ def test_td3_takes_the_smaller_of_its_twin_target_critics() -> None:
     want = (b["reward"] + learner.config.gamma * (1 - b["done"]) * torch.minimum(q1, q2)).clamp(-5.0, 0.0)
     torch.testing.assert_close(y, want)
     with_q1 = b["reward"] + learner.config.gamma * (1 - b["done"]) * q1
-    assert (y <= with_q1 + 1e-7).all() and (y < with_q1 - 1e-9).any()
+    assert (y <= with_q1 + 1e-7).all()
+    # The target is symmetric in the twins: swapping them changes nothing, though q1 != q2 (a target that read
+    # one critic only would move).
+    first = {k: v.clone() for k, v in learner.target_critic.state_dict().items()}
+    learner.target_critic.load_state_dict(learner.target_critic2.state_dict())
+    learner.target_critic2.load_state_dict(first)
+    torch.testing.assert_close(learner.bellman_target(b["reward"], b["done"], x_next, a_next), y)
+    assert not torch.equal(learner.target_critic(x_next, a_next), q1)
     assert learner.q_bound == 5.0 and learner.critic(x_next, a_next).min() > -5.0
     assert _td3().q_bound == 40.0                                       # None: the controller's horizon
 
