@@ -115,6 +115,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     # layer that no longer builds, composes or acts (its declared position / proprioception inputs) fails
     "hac-ball": (200, 0.0),              # fails most test episodes (results/baselines/hac-ball-test.md)
     "hac-ball-simple": (200, 0.0),
+    "hac-ball-simple-long": (200, 0.0),
 }
 
 
