@@ -8,7 +8,8 @@
 #
 # Environment: SEEDS ("0 1 2"), EPISODES (3000), STEPS (max_env_steps, 2000000: set it to the env steps of the
 # HiDe row the HAC row is compared with), NAME (hac-BODY), RUNS (runs: where the run folders go), EXTRA (more `hide train` options, e.g. for a smoke
-# test), HIDE (the hide executable), HIDE_REGISTRY (where to publish; default the bundled models/).
+# test), HIDE (the hide executable), HIDE_REGISTRY (where to publish; default the bundled models/), METHOD (hac;
+# scripts/reproduce_hiro.sh runs this script with METHOD=hiro).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
@@ -17,15 +18,16 @@ MAZE=${2:?usage: $0 BODY MAZE}
 SEEDS=${SEEDS:-"0 1 2"}
 EPISODES=${EPISODES:-3000}
 STEPS=${STEPS:-2000000}
-NAME=${NAME:-hac-$BODY}
+METHOD=${METHOD:-hac}   # hac or hiro (scripts/reproduce_hiro.sh sets it)
+NAME=${NAME:-$METHOD-$BODY}
 RUNS=${RUNS:-runs}
 read -r -a extra <<< "${EXTRA:-}"
 [ "$BODY" = ant ] && extra=(--set flip_ends_episode=true "${extra[@]}")   # as HiDe's ant runs
 [ "$MAZE" = simple ] && extra=(--set episode_step_cap=500 "${extra[@]}")   # as HiDe's simple-maze runs
 
 for s in $SEEDS; do
-  run="$RUNS/hac-$BODY-$MAZE-s$s"
-  "$HIDE" train "$BODY" --method hac --maze "$MAZE" --seed "$s" --episodes "$EPISODES" --run-dir "$run" \
+  run="$RUNS/$METHOD-$BODY-$MAZE-s$s"
+  "$HIDE" train "$BODY" --method "$METHOD" --maze "$MAZE" --seed "$s" --episodes "$EPISODES" --run-dir "$run" \
     --no-progress --set max_env_steps="$STEPS" "${extra[@]}"
   [ -e "$run/published" ] && continue
   planner=$("$HIDE" import "$run/export/planner" --kind planner --name "$NAME" | awk '/^published/ {print $2}')

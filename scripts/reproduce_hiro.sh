@@ -12,27 +12,5 @@
 # `hide train` options, e.g. for a smoke test), HIDE (the hide executable), HIDE_REGISTRY (where to publish;
 # default the bundled models/).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-HIDE=${HIDE:-.venv/bin/hide}
-BODY=${1:?usage: $0 BODY MAZE}
-MAZE=${2:?usage: $0 BODY MAZE}
-SEEDS=${SEEDS:-"0 1 2"}
-EPISODES=${EPISODES:-3000}
-STEPS=${STEPS:-2000000}
-NAME=${NAME:-hiro-$BODY}
-RUNS=${RUNS:-runs}
-read -r -a extra <<< "${EXTRA:-}"
-[ "$BODY" = ant ] && extra=(--set flip_ends_episode=true "${extra[@]}")   # as HiDe's and HAC's ant runs
-[ "$MAZE" = simple ] && extra=(--set episode_step_cap=500 "${extra[@]}")   # as HiDe's simple-maze runs
-
-for s in $SEEDS; do
-  run="$RUNS/hiro-$BODY-$MAZE-s$s"
-  "$HIDE" train "$BODY" --method hiro --maze "$MAZE" --seed "$s" --episodes "$EPISODES" --run-dir "$run" \
-    --no-progress --set max_env_steps="$STEPS" "${extra[@]}"
-  [ -e "$run/published" ] && continue
-  planner=$("$HIDE" import "$run/export/planner" --kind planner --name "$NAME" | awk '/^published/ {print $2}')
-  controller=$("$HIDE" import "$run/export/controller" --kind controller --name "$NAME" | awk '/^published/ {print $2}')
-  "$HIDE" compose --planner "$planner" --controller "$controller" --name "$NAME"
-  echo "$planner $controller" > "$run/published"
-done
-"$HIDE" list | grep -E "(^|/)$NAME\b" || true
+# One script trains, publishes and composes both flat baselines; this one names the method.
+METHOD=hiro exec "$(dirname "$0")/reproduce_hac.sh" "$@"
