@@ -102,14 +102,21 @@ def evaluate_member(agent: Any, set_name: str, split: Split, episodes: int | Non
 
 def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: Split,
                   episodes: int | None = None, progress: Callable[[str], None] | None = None,
-                  checkpoint: Path | None = None) -> dict[str, Any]:
+                  checkpoint: Path | None = None, reuse: list[Path] | None = None) -> dict[str, Any]:
     """Every member of every row on every set; see the module docstring for the record's shape.
 
     With ``checkpoint`` (a JSON file), each finished (member, set) result is written there atomically as it
     comes, and a rerun with the same split and episodes takes the results already there instead of evaluating
-    them again — a killed comparison resumes where it stopped. Runs torch on one thread: a planner call is a
-    few small convolutions, and several threads only contend (measured: 6x slower per episode with the
-    default threads on a loaded 2-core machine)."""
+    them again — a killed comparison resumes where it stopped.
+
+    ``reuse`` names finished records (``hide report``'s JSON, or a ``.partial.json`` checkpoint) whose
+    cells are taken instead of evaluated again when they measured the same layers (sha256, with the same
+    adapter fields) on the same set, split, episodes and first seed — however the member was written
+    (``controller/ball@1`` and ``@2`` may be the same bytes): a table that only adds rows costs only those
+    rows. A reused cell keeps the code that measured it and says where it came from (``reused_from``).
+
+    Runs torch on one thread: a planner call is a few small convolutions, and several threads only contend
+    (measured: 6x slower per episode with the default threads on a loaded 2-core machine)."""
     import torch
 
     from hide.artifact import code_version
@@ -117,6 +124,7 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
     torch.set_num_threads(1)
     code = {k: v for k, v in code_version().items() if k in ("version", "git_commit", "git_dirty")}
     done = _load_checkpoint(checkpoint, split, episodes)
+    reusable = _reusable_cells(reuse or [])
     out: dict[str, Any] = {"split": split, "sets": sets, "code": code, "rows": []}
     cell_codes: set[tuple[Any, ...]] = set()
     for row in rows:
@@ -137,6 +145,16 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
                     continue
                 if agent is None:
                     agent, resolved = build_member(registry, spec)
+                old = reusable.get(_reuse_key(spec, resolved, name))
+                if old is not None and _same_measurement(old, name, split, episodes):
+                    results[name] = old["result"]
+                    cell_codes.add(tuple(sorted(results[name].get("code", {}).items())))
+                    done[key] = {"result": results[name], "resolved": resolved}
+                    _save_checkpoint(checkpoint, split, episodes, done)
+                    if progress is not None:
+                        progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} reused from "
+                                 f"{results[name]['reused_from']}")
+                    continue
                 t0 = time.perf_counter()
                 results[name] = {**evaluate_member(agent, name, split, episodes), "code": code}
                 cell_codes.add(tuple(sorted(code.items())))
@@ -153,6 +171,42 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
     # more than one entry: some results came from a partial record written by other code (see each cell's code)
     out["codes"] = [dict(c) for c in sorted(cell_codes, key=str)]
     return out
+
+
+def _reuse_key(spec: str, resolved: list[dict[str, Any]], set_name: str) -> tuple[Any, ...]:
+    """What a cell measured: the kind of member, its layers' sha256 in order, its adapter fields, the set."""
+    kind = "agent" if spec.startswith("agent/") else "run" if spec.startswith("run:") else "pair"
+    adapter = "" if kind == "agent" else spec.partition("?")[2]
+    return kind, tuple(r.get("sha256") for r in resolved), adapter, set_name
+
+
+def _reusable_cells(records: list[Path]) -> dict[tuple[Any, ...], dict[str, Any]]:
+    """:func:`_reuse_key` → the cell's result, marked with the record it came from."""
+    import json
+
+    cells: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for path in records:
+        record = json.loads(Path(path).read_text())
+        if isinstance(record, dict) and isinstance(record.get("done"), dict):  # a report's resume checkpoint
+            found = [(key.rpartition(" | ")[0], cell["resolved"], cell["result"])
+                     for key, cell in record["done"].items()]
+        elif isinstance(record, dict) and isinstance(record.get("rows"), list):
+            found = [(member["spec"], member["resolved"], result) for row in record["rows"]
+                     for member in row["members"] for result in member["results"].values()]
+        else:
+            raise ValueError(f"{path} is neither a `hide report` record (rows) nor its checkpoint (done)")
+        for spec, resolved, result in found:
+            cells[_reuse_key(spec, resolved, result["set"])] = {"result": {**result, "reused_from": str(path)}}
+    return cells
+
+
+def _same_measurement(old: dict[str, Any], set_name: str, split: Split, episodes: int | None) -> bool:
+    """Whether an earlier cell of the same layers measured what this one would: the same set, split, episodes
+    and first seed (the set's own episodes and seed where ``episodes`` is None)."""
+    eval_set, result = get_set(set_name), old["result"]
+    expected = eval_set.episodes(split) if episodes is None else episodes
+    return (result.get("set") == set_name and result.get("split") == split
+            and result.get("episodes") == expected and result.get("seed") == eval_set.seed(split))
 
 
 def _load_checkpoint(path: Path | None, split: str, episodes: int | None) -> dict[str, Any]:
@@ -212,6 +266,20 @@ PAPER_TABLE_I: dict[str, dict[str, str]] = {
     label: dict(zip(_T1_SETS, (v.strip() for v in values.split(",")), strict=True)) for label, values in _T1.items()}
 """The paper's Table I (the ant, both suites), keyed by method and our set names."""
 
+# The paper's Table III (the ablations; the ant on the simple suite; its "Flipped" column is our simple/flipped).
+_T3_SETS = ("simple/training", "simple/backward", "simple/flipped")
+_T3 = {
+    "HiDe-A": "88 ± 2, 17 ± 15, 36 ± 16",
+    "HiDe-3x3": "46 ± 32, 2 ± 3, 31 ± 28",
+    "HiDe-5x5": "92 ± 4, 41 ± 35, 82 ± 18",
+    "HiDe-9x9": "93 ± 4, 16 ± 27, 79 ± 7",
+    "HiDe-RRT": "77 ± 9, 53 ± 13, 72 ± 6",
+    "HiDe": "94 ± 2, 85 ± 9, 93 ± 2",
+}
+PAPER_TABLE_III: dict[str, dict[str, str]] = {
+    label: dict(zip(_T3_SETS, (v.strip() for v in values.split(",")), strict=True)) for label, values in _T3.items()}
+"""The paper's Table III (the ablations of HiDe, the ant's simple suite), keyed by method and our set names."""
+
 
 def format_cell(cell: dict[str, Any]) -> str:
     """``"99.2 ± 0.4 [98.6, 99.6]"`` (per cent; ± only with several seeds; the interval pools the seeds)."""
@@ -238,4 +306,14 @@ def markdown_table(record: dict[str, Any], paper: dict[str, dict[str, str]] | No
         lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
     for label, values in (paper or {}).items():
         lines.append(f"| *paper: {label}* | " + " | ".join(values.get(name, "") for name in sets) + " |")
+    return "\n".join(lines)
+
+
+def paper_markdown(paper: dict[str, dict[str, str]]) -> str:
+    """The paper's rows (label → set → text) as a table of their own, in the paper's columns: for a record
+    whose sets are not the paper's (an ablation of the ball, the paper's of the ant)."""
+    sets = list(dict.fromkeys(name for values in paper.values() for name in values))
+    lines = ["| method (paper) | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
+    lines += [f"| {label} | " + " | ".join(values.get(name, "") for name in sets) + " |"
+              for label, values in paper.items()]
     return "\n".join(lines)

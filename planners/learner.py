@@ -339,14 +339,14 @@ class PlannerReplay:
         out["grids"] = self.table()
         return out
 
-    def state_dict(self) -> dict[str, torch.Tensor]:
+    def state_tensors(self) -> dict[str, torch.Tensor]:
         """Tensors only (for safetensors): the used rows, the grid table and (size, ptr)."""
         out = {f"data.{k}": torch.from_numpy(v[: self.size].copy()) for k, v in self.data.items()}
         out["grids"] = self.table().clone()
         out["meta"] = torch.tensor([self.size, self.ptr, self.capacity], dtype=torch.int64)
         return out
 
-    def load_state_dict(self, d: dict[str, torch.Tensor]) -> None:
+    def load_state_tensors(self, d: dict[str, torch.Tensor]) -> None:
         size, ptr, capacity = (int(x) for x in d["meta"])
         if capacity != self.capacity:
             raise ValueError(f"checkpoint capacity {capacity} != buffer capacity {self.capacity}")

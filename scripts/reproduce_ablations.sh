@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The ablations of HiDe in the paper's Table III (docs/ablations.md): for each seed, train HiDe-A (absolute
-# subgoals), HiDe with fixed 3x3 / 5x5 / 9x9 windows and HiDe-RRT (the controller trained under the frozen RRT
-# planner) with the recipe of the published HiDe run of that body, publish each seed's layers and compose
-# agent/<PREFIX>-<variant>, one version per seed. Every training run is resumable: if this script is killed, run
+# The ablations of HiDe in the paper's Table III (docs/ablations.md): for each seed, train HiDe itself, HiDe-A
+# (absolute subgoals), HiDe with fixed 3x3 / 5x5 / 9x9 windows and HiDe-RRT (the controller trained under the
+# frozen RRT planner) with the recipe of the published HiDe run of that body, publish each seed's layers and
+# compose agent/<PREFIX>-<variant>, one version per seed; HiDe's own seeds are published on its main line
+# (planner/BODY, controller/BODY, agent/BODY-BODY; publishing never moves `stable`). Every training run is resumable: if this script is killed, run
 # it again; a seed already published (<run>/published) is not published again.
 #
 #   scripts/reproduce_ablations.sh ant simple      # the paper's Table III (the ant, simple suite)
@@ -14,12 +15,12 @@
 #     hide train ant --maze SUITE --seed S --episodes 800 --set controller_updates=100 --set eval_every=50
 #       --set flip_ends_episode=True --set physics=RK4:0.02:10 --set rehearsal_every=2 --set controller_init=ARENA
 #   and on the simple suite --set episode_step_cap=500, as every HiDe simple-suite run.
-# Each ablation adds one option to that: --set subgoals=absolute | --set window=fixed3|fixed5|fixed9 |
+# Each ablation adds one option to that (HiDe, variant `hide`, none): --set subgoals=absolute | --set window=fixed3|fixed5|fixed9 |
 # --set planner_from=planner/rrt@1. The ant's fixed-window and RRT runs start from one shared arena pre-training
 # per seed (HiDe's own: relative subgoals); HiDe-A's controller observes its position and takes world subgoals,
 # so it has its own arena pre-training with --set subgoals=absolute.
 #
-# Environment: SEEDS ("0 1 2"), VARIANTS ("absolute fixed3 fixed5 fixed9 rrt"), PREFIX (BODY: the published
+# Environment: SEEDS ("0 1 2"), VARIANTS ("hide absolute fixed3 fixed5 fixed9 rrt"), PREFIX (BODY: the published
 # names, e.g. planner/ant-absolute, controller/ant-rrt), RUNS (runs/ablations), RRT (planner/rrt@1), EPISODES and
 # ARENA_EPISODES (the recipe's), EXTRA / ARENA_EXTRA (more `hide train` options for the joint / arena stage, e.g.
 # for a smoke test), HIDE (the hide executable), HIDE_REGISTRY (where to publish; default the bundled models/).
@@ -29,7 +30,7 @@ HIDE=${HIDE:-.venv/bin/hide}
 BODY=${1:?usage: $0 BODY SUITE}
 SUITE=${2:?usage: $0 BODY SUITE}
 SEEDS=${SEEDS:-"0 1 2"}
-VARIANTS=${VARIANTS:-"absolute fixed3 fixed5 fixed9 rrt"}
+VARIANTS=${VARIANTS:-"hide absolute fixed3 fixed5 fixed9 rrt"}
 PREFIX=${PREFIX:-$BODY}
 RUNS=${RUNS:-runs/ablations}
 RRT=${RRT:-planner/rrt@1}
@@ -47,10 +48,11 @@ esac
 
 ablation() {  # variant -> its one `hide train` option
   case $1 in
+    hide) echo "" ;;
     absolute) echo "--set subgoals=absolute" ;;
     fixed3|fixed5|fixed9) echo "--set window=$1" ;;
     rrt) echo "--set planner_from=$RRT" ;;
-    *) echo "$0: unknown ablation $1 (absolute fixed3 fixed5 fixed9 rrt)" >&2; return 2 ;;
+    *) echo "$0: unknown ablation $1 (hide absolute fixed3 fixed5 fixed9 rrt)" >&2; return 2 ;;
   esac
 }
 
@@ -75,17 +77,18 @@ for s in $SEEDS; do
     "$HIDE" train "$BODY" --maze "$SUITE" --seed "$s" --episodes "$EPISODES" --run-dir "$run" --no-progress \
       "${recipe[@]}" "${init[@]}" "${option[@]}" "${extra[@]}"
     [ -e "$run/published" ] && continue
-    name="$PREFIX-$v"
+    name="$PREFIX-$v" agent="$PREFIX-$v"
+    [ "$v" = hide ] && name="$PREFIX" agent="$PREFIX-$PREFIX"   # HiDe's main line: planner/ball, agent/ball-ball
     controller=$("$HIDE" import "$run/export/controller" --kind controller --name "$name" | awk '/^published/ {print $2}')
     if [ "$v" = rrt ]; then  # the planner is the published classical one (the run's export/planner is a copy of it)
       planner=$RRT
     else
       planner=$("$HIDE" import "$run/export/planner" --kind planner --name "$name" | awk '/^published/ {print $2}')
     fi
-    "$HIDE" compose --planner "$planner" --controller "$controller" --name "$name"
+    "$HIDE" compose --planner "$planner" --controller "$controller" --name "$agent"
     echo "$planner $controller" > "$run/published"
   done
 done
 for v in $VARIANTS; do  # what each seed published: planner, controller (agent/$PREFIX-<variant>, one version each)
-  for s in $SEEDS; do echo "$PREFIX-$v seed $s: $(cat "$RUNS/$BODY-$SUITE-$v-s$s/published")"; done
+  for s in $SEEDS; do echo "$BODY $v seed $s: $(cat "$RUNS/$BODY-$SUITE-$v-s$s/published")"; done
 done

@@ -167,6 +167,9 @@ def test_report_compares_rows_from_the_registry(tmp_path: Path) -> None:
     assert "| untrained |" in out.with_suffix(".md").read_text()
     bad = CliRunner().invoke(app, ["report", "--out", str(out), "--row", "nolabel"])
     assert bad.exit_code == 2 and "LABEL=SPEC" in bad.output
+    gone = CliRunner().invoke(app, ["report", "--out", str(out), "--row", "sp=planner/shortest-path+controller/ball",
+                                    "--reuse", str(tmp_path / "nothing.json"), "--registry", str(MODELS)])
+    assert gone.exit_code == 2 and "no such record" in gone.output
 
 
 def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None:
@@ -194,6 +197,45 @@ def test_a_killed_comparison_resumes_from_its_checkpoint(tmp_path: Path) -> None
     mixed = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, checkpoint=checkpoint,
                           progress=lines.append)
     assert {"git_commit": "0" * 40} in mixed["codes"] and any("resumed: measured with code" in x for x in lines)
+
+
+def test_a_report_reuses_cells_of_earlier_records_only_where_they_measured_the_same(tmp_path: Path) -> None:
+    from hide.comparison import evaluate_rows, parse_row
+
+    registry = Registry(MODELS)
+    key_spec = "planner/shortest-path+controller/ball"
+    rows = [parse_row(f"sp={key_spec}")]
+    record = evaluate_rows(registry, rows, ["complex/training"], "validation", 2)
+    record["rows"][0]["members"][0]["results"]["complex/training"]["successes"] = 1  # marks a reused cell
+    earlier = tmp_path / "earlier.json"
+    earlier.write_text(json.dumps(record))
+    lines: list[str] = []
+    again = evaluate_rows(registry, rows, ["complex/training"], "validation", 2, reuse=[earlier],
+                          progress=lines.append)
+    cell = again["rows"][0]["members"][0]["results"]["complex/training"]
+    assert cell["successes"] == 1 and cell["reused_from"] == str(earlier) and any("reused from" in x for x in lines)
+    # the same bytes written another way (controller/ball@1 and @2 are one file) are the same measurement
+    same = evaluate_rows(registry, [parse_row("sp=planner/shortest-path@1+controller/ball@1")], ["complex/training"],
+                         "validation", 2, reuse=[earlier])
+    assert same["rows"][0]["members"][0]["results"]["complex/training"]["successes"] == 1
+    adapted = evaluate_rows(registry, [parse_row(f"sp={key_spec}?clearance=0.5")], ["complex/training"],
+                            "validation", 2, reuse=[earlier])
+    assert "reused_from" not in adapted["rows"][0]["members"][0]["results"]["complex/training"]
+    # other episodes, or other layers under the same spec (a new version, a changed file): evaluated again
+    other = evaluate_rows(registry, rows, ["complex/training"], "validation", 3, reuse=[earlier])
+    assert "reused_from" not in other["rows"][0]["members"][0]["results"]["complex/training"]
+    # a killed report's checkpoint is a record too
+    checkpoint = tmp_path / "killed.partial.json"
+    evaluate_rows(registry, rows, ["complex/training"], "validation", 2, checkpoint=checkpoint)
+    saved = json.loads(checkpoint.read_text())
+    saved["done"][f"{key_spec} | complex/training"]["result"]["successes"] = 0
+    checkpoint.write_text(json.dumps(saved))
+    resumed = evaluate_rows(registry, rows, ["complex/training"], "validation", 2, reuse=[checkpoint])
+    assert resumed["rows"][0]["members"][0]["results"]["complex/training"]["successes"] == 0
+    record["rows"][0]["members"][0]["resolved"][0]["sha256"] = "0" * 64
+    earlier.write_text(json.dumps(record))
+    fresh = evaluate_rows(registry, rows, ["complex/training"], "validation", 2, reuse=[earlier])
+    assert "reused_from" not in fresh["rows"][0]["members"][0]["results"]["complex/training"]
 
 
 @pytest.mark.slow

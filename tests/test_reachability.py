@@ -119,13 +119,13 @@ def test_the_learner_trains_the_map_from_reached_labels_only(tmp_path) -> None:
     assert np.isfinite(metrics["reach_bce"]) and 0.0 < metrics["reach_pos"] < 1.0
     assert any(not torch.equal(before[k], v) for k, v in planner.reachability.state_dict().items())
     # a checkpointed buffer round-trips the labels; one written before the field existed loads as unlabelled
-    state = replay.state_dict()
+    state = replay.state_tensors()
     again = PlannerReplay(500)
-    again.load_state_dict(state)
+    again.load_state_tensors(state)
     assert np.array_equal(np.isnan(again.data["reached"][:200]), np.isnan(replay.data["reached"][:200]))
     old = {k: v for k, v in state.items() if k != "data.reached"}
     legacy = PlannerReplay(500)
-    legacy.load_state_dict(old)
+    legacy.load_state_tensors(old)
     assert bool(np.isnan(legacy.data["reached"][:200]).all())
 
 

@@ -98,6 +98,9 @@ def register(app: typer.Typer) -> None:
         clearance: float = typer.Option(0.0, min=0.0, help="Grow the planner's obstacles by this many metres "
                                                             "for RUNS (the composer's clearance adapter)."),
         paper: bool = typer.Option(False, help="Add the paper's Table I rows (the ant) below ours."),
+        reuse: list[Path] = typer.Option(None, help="A finished report's JSON whose cells are taken instead of "
+                                                    "evaluated again where they measured the same layers "
+                                                    "(sha256), set, split, episodes and seed. Repeatable."),
         registry: RegistryOpt = None,
     ) -> None:
         """Evaluate rows of agents greedily on the evaluation sets: success % (mean ± std over seeds,
@@ -134,12 +137,20 @@ def register(app: typer.Typer) -> None:
         t0 = time.perf_counter()
         out.parent.mkdir(parents=True, exist_ok=True)
         partial = out.with_name(out.name + ".partial.json")
-        record = evaluate_rows(Registry(registry), rows, chosen, split, episodes,  # type: ignore[arg-type]
-                               progress=lambda line: typer.echo(line, err=True), checkpoint=partial)
+        reuse = list(reuse or [])
+        missing = [str(p) for p in reuse if not p.is_file()]
+        if missing:
+            raise typer.BadParameter(f"--reuse: no such record {', '.join(missing)}")
+        try:
+            record = evaluate_rows(Registry(registry), rows, chosen, split, episodes,  # type: ignore[arg-type]
+                                   progress=lambda line: typer.echo(line, err=True), checkpoint=partial,
+                                   reuse=reuse)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
         command = "hide report " + " ".join(str(r) for r in runs) + f" --out {out}" + "".join(
             f" --row '{r}'" for r in (row or [])) + f" --sets {sets} --split {split}" + (
             f" --episodes {episodes}" if episodes else "") + (f" --clearance {clearance:g}" if clearance else "") + (
-            f" --label '{label}'" if runs and label != "HiDe (runs)" else "")
+            f" --label '{label}'" if runs and label != "HiDe (runs)" else "") + "".join(f" --reuse {p}" for p in reuse)
         record = {"command": command.replace("  ", " "), "machine": platform.processor() or platform.machine(),
                   "eval_wall_clock_s": round(time.perf_counter() - t0, 1), **record}
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,7 @@ Two levels that see the same state and no map — the opposite of HiDe's functio
 
 Where HiDe's trainer (:mod:`hide.training.hac`) trains a DQN over the map's pixels at the top, this
 one trains a DDPG actor over subgoal offsets; the rest is the same machinery, and the same loop
-(:class:`~hide.training.loop.TrainingLoop`: pauses, checkpoints in safetensors, ``progress.csv``).
+(:class:`~hide.training.loop.JointTrainingLoop`: pauses, checkpoints in safetensors, ``progress.csv``).
 ``hide train ball --method hac`` runs it; :func:`hide.training.export.export_run` exports its layers.
 """
 
@@ -38,7 +38,6 @@ from hide.agents.maze import Layout
 from hide.configs import check_overrides, config_from_dict
 from hide.controllers.ddpg import DDPGConfig
 from hide.hierarchy import HierarchicalAgent, evaluate
-from hide.training.checkpoint import prefixed
 from hide.training.hac import (
     BODIES,
     LEGACY_ANT_PHYSICS,
@@ -48,7 +47,7 @@ from hide.training.hac import (
     _training_layout,
     planner_hindsight,
 )
-from hide.training.loop import EpisodeReport, TrainingLoop
+from hide.training.loop import JointTrainingLoop
 
 METHODS = ("hac", "hiro")
 """Flat HRL methods ``hide train --method`` runs: ``hac`` here, ``hiro`` in :mod:`hide.training.hiro`."""
@@ -166,7 +165,7 @@ def world_bounds(layout: Layout, cell_size: float) -> tuple[tuple[float, float],
     return (-half_x, half_x), (-half_y, half_y)
 
 
-class FlatTrainer(TrainingLoop):
+class FlatTrainer(JointTrainingLoop):
     """Owns the environment, both levels, their DDPG learners and replay buffers; the loop is shared."""
 
     PLANNER_METHOD: ClassVar[dict[str, str]] = {}
@@ -349,37 +348,3 @@ class FlatTrainer(TrainingLoop):
     def title(self) -> str:
         c = self.config
         return f"{c.method} {c.body}/{c.maze} s{c.seed}"
-
-    def budget_left(self) -> bool:
-        return self.counters.env_steps < self.config.max_env_steps
-
-    def train_episode(self) -> EpisodeReport:
-        stats = self.run_episode()
-        losses = self.update()
-        self.counters.episode += 1
-        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
-                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
-
-    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
-        k = self.counters
-        result = self.greedy_eval()
-        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
-            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
-                                   "wall_clock_s": round(k.wall_clock_s, 2)}
-        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
-                "eval_success": result.success_rate,
-                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
-
-    # --- checkpoints -------------------------------------------------------------------------
-
-    def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
-        return {"planner_learner": self.planner_learner.checkpoint_tensors(),
-                "controller_learner": self.controller_learner.checkpoint_tensors(),
-                "planner_replay": self.planner_replay.state_tensors(),
-                "controller_replay": self.controller_replay.state_tensors()}
-
-    def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
-        self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
-        self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
-        self.planner_replay.load_state_tensors(prefixed(parts, "planner_replay"))
-        self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))

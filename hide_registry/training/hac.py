@@ -662,9 +662,6 @@ class Trainer(JointTrainingLoop):
     def title(self) -> str:
         return f"{self.config.body}/{self.config.maze} s{self.config.seed}"
 
-    def budget_left(self) -> bool:
-        return self.counters.env_steps < self.config.max_env_steps
-
     def before_training(self) -> None:
         if self.counters.episode == 0:
             self._snapshot_planner()  # the untrained window, for the pictures
@@ -672,26 +669,17 @@ class Trainer(JointTrainingLoop):
     def train_episode(self) -> EpisodeReport:
         """One maze episode and both layers' updates; every ``rehearsal_every``-th, an arena rehearsal."""
         c, k = self.config, self.counters
-        stats = self.run_episode()
-        losses = self.update()
-        k.episode += 1
+        report = super().train_episode()
         if c.rehearsal_every and k.episode % c.rehearsal_every == 0:
             self.run_episode(rehearsal=True)
             self.update(controller_only=True)
             k.rehearsal_episodes += 1
-        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
-                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
+        return report
 
     def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
-        k = self.counters
-        result = self.greedy_eval()
+        row = super().evaluate(losses, rolling)
         self._snapshot_planner()
-        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
-            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
-                                   "wall_clock_s": round(k.wall_clock_s, 2)}
-        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
-                "eval_success": result.success_rate,
-                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
+        return row
 
     def _snapshot_planner(self) -> None:
         """Planner weights at each evaluation (small): what the window-over-training pictures read (none for a

@@ -264,25 +264,65 @@ class TrainingLoop(ABC):
         return True
 
 
-__all__ = ["EpisodeReport", "StopOnSignal", "TensorBoardLog", "TrainingLoop", "prefixed"]
+__all__ = ["EpisodeReport", "JointTrainingLoop", "StopOnSignal", "TensorBoardLog", "TrainingLoop", "prefixed"]
 
 
 class JointTrainingLoop(TrainingLoop):
-    """A loop that trains a planner and a controller together (HAC, the reacher): their two learners and two
-    replay buffers are what it checkpoints. Subclasses set ``planner_learner``, ``controller_learner``,
-    ``planner_replay`` and ``controller_replay``; a planner that does not learn (a frozen, published one: HiDe-RRT)
-    has ``planner_learner`` and ``planner_replay`` ``None``, and nothing of it is checkpointed."""
+    """A loop that trains a planner and a controller together (HiDe, HAC, HIRO, the reacher): one episode of
+    both layers then their updates, a greedy evaluation of the pair, and their two learners and two replay
+    buffers are what it checkpoints.
+
+    Subclasses set ``planner_learner``, ``controller_learner``, ``planner_replay`` and ``controller_replay`` and
+    implement :meth:`run_episode`, :meth:`update` and :meth:`greedy_eval`; a planner that does not learn (a
+    frozen, published one: HiDe-RRT) has ``planner_learner`` and ``planner_replay`` ``None``, and nothing of it is
+    checkpointed. The config has ``max_env_steps`` and ``target_success``; the counters ``reached_target_at``."""
 
     planner_learner: Any
     controller_learner: Any
     planner_replay: Any
     controller_replay: Any
 
+    @abstractmethod
+    def run_episode(self) -> dict[str, float]:
+        """One training episode of both layers: at least ``steps``, ``success`` and ``subgoal_reach``."""
+
+    @abstractmethod
+    def update(self) -> dict[str, float]:
+        """Both layers' updates after an episode: the losses to log."""
+
+    @abstractmethod
+    def greedy_eval(self) -> Any:
+        """A greedy evaluation of the pair (an :class:`~hide.hierarchy.EvalResult`)."""
+
+    def evaluation_columns(self, result: Any) -> dict[str, Any]:
+        """More ``progress.csv`` columns from an evaluation (none by default)."""
+        return {}
+
+    def budget_left(self) -> bool:
+        return bool(self.counters.env_steps < self.config.max_env_steps)
+
+    def train_episode(self) -> EpisodeReport:
+        stats = self.run_episode()
+        losses = self.update()
+        self.counters.episode += 1
+        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
+                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
+
+    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
+        k = self.counters
+        result = self.greedy_eval()
+        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
+            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
+                                   "wall_clock_s": round(k.wall_clock_s, 2)}
+        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
+                "eval_success": result.success_rate, **self.evaluation_columns(result),
+                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
+
     def checkpoint_parts(self) -> dict[str, dict[str, torch.Tensor]]:
         planner = ({} if self.planner_learner is None else
                    {"planner_learner": self.planner_learner.checkpoint_tensors()})
         return {**planner, "controller_learner": self.controller_learner.checkpoint_tensors(),
-                **({} if self.planner_replay is None else {"planner_replay": self.planner_replay.state_dict()}),
+                **({} if self.planner_replay is None else {"planner_replay": self.planner_replay.state_tensors()}),
                 "controller_replay": self.controller_replay.state_tensors()}
 
     def restore_parts(self, parts: dict[str, torch.Tensor]) -> None:
@@ -290,5 +330,5 @@ class JointTrainingLoop(TrainingLoop):
             self.planner_learner.load_checkpoint_tensors(prefixed(parts, "planner_learner"))
         self.controller_learner.load_checkpoint_tensors(prefixed(parts, "controller_learner"))
         if self.planner_replay is not None:
-            self.planner_replay.load_state_dict(prefixed(parts, "planner_replay"))
+            self.planner_replay.load_state_tensors(prefixed(parts, "planner_replay"))
         self.controller_replay.load_state_tensors(prefixed(parts, "controller_replay"))

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from hide.configs import check_overrides, config_from_dict
-from hide.training.loop import EpisodeReport, JointTrainingLoop
+from hide.training.loop import JointTrainingLoop
 
 TRAIN_SEED_BASE = 1_000
 """Training pools come from seeds ``TRAIN_SEED_BASE + seed`` (test: 24000, validation: 24500)."""
@@ -270,22 +270,5 @@ class Reacher3DTrainer(JointTrainingLoop):
     def title(self) -> str:
         return f"reacher3d s{self.config.seed}"
 
-    def budget_left(self) -> bool:
-        return self.counters.env_steps < self.config.max_env_steps
-
-    def train_episode(self) -> EpisodeReport:
-        stats = self.run_episode()
-        losses = self.update()
-        self.counters.episode += 1
-        return EpisodeReport(steps=int(stats["steps"]), losses=losses,
-                             rolling={"success": stats["success"], "reach": stats["subgoal_reach"]})
-
-    def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
-        k = self.counters
-        result = self.greedy_eval()
-        if k.reached_target_at is None and result.success_rate >= self.config.target_success:
-            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
-                                   "wall_clock_s": round(k.wall_clock_s, 2)}
-        return {"train_success": rolling["success"], "train_subgoal_reach": rolling["reach"],
-                "eval_success": result.success_rate, "eval_causes": str(result.causes),
-                "eval_mean_steps": result.mean_steps_success or float("nan"), **losses}
+    def evaluation_columns(self, result: Any) -> dict[str, Any]:
+        return {"eval_causes": str(result.causes)}
