@@ -23,7 +23,8 @@
 # Environment: SEEDS ("0 1 2"), VARIANTS ("hide absolute fixed3 fixed5 fixed9 rrt"), PREFIX (BODY: the published
 # names, e.g. planner/ant-absolute, controller/ant-rrt), RUNS (runs/ablations), RRT (planner/rrt@1), EPISODES and
 # ARENA_EPISODES (the recipe's), EXTRA / ARENA_EXTRA (more `hide train` options for the joint / arena stage, e.g.
-# for a smoke test), HIDE (the hide executable), HIDE_REGISTRY (where to publish; default the bundled models/).
+# for a smoke test), COMPOSE (`hide compose` options; the ball's agents were composed with "--adapter none", as
+# agent/ball-ball@2 = HiDe's seed 0: every variant plans as it was trained, with no clearance added), HIDE (the hide executable), HIDE_REGISTRY (where to publish; default the bundled models/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 HIDE=${HIDE:-.venv/bin/hide}
@@ -36,6 +37,7 @@ RUNS=${RUNS:-runs/ablations}
 RRT=${RRT:-planner/rrt@1}
 read -r -a extra <<< "${EXTRA:-}"
 read -r -a arena_extra <<< "${ARENA_EXTRA:-}"
+read -r -a compose <<< "${COMPOSE:-}"
 [ "$SUITE" = simple ] && extra=(--set episode_step_cap=500 "${extra[@]}")   # as HiDe's simple-suite runs
 
 case $BODY in
@@ -85,7 +87,7 @@ for s in $SEEDS; do
     else
       planner=$("$HIDE" import "$run/export/planner" --kind planner --name "$name" | awk '/^published/ {print $2}')
     fi
-    "$HIDE" compose --planner "$planner" --controller "$controller" --name "$agent"
+    "$HIDE" compose --planner "$planner" --controller "$controller" --name "$agent" "${compose[@]}"
     echo "$planner $controller" > "$run/published"
   done
 done

@@ -116,6 +116,12 @@ CHECKS: dict[str, tuple[int, float]] = {
     "hac-ball": (200, 0.0),              # fails most test episodes (results/baselines/hac-ball-test.md)
     "hac-ball-simple": (200, 0.0),
     "hac-ball-simple-long": (200, 0.0),
+    # the ablations of HiDe (docs/ablations.md), seed 0 (@1, stable), as composed (the ball's 0.5 m clearance)
+    "ball-absolute": (500, 0.7),         # 9 of 10 (1 timeout)
+    "ball-fixed3": (500, 0.7),           # 9 of 10
+    "ball-fixed5": (500, 0.7),           # 9 of 10
+    "ball-fixed9": (500, 0.5),           # 7 of 10 (2 stuck, 1 timeout)
+    "ball-rrt": (500, 0.8),              # 10 of 10 (planner/rrt@1 + controller/ball-rrt@1)
 }
 
 
