@@ -116,7 +116,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "hac-ball": (200, 0.0),              # fails most test episodes (results/baselines/hac-ball-test.md)
     "hac-ball-simple": (200, 0.0),
     "hac-ball-simple-long": (200, 0.0),
-    # the ablations of HiDe (docs/ablations.md), seed 0 (@1, stable), as composed (the ball's 0.5 m clearance)
+    # the ablations of HiDe (docs/ablations.md), seed 0 (@1, stable), composed with no adapter (as trained)
     "ball-absolute": (500, 0.7),         # 9 of 10 (1 timeout)
     "ball-fixed3": (500, 0.7),           # 9 of 10
     "ball-fixed5": (500, 0.7),           # 9 of 10

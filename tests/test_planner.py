@@ -227,13 +227,13 @@ def test_checkpoint_round_trip_through_safetensors(tmp_path):
     for _ in range(3):
         learner.update(buf.sample(64, rng))
     save_file(learner.checkpoint_tensors(), tmp_path / "learner.safetensors")
-    save_file(buf.state_dict(), tmp_path / "replay.safetensors")
+    save_file(buf.state_tensors(), tmp_path / "replay.safetensors")
 
     torch.manual_seed(99)
     restored = PlannerLearner(HiDePlanner(PlannerConfig()), PlannerLearnerConfig(window_loss="both"))
     restored.load_checkpoint_tensors(load_file(tmp_path / "learner.safetensors"))
     buf2 = PlannerReplay(buf.capacity)
-    buf2.load_state_dict(load_file(tmp_path / "replay.safetensors"))
+    buf2.load_state_tensors(load_file(tmp_path / "replay.safetensors"))
     assert restored.updates == 3 and len(buf2) == len(buf)
     b1, b2 = buf.sample(64, np.random.default_rng(7)), buf2.sample(64, np.random.default_rng(7))
     assert all(torch.equal(b1[k], b2[k], ) if not torch.is_floating_point(b1[k]) else

@@ -15,6 +15,12 @@ implements the hooks:
 
 The config needs ``episodes``, ``eval_every``, ``checkpoint_every_s``, ``to_dict()``/``from_dict()``; the
 counters ``episode``, ``env_steps``, ``wall_clock_s`` and ``history``.
+
+:class:`JointTrainingLoop` is the loop of every trainer that learns a planner and a controller together (HiDe
+and its ablations, HAC, HIRO, the reacher): it implements those hooks from three of its own —
+:meth:`~JointTrainingLoop.run_episode`, :meth:`~JointTrainingLoop.update` and
+:meth:`~JointTrainingLoop.greedy_eval` — plus the env-step budget, the target bookkeeping and the two
+learners' and buffers' checkpoint.
 """
 
 from __future__ import annotations
