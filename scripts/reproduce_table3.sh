@@ -41,8 +41,8 @@ seeds() {  # VARIANT -> its three seeds (reproduce_ablations.sh publishes seeds 
   echo "${out#,}"
 }
 out=results/ablations/$BODY-$SUITE-test
-reuse=()  # cells of the same layers measured before (the interim reports of finished seeds) are not rerun
-for f in results/ablations/interim/*.json; do if [ -e "$f" ]; then reuse+=(--reuse "$f"); fi; done
+reuse=()  # cells of the same layers measured before (interim reports of finished seeds, an earlier run) are not rerun
+for f in results/ablations/interim/*.json results/ablations/*-test.json; do if [ -e "$f" ]; then reuse+=(--reuse "$f"); fi; done
 "$HIDE" report --out "$out" --sets "$SETS" --split test \
   --row "HiDe=$HIDE_PAIRS" \
   --row "HiDe-A=$(seeds absolute)" \
