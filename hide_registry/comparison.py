@@ -148,22 +148,16 @@ def evaluate_rows(registry: Registry, rows: list[Row], sets: list[str], split: S
                 old = reusable.get(_reuse_key(spec, resolved, name))
                 if old is not None and _same_measurement(old, name, split, episodes):
                     results[name] = old["result"]
-                    cell_codes.add(tuple(sorted(results[name].get("code", {}).items())))
-                    done[key] = {"result": results[name], "resolved": resolved}
-                    _save_checkpoint(checkpoint, split, episodes, done)
-                    if progress is not None:
-                        progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} reused from "
-                                 f"{results[name]['reused_from']}")
-                    continue
-                t0 = time.perf_counter()
-                results[name] = {**evaluate_member(agent, name, split, episodes), "code": code}
-                cell_codes.add(tuple(sorted(code.items())))
+                    note = f"reused from {old['result']['reused_from']}"
+                else:
+                    t0 = time.perf_counter()
+                    r = results[name] = {**evaluate_member(agent, name, split, episodes), "code": code}
+                    note = f"{r['successes']:>4}/{r['episodes']:<4} ({time.perf_counter() - t0:.0f} s)"
+                cell_codes.add(tuple(sorted(results[name].get("code", {}).items())))
                 done[key] = {"result": results[name], "resolved": resolved}
                 _save_checkpoint(checkpoint, split, episodes, done)
                 if progress is not None:
-                    r = results[name]
-                    progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} {r['successes']:>4}/{r['episodes']:<4} "
-                             f"({time.perf_counter() - t0:.0f} s)")
+                    progress(f"{row.label:<22} {spec[:48]:<48} {name:<20} {note}")
             if resolved is None:
                 resolved = build_member(registry, spec)[1]
             members.append({"spec": spec, "resolved": resolved, "results": results})
@@ -262,8 +256,15 @@ _T1 = {
     "RRT-S+LL*": "77 ± 7, 74 ± 9, 61 ± 12, 79 ± 5, 69 ± 5, 79 ± 6, 54 ± 13, 63 ± 11, 59 ± 10",
     "HiDe": "94 ± 2, 85 ± 9, 93 ± 2, 84 ± 8, 87 ± 2, 85 ± 3, 79 ± 8, 79 ± 12, 78 ± 17",
 }
-PAPER_TABLE_I: dict[str, dict[str, str]] = {
-    label: dict(zip(_T1_SETS, (v.strip() for v in values.split(",")), strict=True)) for label, values in _T1.items()}
+
+
+def _paper_rows(sets: tuple[str, ...], rows: dict[str, str]) -> dict[str, dict[str, str]]:
+    """A paper table written as ``label: "a, b, …"`` (one entry per set) → label → set → text."""
+    return {label: dict(zip(sets, (v.strip() for v in values.split(",")), strict=True))
+            for label, values in rows.items()}
+
+
+PAPER_TABLE_I: dict[str, dict[str, str]] = _paper_rows(_T1_SETS, _T1)
 """The paper's Table I (the ant, both suites), keyed by method and our set names."""
 
 # The paper's Table III (the ablations; the ant on the simple suite; its "Flipped" column is our simple/flipped).
@@ -276,8 +277,7 @@ _T3 = {
     "HiDe-RRT": "77 ± 9, 53 ± 13, 72 ± 6",
     "HiDe": "94 ± 2, 85 ± 9, 93 ± 2",
 }
-PAPER_TABLE_III: dict[str, dict[str, str]] = {
-    label: dict(zip(_T3_SETS, (v.strip() for v in values.split(",")), strict=True)) for label, values in _T3.items()}
+PAPER_TABLE_III: dict[str, dict[str, str]] = _paper_rows(_T3_SETS, _T3)
 """The paper's Table III (the ablations of HiDe, the ant's simple suite), keyed by method and our set names."""
 
 
