@@ -400,8 +400,10 @@ class MVProp(nn.Module):
             return propagate_torch(p, goal_flat)[0] - 1.0
         return propagate_naive(p, goal_flat, self.naive_k)[0]
 
-    def forward(self, grid: torch.Tensor, goal_rc: torch.Tensor) -> torch.Tensor:
-        """Value map v (B, H, W) ∈ [−1, 0] of occupancy ``grid`` (B, H, W) for goal pixels (B, 2)."""
+    def forward(self, grid: torch.Tensor, goal_rc: torch.Tensor, gate: torch.Tensor | None = None) -> torch.Tensor:
+        """Value map v (B, H, W) ∈ [−1, 0] of occupancy ``grid`` (B, H, W) for goal pixels (B, 2); ``gate``
+        (B, H, W) in [0, 1], if given, multiplies the propagation map (a pixel the body does not get through
+        passes less value on)."""
         if grid.dim() != 3:
             raise ValueError(f"grid must be (B, H, W), got shape {tuple(grid.shape)}")
         b, h, w = grid.shape
@@ -412,4 +414,8 @@ class MVProp(nn.Module):
                   or (goal_rc[:, 1] < 0).any() or (goal_rc[:, 1] >= w).any()):
             raise ValueError(f"goal_rc outside the {h}×{w} grid: {goal_rc.tolist()[:4]}…")
         p = self.propagation(grid.float())
+        if gate is not None:
+            if gate.shape != p.shape:
+                raise ValueError(f"gate must be {tuple(p.shape)}, got {tuple(gate.shape)}")
+            p = p * gate.to(p.dtype)
         return self.propagate(p, goal_rc[:, 0] * w + goal_rc[:, 1])

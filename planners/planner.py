@@ -74,6 +74,11 @@ class PlannerConfig:
     transmittance of a learned passability along the straight segment to each pixel, trained on which
     subgoals the controller reached (subgoal testing, hindsight actions) — the learned counterpart of
     ``line_of_sight``. Off in every planner published before it existed."""
+    reach_gates_value: bool = False
+    """With ``reach_map``: multiply MVProp's propagation map by the learned passability ``q`` (detached), so
+    the value map does not flow through pixels the controller below does not get through (a diagonal gap
+    between two walls, the free pixels the body scrapes) — the value map learns the body's clearance from
+    the same subgoal-testing labels. Off in every planner published before it existed."""
     reach_hidden: int = 8
     reach_samples: int = 12
     reach_q_init: float = 0.97
@@ -103,6 +108,8 @@ class PlannerConfig:
             raise ValueError(f"bad grid spec: cell_size={self.cell_size}, pixels_per_cell={self.pixels_per_cell}")
         if self.subgoal_threshold <= 0:
             raise ValueError(f"subgoal_threshold must be > 0, got {self.subgoal_threshold}")
+        if self.reach_gates_value and not self.reach_map:
+            raise ValueError("reach_gates_value needs reach_map (the passability it gates the value map with)")
 
     @property
     def metres_per_pixel(self) -> float:
@@ -216,6 +223,8 @@ class HiDePlanner(nn.Module):
     def value_map(self, grid: torch.Tensor, goal_rc: torch.Tensor) -> torch.Tensor:
         """V (B, H, W) ∈ [−1, 0] for occupancy (B, H, W) and goal pixels (B, 2) long."""
         _check_batch(grid, goal_rc, None)
+        if self.config.reach_gates_value:  # the Bellman term trains p; q learns from its own labels only
+            return self.mvprop(grid, goal_rc, gate=self.reachability.log_passability(grid).detach().exp())
         return self.mvprop(grid, goal_rc)
 
     def window(self, grid: torch.Tensor, value: torch.Tensor, pos_rc: torch.Tensor,

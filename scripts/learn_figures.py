@@ -26,8 +26,10 @@ import numpy as np
 
 
 def load_planner(spec: str) -> Any:
-    """``planner/NAME@V[?line_of_sight=false]`` (registry) or ``run:PATH`` (a run's exported planner)."""
-    from hide.planners.planner import HiDePlanner
+    """``planner/NAME@V[?FLAG=true|false&…]`` (registry; FLAG any boolean ``PlannerConfig`` field, e.g.
+    ``line_of_sight`` or ``reach_gates_value``: the same weights, that option switched) or ``run:PATH`` (a
+    run's exported planner)."""
+    from hide.planners.planner import HiDePlanner, PlannerConfig
     from hide.registry import Registry
 
     if spec.startswith("run:"):
@@ -37,10 +39,14 @@ def load_planner(spec: str) -> Any:
     ref, _, query = spec.partition("?")
     planner = Registry().load_layer(ref, kind="planner")
     if query:
-        key, _, value = query.partition("=")
-        if key != "line_of_sight" or value not in ("true", "false"):
-            raise SystemExit(f"{spec}: only ?line_of_sight=true|false is understood")
-        other = HiDePlanner(dataclasses.replace(planner.config, line_of_sight=value == "true"))
+        flags = {f.name for f in dataclasses.fields(PlannerConfig) if f.type in (bool, "bool")}
+        changes: dict[str, bool] = {}
+        for item in query.split("&"):
+            key, _, value = item.partition("=")
+            if key not in flags or value not in ("true", "false"):
+                raise SystemExit(f"{spec}: expected ?FLAG=true|false with FLAG one of {sorted(flags)}")
+            changes[key] = value == "true"
+        other = HiDePlanner(dataclasses.replace(planner.config, **changes))
         other.load_state_dict(planner.state_dict())
         planner = other
     planner.eval()
