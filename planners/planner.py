@@ -27,6 +27,7 @@ from hide.planners.visibility import VisibilityCache
 from hide.planners.window import FIXED_SIZES, AttentionWindow, MaskShape, WindowKind, WindowParams
 
 SubgoalFrame = Literal["relative", "absolute"]
+ValueGate = Literal["none", "passability", "relative"]
 ValueMapFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """``(grid (B, H, W), goal_rc (B, 2) long) -> V (B, H, W)``, as :meth:`HiDePlanner.value_map`."""
 
@@ -74,11 +75,14 @@ class PlannerConfig:
     transmittance of a learned passability along the straight segment to each pixel, trained on which
     subgoals the controller reached (subgoal testing, hindsight actions) — the learned counterpart of
     ``line_of_sight``. Off in every planner published before it existed."""
-    reach_gates_value: bool = False
-    """With ``reach_map``: multiply MVProp's propagation map by the learned passability ``q`` (detached), so
-    the value map does not flow through pixels the controller below does not get through (a diagonal gap
-    between two walls, the free pixels the body scrapes) — the value map learns the body's clearance from
-    the same subgoal-testing labels. Off in every planner published before it existed."""
+    value_gate: ValueGate = "none"
+    """With ``reach_map``: multiply MVProp's propagation map by a gate from the learned passability ``q``
+    (detached), so that the value map does not flow through pixels the controller below does not get through
+    (a diagonal gap between two walls, the free pixels the body scrapes): the value map learns the body's
+    clearance from the same subgoal-testing labels. ``passability``: the gate is ``q``; ``relative``: ``q``
+    over the passability the same network gives a pixel in open space (:meth:`ReachabilityMap.open_log_q`),
+    capped at 1, so open space passes value on unchanged and only what the map learned to block is gated.
+    ``none`` in every planner published before it existed."""
     reach_hidden: int = 8
     reach_samples: int = 12
     reach_q_init: float = 0.97
@@ -108,8 +112,10 @@ class PlannerConfig:
             raise ValueError(f"bad grid spec: cell_size={self.cell_size}, pixels_per_cell={self.pixels_per_cell}")
         if self.subgoal_threshold <= 0:
             raise ValueError(f"subgoal_threshold must be > 0, got {self.subgoal_threshold}")
-        if self.reach_gates_value and not self.reach_map:
-            raise ValueError("reach_gates_value needs reach_map (the passability it gates the value map with)")
+        if self.value_gate not in ("none", "passability", "relative"):
+            raise ValueError(f"value_gate must be none, passability or relative, got {self.value_gate!r}")
+        if self.value_gate != "none" and not self.reach_map:
+            raise ValueError("value_gate needs reach_map (the passability it gates the value map with)")
 
     @property
     def metres_per_pixel(self) -> float:
@@ -223,9 +229,13 @@ class HiDePlanner(nn.Module):
     def value_map(self, grid: torch.Tensor, goal_rc: torch.Tensor) -> torch.Tensor:
         """V (B, H, W) ∈ [−1, 0] for occupancy (B, H, W) and goal pixels (B, 2) long."""
         _check_batch(grid, goal_rc, None)
-        if self.config.reach_gates_value:  # the Bellman term trains p; q learns from its own labels only
-            return self.mvprop(grid, goal_rc, gate=self.reachability.log_passability(grid).detach().exp())
-        return self.mvprop(grid, goal_rc)
+        if self.config.value_gate == "none":
+            return self.mvprop(grid, goal_rc)
+        with torch.no_grad():  # the Bellman term trains p; q learns from its own labels only
+            log_q = self.reachability.log_passability(grid)
+            if self.config.value_gate == "relative":
+                log_q = (log_q - self.reachability.open_log_q()).clamp_max(0.0)
+        return self.mvprop(grid, goal_rc, gate=log_q.exp())
 
     def window(self, grid: torch.Tensor, value: torch.Tensor, pos_rc: torch.Tensor,
                log_q: torch.Tensor | None = None) -> WindowOutput:

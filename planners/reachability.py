@@ -53,6 +53,13 @@ class ReachabilityMap(nn.Module):
         """(B, H, W) occupancy (1 free / 0 wall) → (B, H, W) ``log q`` ≤ 0."""
         return F.logsigmoid(self.net(grid.float().unsqueeze(1))).squeeze(1)
 
+    def open_log_q(self) -> torch.Tensor:
+        """``log q`` of a pixel in open space: the centre of an all-free grid as wide as the network's
+        receptive field (7×7 for three 3×3 convolutions), a scalar."""
+        k = 1 + 2 * sum(m.kernel_size[0] // 2 for m in self.net if isinstance(m, nn.Conv2d))
+        device = next(self.parameters()).device
+        return self.log_passability(torch.ones(1, k, k, device=device))[0, k // 2, k // 2]
+
     def _integrate(self, log_q: torch.Tensor, pos_rc: torch.Tensor, target_rc: torch.Tensor) -> torch.Tensor:
         """``∫ log q`` from ``pos_rc`` (B, 2) to continuous targets (B, N, 2) (pixel units) → (B, N)."""
         b, h, w = log_q.shape

@@ -8,7 +8,7 @@ options, or ``run:PATH``), each over the same controller, on ``.maze`` files or 
 Writes one JSON (success with 95 % Wilson interval, causes, decisions, escapes, failed layout indices).
 
     python scripts/learn_escape.py --planner "@3=planner/ball@3" \\
-        --planner "@3, value gated=planner/ball@3?reach_gates_value=true" \\
+        --planner "@3, value gated=planner/ball@3?value_gate=relative" \\
         --mazes agents/data/validation/random-10x10.maze --out results/learn/escape.json
 """
 

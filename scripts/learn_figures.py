@@ -26,9 +26,10 @@ import numpy as np
 
 
 def load_planner(spec: str) -> Any:
-    """``planner/NAME@V[?FLAG=true|false&…]`` (registry; FLAG any boolean ``PlannerConfig`` field, e.g.
-    ``line_of_sight`` or ``reach_gates_value``: the same weights, that option switched) or ``run:PATH`` (a
-    run's exported planner)."""
+    """``planner/NAME@V[?FIELD=VALUE&…]`` (registry; FIELD a ``PlannerConfig`` field that leaves the weights'
+    shapes alone, e.g. ``line_of_sight=false`` or ``value_gate=relative``: the same weights, that option
+    changed) or ``run:PATH`` (a run's exported planner)."""
+    from hide.configs import parse_field_value
     from hide.planners.planner import HiDePlanner, PlannerConfig
     from hide.registry import Registry
 
@@ -39,15 +40,15 @@ def load_planner(spec: str) -> Any:
     ref, _, query = spec.partition("?")
     planner = Registry().load_layer(ref, kind="planner")
     if query:
-        flags = {f.name for f in dataclasses.fields(PlannerConfig) if f.type in (bool, "bool")}
-        changes: dict[str, bool] = {}
+        changes: dict[str, Any] = {}
         for item in query.split("&"):
             key, _, value = item.partition("=")
-            if key not in flags or value not in ("true", "false"):
-                raise SystemExit(f"{spec}: expected ?FLAG=true|false with FLAG one of {sorted(flags)}")
-            changes[key] = value == "true"
+            try:
+                changes[key] = parse_field_value(PlannerConfig, key, value)
+            except ValueError as err:
+                raise SystemExit(f"{spec}: {err}") from None
         other = HiDePlanner(dataclasses.replace(planner.config, **changes))
-        other.load_state_dict(planner.state_dict())
+        other.load_state_dict(planner.state_dict())  # strict: a change of the weights' shapes fails here
         planner = other
     planner.eval()
     return planner

@@ -136,3 +136,73 @@ def test_published_planners_are_unchanged_by_the_new_fields() -> None:
     assert planner.config.reach_map is False and planner.config.line_of_sight is True
     assert not hasattr(planner, "reachability")
     assert "reach_map" not in planner.interface().extra
+
+
+def _diagonal_gap_grid() -> np.ndarray:
+    """12×12 px, 4 px per cell: the top-right and bottom-left 4×4 blocks are walls, so the top-left and
+    bottom-right free blocks meet only at a corner (a diagonal gap no body passes); a free margin all round
+    joins them the long way."""
+    g = np.ones((12, 12), dtype=np.float32)
+    g[2:6, 6:10] = 0.0
+    g[6:10, 2:6] = 0.0
+    return g
+
+
+def test_a_value_gate_stops_the_value_map_at_a_pixel_the_map_blocks() -> None:
+    grid = _diagonal_gap_grid()
+    g = torch.from_numpy(grid)[None]
+    goal = torch.tensor([[8, 8]])
+    plain = HiDePlanner(PlannerConfig(reach_map=True, line_of_sight=False))
+    gated = HiDePlanner(PlannerConfig(reach_map=True, line_of_sight=False, value_gate="passability"))
+    gated.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        # a passability that blocks the gap's two free corner pixels and passes everything else
+        plain.reachability.net[-1].weight.zero_()
+        plain.reachability.net[-1].bias.fill_(10.0)
+        gated.load_state_dict(plain.state_dict())
+        v_plain = plain.value_map(g, goal)[0]
+        calls: list[torch.Tensor] = []
+        original = gated.reachability.log_passability
+
+        def blocked(grid_in: torch.Tensor) -> torch.Tensor:
+            out = original(grid_in).clone()
+            out[:, 5, 5] = out[:, 6, 6] = -20.0
+            calls.append(out)
+            return out
+
+        gated.reachability.log_passability = blocked
+        v_gated = gated.value_map(g, goal)[0]
+    assert calls, "the gate reads the learned passability"
+    # through the gap the plain value map is one diagonal step from the goal side; the gated one is not
+    assert v_gated[5, 5] < v_plain[5, 5] - 0.5
+    # the top-left block now gets its value the long way round: lower than through the gap, still above nothing
+    assert v_gated[3, 3] < v_plain[3, 3] and v_gated[3, 3] > -1.0 + 1e-3
+    # pixels that do not route through the gap keep their value
+    assert torch.allclose(v_gated[8:10, 8:10], v_plain[8:10, 8:10], atol=1e-4)
+
+
+def test_the_relative_gate_passes_open_space_unchanged() -> None:
+    torch.manual_seed(0)
+    cfg = PlannerConfig(reach_map=True, line_of_sight=False, value_gate="relative")
+    planner = HiDePlanner(cfg)
+    open_grid = torch.ones(1, 12, 12)
+    open_grid[:, 0, :] = open_grid[:, -1, :] = open_grid[:, :, 0] = open_grid[:, :, -1] = 0.0
+    ungated = HiDePlanner(PlannerConfig(reach_map=True, line_of_sight=False))
+    ungated.load_state_dict(planner.state_dict())
+    goal = torch.tensor([[6, 6]])
+    with torch.no_grad():
+        # q < 1 everywhere (q_init 0.97), yet the open interior (whose 7×7 neighbourhood is free) is not gated at all
+        v, v0 = planner.value_map(open_grid, goal)[0], ungated.value_map(open_grid, goal)[0]
+    assert float(planner.reachability.open_log_q().exp()) < 0.99
+    assert torch.allclose(v[4:8, 4:8], v0[4:8, 4:8], atol=1e-5)
+
+
+def test_value_gate_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="needs reach_map"):
+        PlannerConfig(value_gate="relative")
+    with pytest.raises(ValueError, match="value_gate must be"):
+        PlannerConfig(reach_map=True, value_gate="sometimes")
+    from hide.planners.mvprop import MVProp
+
+    with pytest.raises(ValueError, match="gate must be"):
+        MVProp()(torch.ones(1, 6, 6), torch.tensor([[2, 2]]), gate=torch.ones(1, 5, 5))
