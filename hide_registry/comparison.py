@@ -291,14 +291,17 @@ def format_cell(cell: dict[str, Any]) -> str:
 def markdown_table(record: dict[str, Any], paper: dict[str, dict[str, str]] | None = None,
                    steps: bool = False, sets: list[str] | None = None) -> str:
     """The success table (or, with ``steps``, the steps-to-goal table) as markdown; ``paper`` adds rows of the
-    paper's numbers (label → set → text) below ours; ``sets`` picks columns (default: all of the record's)."""
+    paper's numbers (label → set → text) below ours; ``sets`` picks columns (default: all of the record's). A row
+    without a set's cell shows "not run" there."""
     sets = list(record["sets"]) if sets is None else [name for name in sets if name in record["sets"]]
     lines = ["| method | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for row in record["rows"]:
         cells = []
         for name in sets:
-            cell = row["summary"][name]
-            if steps:
+            cell = row["summary"].get(name)
+            if cell is None:  # a row joined from a record that did not measure this set
+                cells.append("not run")
+            elif steps:
                 cells.append("–" if cell["steps_mean"] is None else
                              f"{cell['steps_mean']:.0f}" + (f" ± {cell['steps_std']:.0f}" if cell["seeds"] > 1 else ""))
             else:

@@ -46,7 +46,7 @@ def main() -> None:
     row, sets = join(records, args.label)
     keep = {s.strip() for s in args.only.split(",") if s.strip()}
     rows = [row] + [r for o in others for r in o["rows"] if not keep or r["label"] in keep]
-    rows = [r for r in rows if all(s in r["summary"] for s in sets)]
+    rows = [r for r in rows if any(s in r["summary"] for s in sets)]  # a missing cell reads "not run"
     joined = {"split": records[0]["split"], "sets": sets, "rows": rows,
               "sources": [str(p) for p in args.records + args.others]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
