@@ -48,6 +48,6 @@ for s in 0 1 2; do
     --row "value-gated reach s$s=run:runs/learn-vgate-s$s"
 done
 $PY scripts/learn_tables.py "$out"/ball-test-s{0,1,2}.json --label "value-gated reach, no mask (3 seeds)" \
-  --groups complex,simple,harder,scaling --with results/learn/ball-test.json \
-  --only "learned reachability, no mask (3 seeds)" --with results/baselines/ball-test.json \
+  --groups complex,simple,harder,scaling --with results/baselines/ball-test.json \
+  --with results/baselines/ball-rrt-s-star-test.json --with results/learn/ball-test.json \
   --out "$out/ball-test.json" > "$out/ball-test.md"

@@ -1,6 +1,7 @@
 """One ``hide report`` record from several (same split): the first row of each record is joined into one row whose
 members are all of theirs (seeds evaluated in separate runs), summarised as ``hide report`` does; rows of other
-records (``--with``, e.g. the baselines' record) are appended, optionally only some labels. Prints the markdown
+records (``--with``, e.g. the baselines' record) are appended, optionally only some labels; a label that appears
+again is dropped (the first record that has it wins). Prints the markdown
 tables per group and writes the joined record.
 
     python scripts/learn_tables.py results/learn/ball-test-s0.json results/learn/ball-test-s1.json \\
@@ -47,6 +48,8 @@ def main() -> None:
     keep = {s.strip() for s in args.only.split(",") if s.strip()}
     rows = [row] + [r for o in others for r in o["rows"] if not keep or r["label"] in keep]
     rows = [r for r in rows if any(s in r["summary"] for s in sets)]  # a missing cell reads "not run"
+    seen: set[str] = set()
+    rows = [r for r in rows if not (r["label"] in seen or seen.add(r["label"]))]  # a label twice: the first
     joined = {"split": records[0]["split"], "sets": sets, "rows": rows,
               "sources": [str(p) for p in args.records + args.others]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
