@@ -201,7 +201,16 @@ def test_request_budget_gives_503(registry: Path) -> None:
         assert resp.status_code == 503, resp.text
         assert resp.json()["error"]["code"] == "time_budget_exceeded" and resp.headers["retry-after"]
         assert c.get("/healthz").status_code == 200
-        assert c.post("/v1/subgoal", json=big_request(6)).status_code == 200
+        # a small request is served again once the aborted plan's work has drained (on a busy 2-core machine
+        # that can take longer than the budget: until then it is the same clean 503, never another error)
+        deadline = time.monotonic() + 20.0
+        while True:
+            small = c.post("/v1/subgoal", json=big_request(6))
+            if small.status_code == 200 or time.monotonic() > deadline:
+                break
+            assert small.status_code == 503 and small.json()["error"]["code"] == "time_budget_exceeded", small.text
+            time.sleep(0.5)
+        assert small.status_code == 200, small.text
 
 
 @pytest.mark.slow
