@@ -30,6 +30,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
+import numba
 import numpy as np
 from torch import nn
 
@@ -159,7 +160,43 @@ def descend(dist: np.ndarray, free: np.ndarray, start: tuple[int, int], limit: i
 def _segment_free(free: np.ndarray, a: np.ndarray, b: np.ndarray, clearance: float = 0.0,
                   step: float = 0.25) -> bool:
     """Whether the straight segment between continuous pixel points ``a`` and ``b``, thickened by
-    ``clearance`` pixels on both sides (as the line-of-sight test), stays on free pixels."""
+    ``clearance`` pixels on both sides (as the line-of-sight test), stays on free pixels.
+
+    Samples ``n + 1 = ceil(length / step) + 1`` points evenly along the centre line and along the two lines
+    ``clearance`` to either side, and tests the pixel under each (compiled: the RRT's collision check, called
+    ~10⁵ times per evaluation; the arithmetic is NumPy's ``linspace``'s, so results equal
+    :func:`_segment_free_numpy`, which the tests hold it to)."""
+    return bool(_segment_free_kernel(free, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(clearance),
+                                     float(step)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_free_kernel(free: np.ndarray, a0: float, a1: float, b0: float, b1: float, clearance: float,
+                         step: float) -> bool:  # pragma: no cover - compiled
+    d0, d1 = b0 - a0, b1 - a1
+    length = np.hypot(d0, d1)
+    n = max(1, int(math.ceil(length / step)))
+    inc = 1.0 / n
+    if length > 0:
+        n0, n1 = -d1 / length, d0 / length
+    else:
+        n0, n1 = 0.0, 0.0
+    h, w = free.shape
+    for side in (-1.0, 0.0, 1.0):
+        off = side * clearance
+        o0, o1 = off * n0, off * n1
+        for i in range(n + 1):
+            t = 1.0 if i == n else i * inc + 0.0
+            r = math.floor((a0 + t * d0) + o0)
+            c = math.floor((a1 + t * d1) + o1)
+            if r < 0 or r >= h or c < 0 or c >= w or not free[int(r), int(c)]:
+                return False
+    return True
+
+
+def _segment_free_numpy(free: np.ndarray, a: np.ndarray, b: np.ndarray, clearance: float = 0.0,
+                        step: float = 0.25) -> bool:
+    """The reference of :func:`_segment_free` in plain NumPy (kept for the equality test)."""
     delta = b - a
     length = float(np.hypot(*delta))
     n = max(1, int(math.ceil(length / step)))

@@ -11,7 +11,14 @@ import pytest
 from hide.agents.eval_sets import EVAL_SETS, FIXED_EPISODES, VALIDATION_SEED, expand_sets, get_set, line_of_sight_share
 from hide.agents.grid import GridFrame, occupancy
 from hide.agents.maze import Layout
-from hide.planners.classical import ClassicalConfig, ClassicalPlanner, _segment_free, geodesic_distance, rrt_path
+from hide.planners.classical import (
+    ClassicalConfig,
+    ClassicalPlanner,
+    _segment_free,
+    _segment_free_numpy,
+    geodesic_distance,
+    rrt_path,
+)
 from hide.registry import Registry
 from hide.stats import wilson_interval
 
@@ -50,6 +57,21 @@ def test_rrt_is_deterministic_and_its_path_is_collision_free() -> None:
     assert all(_segment_free(free, a, b) for a, b in zip(paths[0][:-1], paths[0][1:], strict=False))
     planner = ClassicalPlanner(ClassicalConfig(method="rrt", seed=1))
     assert _plan(planner, U_MAZE)[1].pixel == _plan(planner, U_MAZE)[1].pixel
+
+
+def test_the_compiled_collision_check_equals_the_numpy_reference() -> None:
+    """The RRT's compiled segment test gives exactly NumPy's answer: RRT paths, and so every RRT row, are
+    unchanged by it (random grids, segments of every length, pixel-centre endpoints, several clearances)."""
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        h, w = (int(v) for v in rng.integers(4, 40, size=2))
+        free = rng.random((h, w)) < rng.uniform(0.5, 1.0)
+        a = rng.random(2) * [h, w]
+        b = a + rng.normal(0.0, float(rng.choice([0.0, 0.3, 3.0, 10.0])), 2)
+        if k % 7 == 0:  # on pixel centres, where a floor sits exactly on a boundary
+            a, b = np.floor(a) + 0.5, np.floor(b) + 0.5
+        clearance = float(rng.choice([0.0, 0.45, 1.0, float(rng.random())]))
+        assert _segment_free(free, a, b, clearance) == _segment_free_numpy(free, a, b, clearance), (k, a, b)
 
 
 def test_direct_planner_cuts_the_goal_to_its_radius() -> None:
