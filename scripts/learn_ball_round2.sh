@@ -51,3 +51,9 @@ $PY scripts/learn_tables.py "$out"/ball-test-s{0,1,2}.json --label "value-gated 
   --groups complex,simple,harder,scaling --with results/baselines/ball-test.json \
   --with results/baselines/ball-rrt-s-star-test.json --with results/learn/ball-test.json \
   --out "$out/ball-test.json" > "$out/ball-test.md"
+
+# 5. Pictures and the window: value maps of round 1 and round 2, Σ by surroundings, and the controller's measured
+#    H-step reach by surroundings (the ground truth a window would describe).
+$PY scripts/learn_figures.py --planner "round 1, planner/ball@3=planner/ball@3" \
+  --planner "round 2, planner/ball@6=planner/ball@6" --out "$out/figures"
+$PY scripts/learn_reach_probe.py --out "$out/reach-probe.json"
