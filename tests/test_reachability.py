@@ -206,3 +206,25 @@ def test_value_gate_options_are_checked() -> None:
 
     with pytest.raises(ValueError, match="gate must be"):
         MVProp()(torch.ones(1, 6, 6), torch.tensor([[2, 2]]), gate=torch.ones(1, 5, 5))
+
+
+def test_the_published_round_2_planner_gates_its_value_map() -> None:
+    """`planner/ball@6` (docs/results/learning.md § 7): no mask, the learned reachability map, the relative value
+    gate; on a grid with a diagonal wall junction the gate lowers values and never raises one."""
+    import dataclasses
+
+    from hide.registry import Registry
+
+    planner = Registry().load_layer("planner/ball@6", kind="planner")
+    c = planner.config
+    assert (c.line_of_sight, c.reach_map, c.value_gate) == (False, True, "relative")
+    ungated = HiDePlanner(dataclasses.replace(c, value_gate="none"))
+    ungated.load_state_dict(planner.state_dict())
+    grid = torch.from_numpy(np.kron(np.array([[1, 1, 1, 1, 1], [1, 1, 0, 1, 1], [1, 0, 1, 1, 1], [1, 1, 1, 1, 1],
+                                              [1, 1, 1, 1, 1]], dtype=np.float32), np.ones((4, 4), np.float32)))
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 0.0
+    goal = torch.tensor([[14, 14]])
+    with torch.no_grad():
+        v, v0 = planner.value_map(grid[None], goal)[0], ungated.value_map(grid[None], goal)[0]
+    assert bool((v <= v0 + 1e-6).all())  # the gate only ever takes value away
+    assert float((v0 - v).max()) > 0.01   # and here it does
