@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -50,8 +51,6 @@ def main() -> None:
         cases.append((f"{name} (validation)", s.layouts("validation"), s.episodes("validation"),
                       s.seed("validation"), s.max_steps))
     controller = Registry().load_layer(args.controller, kind="controller")
-    import sys
-
     out: dict[str, Any] = {"command": "python " + " ".join(sys.argv), "controller": args.controller, "planners": {}}
     for spec in args.planner:
         label, _, ref = spec.partition("=")
