@@ -26,19 +26,20 @@ import numpy as np
 
 
 def load_planner(spec: str) -> Any:
-    """``planner/NAME@V[?FIELD=VALUE&…]`` (registry; FIELD a ``PlannerConfig`` field that leaves the weights'
-    shapes alone, e.g. ``line_of_sight=false`` or ``value_gate=relative``: the same weights, that option
-    changed) or ``run:PATH`` (a run's exported planner)."""
+    """``planner/NAME@V`` (registry) or ``run:PATH`` (a run's exported planner), either followed by
+    ``?FIELD=VALUE&…`` (a ``PlannerConfig`` field that leaves the weights' shapes alone, e.g.
+    ``line_of_sight=false`` or ``value_gate=none``: the same weights, that option changed)."""
     from hide.configs import parse_field_value
     from hide.planners.planner import HiDePlanner, PlannerConfig
     from hide.registry import Registry
 
-    if spec.startswith("run:"):
+    ref, _, query = spec.partition("?")
+    if ref.startswith("run:"):
         from hide.comparison import load_run_agent
 
-        return load_run_agent(Path(spec[4:]))[0].planner
-    ref, _, query = spec.partition("?")
-    planner = Registry().load_layer(ref, kind="planner")
+        planner = load_run_agent(Path(ref[4:]))[0].planner
+    else:
+        planner = Registry().load_layer(ref, kind="planner")
     if query:
         changes: dict[str, Any] = {}
         for item in query.split("&"):
