@@ -1,0 +1,92 @@
+#!/usr/bin/env python
+"""Does a goal-conditioned controller take its body to relative goals? An open-arena probe.
+
+For each controller: ``--goals`` episodes in the empty arena, each with one relative goal drawn uniformly in
+``±--radius`` m per axis, held fixed in the world (the controller sees ``target − xy`` every step, as HIRO's goal
+transition and HiDe's relative subgoals give it) for ``--steps`` steps. Prints and writes the mean goal distance,
+the mean final distance and how many ended within ``--tolerance`` m. Used for HIRO's controllers in
+docs/baselines-hrl.md.
+
+    python scripts/probe_controller.py controller/hiro-ball@1 controller/ball@2 --out results/baselines/hiro/probe.json
+    python scripts/probe_controller.py run:runs/hiro-ball-simple-u500-s0      # a run's exported controller
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def load_controller(spec: str) -> Any:
+    """``controller/NAME@V`` (registry) or ``run:PATH`` (a training run's exported controller)."""
+    if spec.startswith("run:"):
+        from hide.comparison import load_run_agent
+
+        return load_run_agent(Path(spec[4:]))[0].controller
+    from hide.registry import Registry
+
+    return Registry().load_layer(spec, kind="controller")
+
+
+def probe(controller: Any, goals: int, steps: int, radius: float, tolerance: float, seed: int) -> dict[str, Any]:
+    import torch
+
+    from hide.agents.bodies import get_body
+    from hide.agents.maze_env import MazeEnv, arena_layout
+
+    body = controller.interface().body
+    env = MazeEnv(body=get_body(body), layouts=arena_layout(), max_steps=steps + 1)
+    observes_position = "position" in controller.interface().extra.get("observes", [])
+    rng = np.random.default_rng(seed)
+    start_d, final_d = [], []
+    for k in range(goals):
+        obs, _ = env.reset(seed=seed + k)
+        target = obs["achieved_goal"] + rng.uniform(-radius, radius, size=2)
+        start_d.append(float(np.linalg.norm(target - obs["achieved_goal"])))
+        for _ in range(steps):
+            x = np.concatenate([obs["achieved_goal"], obs["observation"]]) if observes_position else obs["observation"]
+            rel = target - obs["achieved_goal"]
+            with torch.no_grad():
+                action = controller(torch.as_tensor(x, dtype=torch.float32)[None],
+                                    torch.as_tensor(rel, dtype=torch.float32)[None])[0].numpy()
+            obs, *_ = env.step(action)
+        final_d.append(float(np.linalg.norm(target - obs["achieved_goal"])))
+    env.close()
+    return {"body": body, "goals": goals, "steps": steps, "radius_m": radius, "tolerance_m": tolerance,
+            "mean_goal_distance_m": float(np.mean(start_d)), "mean_final_distance_m": float(np.mean(final_d)),
+            "reached": int(np.sum(np.asarray(final_d) < tolerance))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("controllers", nargs="+", help="controller/NAME@V or run:PATH")
+    ap.add_argument("--goals", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=40, help="steps per goal (the controllers' horizon H)")
+    ap.add_argument("--radius", type=float, default=6.0, help="goals uniform in ±radius m per axis")
+    ap.add_argument("--tolerance", type=float, default=0.5, help="m: a goal counts as reached within this")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    out = {}
+    for spec in args.controllers:
+        row = probe(load_controller(spec), args.goals, args.steps, args.radius, args.tolerance, args.seed)
+        out[spec] = row
+        print(f"{spec}: goals {row['mean_goal_distance_m']:.2f} m away on average, final distance "
+              f"{row['mean_final_distance_m']:.2f} m, reached {row['reached']}/{row['goals']}", flush=True)
+    if args.out is not None:
+        from hide.artifact import write_text_atomic
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(args.out, json.dumps({"command": "python scripts/probe_controller.py", "args": vars(args)
+                                                | {"out": str(args.out)}, "controllers": out}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
