@@ -3,7 +3,7 @@
 # (scripts/learn_ant.sh) with a longer budget: 300 episodes, validated at 200 and at 300, then the table of the
 # three budgets (the 100-episode records are scripts/learn_ant.sh's). Every step resumes if killed: a finished
 # report is not run again, and an export kept for a budget is not replaced. 1 torch thread.
-#   SEEDS="0 1" scripts/learn_ant_budget.sh     # what ran in session 15 (seed 2 paused at episode 50)
+#   SEEDS="0 1" scripts/learn_ant_budget.sh     # the table in ant-budget.md (seed 2 ran later: its own records)
 set -euo pipefail
 HIDE=${HIDE:-hide}
 export OMP_NUM_THREADS=1

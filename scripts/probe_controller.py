@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -33,14 +35,11 @@ def load_controller(spec: str) -> Any:
 
 
 def probe(controller: Any, goals: int, steps: int, radius: float, tolerance: float, seed: int) -> dict[str, Any]:
-    import torch
-
     from hide.agents.bodies import get_body
     from hide.agents.maze_env import MazeEnv, arena_layout
 
     body = controller.interface().body
     env = MazeEnv(body=get_body(body), layouts=arena_layout(), max_steps=steps + 1)
-    observes_position = "position" in controller.interface().extra.get("observes", [])
     rng = np.random.default_rng(seed)
     start_d, final_d = [], []
     for k in range(goals):
@@ -48,12 +47,9 @@ def probe(controller: Any, goals: int, steps: int, radius: float, tolerance: flo
         target = obs["achieved_goal"] + rng.uniform(-radius, radius, size=2)
         start_d.append(float(np.linalg.norm(target - obs["achieved_goal"])))
         for _ in range(steps):
-            x = np.concatenate([obs["achieved_goal"], obs["observation"]]) if observes_position else obs["observation"]
-            rel = target - obs["achieved_goal"]
-            with torch.no_grad():
-                action = controller(torch.as_tensor(x, dtype=torch.float32)[None],
-                                    torch.as_tensor(rel, dtype=torch.float32)[None])[0].numpy()
-            obs, *_ = env.step(action)
+            xy = obs["achieved_goal"]
+            position = xy if controller.config.observes_position else None
+            obs, *_ = env.step(controller.act(obs["observation"], target - xy, position=position))
         final_d.append(float(np.linalg.norm(target - obs["achieved_goal"])))
     env.close()
     return {"body": body, "goals": goals, "steps": steps, "radius_m": radius, "tolerance_m": tolerance,
@@ -84,8 +80,8 @@ def main() -> None:
         from hide.artifact import write_text_atomic
 
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(args.out, json.dumps({"command": "python scripts/probe_controller.py", "args": vars(args)
-                                                | {"out": str(args.out)}, "controllers": out}, indent=2) + "\n")
+        write_text_atomic(args.out, json.dumps({"command": shlex.join(["python", *sys.argv]), "controllers": out},
+                                                indent=2) + "\n")
 
 
 if __name__ == "__main__":
