@@ -238,16 +238,31 @@ class Controller(nn.Module):
         )
 
 
-class Critic(nn.Module):
-    """``Q(x, a) = −H·sigmoid(MLP([x, a]) + q_offset)`` ∈ (−H, 0), ``x`` the controller's prepared input."""
+CRITIC_HEADS = ("bounded", "linear")
+"""Output heads of :class:`Critic`: ``bounded`` (``Q = −H·sigmoid(z + off)``, the DDPG control layer's, made
+for HAC's −1-per-step rewards) and ``linear`` (``Q = z``, TD3's own, for rewards of any scale)."""
 
-    def __init__(self, input_dim: int, action_dim: int, hidden: Sequence[int], horizon: int,
-                 q_init: float = 0.067) -> None:
+
+class Critic(nn.Module):
+    """``Q(x, a) = −H·sigmoid(MLP([x, a]) + q_offset)`` ∈ (−H, 0) (``head="bounded"``), or the plain MLP output
+    ``Q(x, a) = MLP([x, a])`` (``head="linear"``); ``x`` the controller's prepared input.
+
+    The bounded head suits rewards of −1 per step and ``H`` of tens: at a bound of thousands (HIRO's L2 rewards
+    in metres) its sigmoid starts in its flat tail (``Q ≈ −q_init``) and its slope changes by orders of magnitude
+    across the values the critic must learn, which slowed HIRO's controller to a crawl (docs/baselines-hrl.md)."""
+
+    def __init__(self, input_dim: int, action_dim: int, hidden: Sequence[int], horizon: float,
+                 q_init: float = 0.067, head: str = "bounded") -> None:
         super().__init__()
+        if head not in CRITIC_HEADS:
+            raise ValueError(f"Critic head must be one of {CRITIC_HEADS}, got {head!r}")
+        self.head = head
         self.horizon = float(horizon)
-        self.offset = q_offset(horizon, q_init)
+        self.offset = q_offset(horizon, q_init) if head == "bounded" else 0.0
         self.net = MLP(input_dim + action_dim, hidden, 1)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         z = self.net(torch.cat([x, action], dim=-1)).squeeze(-1)
+        if self.head == "linear":
+            return z
         return torch.sigmoid(z + self.offset) * -self.horizon

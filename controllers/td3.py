@@ -6,7 +6,8 @@ nothing else new: the actor is the published :class:`~hide.controllers.networks.
 the bounded :class:`~hide.controllers.networks.Critic`, exploration, replay sampling, ``updates()`` and the
 safetensors checkpoints are the DDPG learner's.
 
-1. **Twin critics.** ``Q1``, ``Q2`` and their targets; the Bellman target takes the smaller target value,
+1. **Twin critics.** ``Q1``, ``Q2`` and their targets (plain linear outputs, as TD3's; ``critic_head="bounded"``
+   gives them the DDPG layer's sigmoid instead); the Bellman target takes the smaller target value,
    ``y = r + γ(1 − done) · min(Q1'(x', ã), Q2'(x', ã))``, clipped to ``[−q_bound, 0]``. Both critics regress
    to the same ``y`` (one Adam over both).
 2. **Target policy smoothing.** ``ã = clip(π'(x') + clip(ε, −c, c), low, high)``, ``ε ~ N(0, σ²)`` with
@@ -15,10 +16,10 @@ safetensors checkpoints are the DDPG learner's.
 3. **Delayed actor updates.** The actor (ascending ``Q1(x, π(x))``) and all targets (Polyak, ``tau``) move
    only on every ``policy_delay``-th critic step.
 
-The critic's bound is ``q_bound`` (``None``: the controller's horizon, as DDPG's): HIRO's rewards are not
-HAC's −1 per step, so its trainer sets the bound that its rewards imply. Its :class:`TD3Config` is a
-:class:`~hide.controllers.configs.DDPGConfig` with TD3's knobs; DDPG's own config and learner are untouched
-(every DDPG run, test and published artifact is as before).
+The value bound is ``q_bound`` (``None``: the controller's horizon, as DDPG's): HIRO's rewards are not
+HAC's −1 per step, so its trainer sets the bound that its rewards imply; the targets are clipped to it.
+Its :class:`TD3Config` is a :class:`~hide.controllers.configs.DDPGConfig` with TD3's knobs; DDPG's own config
+and learner are untouched (every DDPG run, test and published artifact is as before).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from torch import nn
 
 from hide.controllers.configs import DDPGConfig
 from hide.controllers.learner import DDPGLearner
-from hide.controllers.networks import Controller, Critic
+from hide.controllers.networks import CRITIC_HEADS, Controller, Critic
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,12 @@ class TD3Config(DDPGConfig):
     policy_delay: int = 2
     """The actor and the targets move on every ``policy_delay``-th critic step."""
     q_bound: float | None = None
-    """|Q| ≤ this (the bounded critic's scale, ``Q = −q_bound·sigmoid(z + off)``); ``None``: the
-    controller's horizon."""
+    """|Q| ≤ this: the Bellman targets are clipped to ``[−q_bound, 0]`` (``clip_target``) and, with the
+    ``bounded`` head, it is the critic's scale (``Q = −q_bound·sigmoid(z + off)``); ``None``: the controller's
+    horizon."""
+    critic_head: Literal["bounded", "linear"] = "linear"
+    """The critics' output (:class:`~hide.controllers.networks.Critic`): ``linear``, TD3's own plain output,
+    or ``bounded``, the DDPG control layer's sigmoid (what every HIRO run before 2026-12-24 05:57 UTC used)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -74,6 +79,8 @@ class TD3Config(DDPGConfig):
                              f"{self.noise_clip!r}")
         if isinstance(self.policy_delay, bool) or not isinstance(self.policy_delay, int) or self.policy_delay < 1:
             raise ValueError(f"TD3Config.policy_delay must be a whole number >= 1, got {self.policy_delay!r}")
+        if self.critic_head not in CRITIC_HEADS:
+            raise ValueError(f"TD3Config.critic_head must be one of {CRITIC_HEADS}, got {self.critic_head!r}")
         if self.q_bound is not None:
             if not float(self.q_bound) > self.q_init:
                 raise ValueError(f"TD3Config.q_bound must exceed q_init={self.q_init}, got {self.q_bound!r}")
@@ -98,11 +105,11 @@ class TD3Learner(DDPGLearner):
         bound = self.q_bound
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.critic = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init)
-            self.critic2 = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init)
+            self.critic = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init, config.critic_head)
+            self.critic2 = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init, config.critic_head)
             self.target_actor = Controller(cc)
-            self.target_critic = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init)
-            self.target_critic2 = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init)
+            self.target_critic = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init, config.critic_head)
+            self.target_critic2 = Critic(cc.input_dim, cc.action_dim, hidden, bound, config.q_init, config.critic_head)
         if config.target_init == "copy":
             self.target_actor.load_state_dict(controller.state_dict())
             self.target_critic.load_state_dict(self.critic.state_dict())

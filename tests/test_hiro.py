@@ -117,6 +117,24 @@ def test_td3_config_keeps_ddpg_as_it_was_and_refuses_what_td3_lacks() -> None:
         TD3Learner(Controller(ControllerConfig(obs_dim=4, action_dim=2)), DDPGConfig())
 
 
+def test_td3_critics_are_linear_unless_asked_for_the_bounded_head() -> None:
+    x, a = torch.randn(16, 6), torch.rand(16, 2) * 2 - 1
+    linear, bounded = _td3(q_bound=2000.0), _td3(q_bound=2000.0, critic_head="bounded")
+    for learner in (linear, bounded):
+        assert {c.head for c in (learner.critic, learner.critic2, learner.target_critic, learner.target_critic2)} \
+            == {learner.config.critic_head}
+    c = linear.critic
+    torch.testing.assert_close(c(x, a), c.net(torch.cat([x, a], -1)).squeeze(-1))       # Q = z: no squashing
+    c = bounded.critic
+    z = c.net(torch.cat([x, a], -1)).squeeze(-1)
+    torch.testing.assert_close(c(x, a), -2000.0 * torch.sigmoid(z + c.offset))
+    assert c(x, a).max() < 0 and c(x, a).min() > -2000.0
+    assert TD3Config().critic_head == "linear"
+    assert TD3Config.from_dict({"critic_head": "bounded"}).critic_head == "bounded"
+    with pytest.raises(ValueError, match="critic_head"):
+        TD3Config(critic_head="sigmoid")
+
+
 def test_a_td3_checkpoint_restores_every_tensor() -> None:
     a = _td3(warmup=1, batch_size=8)
     replay = controller_replay(4, 2, 100)
@@ -235,18 +253,32 @@ def test_candidates_are_the_stored_goal_the_displacement_and_clipped_gaussian_dr
 
 
 # ------------------------------------------------------------------------------------ the trainer
-def test_an_episode_stores_l2_rewards_without_hindsight_and_one_transition_per_segment(tmp_path: Path) -> None:
-    trainer = HiroTrainer(HiroTrainConfig(seed=3, **TINY), tmp_path)
+@pytest.mark.parametrize("planner_reward", ["l2", "sparse"])
+def test_an_episode_stores_l2_rewards_without_hindsight_and_one_transition_per_segment(tmp_path: Path,
+                                                                                         planner_reward: str) -> None:
+    trainer = HiroTrainer(HiroTrainConfig(seed=3, planner_reward=planner_reward, **TINY), tmp_path)
     stats = trainer.run_episode()
     lo, hi = trainer.controller_replay.arrays(), trainer.planner_replay.arrays()
     assert len(lo["reward"]) == stats["steps"]                        # one row per step: no hindsight copies
     np.testing.assert_allclose(lo["reward"], -np.linalg.norm(lo["next_goal"], axis=1), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(lo["goal"] - lo["next_goal"], lo["next_obs"][:, :2] - lo["obs"][:, :2], atol=1e-5)
     assert hi["lo_steps"].sum() == stats["steps"] and len(hi["reward"]) == -(-stats["steps"] // 8)
-    assert np.all(hi["reward"] == -hi["lo_steps"]) or stats["success"]   # −1 per step off the goal
     np.testing.assert_allclose(hi["lo_obs"][:, 0], hi["obs"][:, :6], atol=1e-6)  # [xy, proprio] at issue
     assert np.abs(hi["action"]).max() <= 8.0
-    assert isinstance(trainer.planner_learner, TD3Learner) and trainer.planner_learner.q_bound == 150.0
+    assert isinstance(trainer.planner_learner, TD3Learner)
+    (x0, x1), (y0, y1) = trainer.planner.config.world_bounds
+    if planner_reward == "sparse":
+        assert np.all(hi["reward"] == -hi["lo_steps"]) or stats["success"]   # −1 per step off the goal
+        assert trainer.planner_learner.q_bound == 150.0
+        return
+    # l2: each segment's reward is the sum of −‖goal − s'‖ over its steps (s' read back from the controller rows)
+    ends = np.cumsum(hi["lo_steps"])
+    reached = lo["next_obs"][:, :2]
+    for k, (start, end) in enumerate(zip(np.r_[0, ends[:-1]], ends, strict=True)):
+        want = -np.linalg.norm(hi["goal"][k] - reached[start:end], axis=1).sum()
+        assert hi["reward"][k] == pytest.approx(want, rel=1e-5), k
+    assert hi["reward"].min() < -hi["lo_steps"].max()                   # metres, not −1 per step
+    assert trainer.planner_learner.q_bound == pytest.approx(150.0 * np.hypot(x1 - x0, y1 - y0))
 
 
 def test_a_tiny_hiro_run_pauses_resumes_like_an_unbroken_one(tmp_path: Path) -> None:

@@ -14,10 +14,11 @@ proprioception, neither reads the grid), trained HIRO's way:
    :class:`~hide.hierarchy.HierarchicalAgent` hands a relative-frame controller, ``subgoal − xy`` each step.)
 3. **L2-shaped controller reward** ``r = −‖s + g − s'‖₂`` (:func:`l2_reward`), in metres; no hindsight
    relabelling at the low level (HIRO uses none).
-4. **Top-level reward**: the sparse task reward summed over the segment, −1 for every primitive step after
-   which the body is not at the goal (HiDe's success test, ``info["is_success"]``) and 0 for the step that
-   gets there, which ends the episode (``done``). This is our choice; it is the −1-per-step success test of
-   HiDe's comparison, not HIRO's negative-distance reward.
+4. **Top-level reward** (``planner_reward``): the task reward summed over the segment. ``l2`` (the default, the
+   paper's "L2-shaped reward" for HIRO, and HIRO's own task reward): ``−‖goal − s'‖₂`` for every primitive step,
+   in metres. ``sparse``: −1 for every step after which the body is not at the goal, 0 for the step that gets
+   there (the other methods' reward; the HIRO runs before 2026-12-24 used it). Either way the step that reaches
+   the goal (HiDe's success test, ``info["is_success"]``) ends the episode (``done``).
 5. **Off-policy correction** (:func:`correct_goals`): whenever a stored top-level transition
    ``(s_t, g_t, Σr, s_{t+c})`` is sampled, ``g_t`` is relabelled to the candidate ``g̃`` among ``g_t``,
    ``s_{t+c} − s_t`` and ``correction_candidates`` draws from ``N(s_{t+c} − s_t, σ²)`` (all clipped to the
@@ -28,9 +29,12 @@ proprioception, neither reads the grid), trained HIRO's way:
    ``planner_buffer`` bounds that memory (the ant, H = 40: about 6 KB a transition, 0.6 GB per 100,000).
 
 A flip (the ant on its back, ``flip_ends_episode``) ends the episode as the worst outcome at both levels:
-reward ``−q_bound``, ``done``. The critics' bounds (``q_bound``, the bounded critic's scale) follow from the
-rewards: the top level's return is at least ``−episode_step_cap``; the controller's per-step reward at least
-``−2√2·subgoal_bound`` (a target at most a box's diagonal away), discounted.
+reward ``−q_bound``, ``done``. The value bounds (``q_bound``: the Bellman targets are clipped to
+``[−q_bound, 0]``) follow from the rewards: the top level's return is at least ``−episode_step_cap`` times the
+worst step reward (1 for ``sparse``; the maze's diagonal for ``l2``); the controller's per-step reward at least
+``−2√2·subgoal_bound`` (a target at most a box's diagonal away), discounted. Both levels' critics are TD3's
+plain linear outputs (``TD3Config.critic_head``); runs before 2026-12-24 used the DDPG layer's sigmoid head, at
+whose bounds (thousands) the controller did not learn to follow goals (docs/baselines-hrl.md).
 
 ``hide train BODY --method hiro`` runs it on the shared loop (pauses, safetensors checkpoints, resume);
 :func:`hide.training.export.export_run` exports its two layers.
@@ -106,7 +110,19 @@ def correct_goals(controller: Controller, batch: dict[str, torch.Tensor], bound:
     return candidates[torch.arange(candidates.shape[0]), picked], picked
 
 
+def task_reward(kind: str, goal: np.ndarray, xy_next: np.ndarray, success: bool) -> float:
+    """The top level's reward for one primitive step (``planner_reward``): ``l2``, ``−‖goal − s'‖₂``; ``sparse``,
+    0 on the step that reaches the goal and −1 otherwise."""
+    if kind == "l2":
+        return -float(np.linalg.norm(np.asarray(goal) - np.asarray(xy_next)))
+    return 0.0 if success else -1.0
+
+
 # ------------------------------------------------------------------------------------ the config
+PLANNER_REWARDS = ("l2", "sparse")
+"""Top-level task rewards of :class:`HiroTrainConfig` (``planner_reward``)."""
+
+
 @dataclass(frozen=True)
 class HiroTrainConfig(FlatTrainConfig):
     """A HIRO run: :class:`~hide.training.flat_hrl.FlatTrainConfig`'s fields (``horizon`` is HIRO's ``c``)
@@ -122,6 +138,9 @@ class HiroTrainConfig(FlatTrainConfig):
     """Gaussian candidates of the off-policy correction, besides the stored goal and the displacement."""
     correction_sigma: float = 0.5
     """Their std, as a fraction of ``subgoal_bound``."""
+    planner_reward: str = "l2"
+    """The top level's per-step task reward: ``l2`` (``−‖goal − xy‖``, m; the paper's for HIRO) or ``sparse``
+    (−1 until the goal is reached)."""
 
     LEARNER_CONFIGS: ClassVar[dict[str, type]] = {"controller_learner": TD3Config, "planner_learner": TD3Config}
     METHOD: ClassVar[str] = "hiro"
@@ -135,11 +154,14 @@ class HiroTrainConfig(FlatTrainConfig):
             raise ValueError(f"correction_candidates must be >= 0, got {self.correction_candidates!r}")
         if not (math.isfinite(self.correction_sigma) and self.correction_sigma > 0):
             raise ValueError(f"correction_sigma must be > 0, got {self.correction_sigma!r}")
+        if self.planner_reward not in PLANNER_REWARDS:
+            raise ValueError(f"planner_reward must be one of {PLANNER_REWARDS}, got {self.planner_reward!r}")
 
-    @property
-    def planner_q_bound(self) -> float:
-        """The top level's |Q| bound: an episode's −1 per step, at most ``episode_step_cap`` of them."""
-        return float(self.episode_step_cap)
+    def planner_q_bound(self, diagonal: float) -> float:
+        """The top level's |Q| bound: at most ``episode_step_cap`` steps of the worst step reward (−1 for
+        ``sparse``; ``−diagonal``, the maze's diagonal in metres, for ``l2``)."""
+        worst = diagonal if self.planner_reward == "l2" else 1.0
+        return float(self.episode_step_cap) * worst
 
     def controller_q_bound(self, gamma: float) -> float:
         """The controller's |Q| bound: per-step reward ≥ ``−2√2·subgoal_bound``, discounted by ``gamma`` (and
@@ -162,7 +184,9 @@ class HiroTrainer(FlatTrainer):
     def make_learners(self) -> tuple[TD3Learner, TD3Learner]:
         c = self.config
         ctrl_gamma = c.learner_config("controller").gamma
-        planner = TD3Learner(self.planner.actor, c.learner_config("planner", q_bound=c.planner_q_bound),
+        (x0, x1), (y0, y1) = self.planner.config.world_bounds
+        diagonal = math.hypot(x1 - x0, y1 - y0)
+        planner = TD3Learner(self.planner.actor, c.learner_config("planner", q_bound=c.planner_q_bound(diagonal)),
                              augment=self.correct_batch)
         controller = TD3Learner(self.controller,
                                 c.learner_config("controller", q_bound=c.controller_q_bound(ctrl_gamma)))
@@ -221,7 +245,7 @@ class HiroTrainer(FlatTrainer):
                                            next_goal=goal_transition(xy, rel, xy_next).astype(np.float32),
                                            done=float(flipped))
                 lo_obs[i], lo_actions[i] = x_in, action
-                total += 0.0 if success else -1.0
+                total += task_reward(c.planner_reward, goal, xy_next, success)
                 xy = xy_next
                 if success or flipped or truncated or steps >= c.episode_step_cap:
                     break
