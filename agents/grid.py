@@ -40,17 +40,19 @@ class GridFrame:
         """World (..., 2) ``[x, y]`` → continuous pixel coordinates (..., 2) ``[row, col]``."""
         xy = np.asarray(xy, dtype=np.float64)
         hx, hy = self.half_extent
-        col = (xy[..., 0] + hx) / self.metres_per_pixel
-        row = (hy - xy[..., 1]) / self.metres_per_pixel
-        return np.stack([row, col], axis=-1)
+        rc = np.empty(xy.shape[:-1] + (2,))  # filled in place: a third of np.stack's cost on the planner's (2,) calls
+        rc[..., 0] = (hy - xy[..., 1]) / self.metres_per_pixel
+        rc[..., 1] = (xy[..., 0] + hx) / self.metres_per_pixel
+        return rc
 
     def pixel_to_world(self, rc: np.ndarray) -> np.ndarray:
         """Continuous pixel coordinates (..., 2) ``[row, col]`` → world (..., 2) ``[x, y]``."""
         rc = np.asarray(rc, dtype=np.float64)
         hx, hy = self.half_extent
-        x = rc[..., 1] * self.metres_per_pixel - hx
-        y = hy - rc[..., 0] * self.metres_per_pixel
-        return np.stack([x, y], axis=-1)
+        xy = np.empty(rc.shape[:-1] + (2,))
+        xy[..., 0] = rc[..., 1] * self.metres_per_pixel - hx
+        xy[..., 1] = hy - rc[..., 0] * self.metres_per_pixel
+        return xy
 
     def pixel_index(self, xy: np.ndarray) -> np.ndarray:
         """World (..., 2) → integer pixel index (..., 2) ``[row, col]`` of the pixel containing it."""

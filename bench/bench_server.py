@@ -82,11 +82,13 @@ class Call:
     good: bool = True
 
 
-def warm_calls(n: int, seed: int, path: str = "/v1/subgoal") -> list[Call]:
-    """``n`` subgoal requests on the complex maze: uniform poses in free cells, goals from 4 free cells."""
+def warm_calls(n: int, seed: int, path: str = "/v1/subgoal", grid: list[str] = GRID,
+               planner: str = "ball") -> list[Call]:
+    """``n`` subgoal requests on the complex maze (or ``grid``): uniform poses in free cells, goals from 4 free
+    cells."""
     from hide.agents.maze import Layout
 
-    lay = Layout(tuple(GRID))
+    lay = Layout(tuple(grid))
     free = lay.free_cells()
     rng = np.random.default_rng(seed)
     goals = [lay.cell_center(*free[i], CELL) for i in rng.choice(len(free), 4, replace=False)]
@@ -95,7 +97,7 @@ def warm_calls(n: int, seed: int, path: str = "/v1/subgoal") -> list[Call]:
         r, c = free[int(rng.integers(len(free)))]
         x0, y0 = lay.cell_center(r, c, CELL)
         pose = [float(x0 + rng.uniform(-1.9, 1.9)), float(y0 + rng.uniform(-1.9, 1.9))]
-        body = {"planner": "ball", "grid": GRID, "cell_size": CELL, "pose": pose,
+        body = {"planner": planner, "grid": list(grid), "cell_size": CELL, "pose": pose,
                 "goal": [float(v) for v in goals[k % 4]]}
         out.append(Call(path, json.dumps(body).encode()))
     return out

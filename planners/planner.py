@@ -278,14 +278,19 @@ class HiDePlanner(nn.Module):
         flat = q.flatten(1).argmax(1)
         return torch.stack([flat // w, flat % w], 1)
 
-    def choose_pixel(self, q: torch.Tensor, grid: torch.Tensor, value: np.ndarray, own_rc: np.ndarray,
+    def choose_pixel(self, q: np.ndarray, grid: np.ndarray, value: np.ndarray, own_rc: np.ndarray,
                      goal_rc: np.ndarray) -> tuple[np.ndarray, bool]:
-        """One live decision: the greedy pixel of ``q`` (1, H, W), unless that is the agent's own pixel
+        """One live decision: the greedy pixel of ``q`` (H, W) — its first maximum over the free pixels of
+        ``grid`` (H, W) if ``free_only``, as :meth:`argmax_pixel` — unless that is the agent's own pixel
         ``own_rc`` away from the goal pixel — then the :func:`steepest_ascent` neighbour on ``value`` (H, W)
         (see :attr:`PlanResult.escaped`). Returns ``(pixel (row, col), escaped)``."""
-        pix = self.argmax_pixel(q, grid)[0].cpu().numpy()
-        if np.array_equal(pix, own_rc) and not np.array_equal(own_rc, goal_rc):
-            step = steepest_ascent(grid[0].cpu().numpy(), value, own_rc)
+        if self.config.free_only:
+            q = np.where(grid < 0.5, -np.inf, q)
+        k, w = int(np.argmax(q)), q.shape[1]
+        pix = np.array([k // w, k % w], dtype=np.int64)
+        own, goal = (int(own_rc[0]), int(own_rc[1])), (int(goal_rc[0]), int(goal_rc[1]))
+        if (int(pix[0]), int(pix[1])) == own and own != goal:
+            step = steepest_ascent(grid, value, own_rc)
             if step is not None:
                 return step, True
         return pix, False
@@ -326,6 +331,12 @@ class HiDePlanner(nn.Module):
 
     # ---- numpy convenience ------------------------------------------------------------------------
 
+    numpy_plan: bool = True
+    """Whether :meth:`plan` takes the batch-1 numpy path (:meth:`_plan_numpy`) where it applies: float32 CPU
+    parameters and no learned reachability map (``reach_map``; no published planner has one). ``False``: always
+    the batched torch window (:meth:`_plan_torch`), the reference ``tests/test_fast_plan.py`` compares it with and
+    ``bench/bench_plan.py`` times it against."""
+
     @torch.inference_mode()  # no autograd bookkeeping at all: ~10 % of a small plan's time (bench_server)
     def plan(self, occupancy: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray, *,
              value_map: ValueMapFn | None = None) -> PlanResult:
@@ -333,29 +344,66 @@ class HiDePlanner(nn.Module):
 
         ``value_map(grid (1, H, W), goal_rc (1, 2)) -> V (1, H, W)`` replaces :meth:`value_map` — the hook
         for a caller that caches value maps (they depend on the grid and the goal pixel, not the pose):
-        the REST server does, so that every request takes this one planning path.
+        the REST server does, so that every request takes this one planning path. The decision is computed by
+        :meth:`_plan_numpy` where :attr:`numpy_plan` allows it, else by :meth:`_plan_torch`: the same result
+        (the same pixel; covariance within float32 rounding).
         """
         occ, pos_xy, goal_xy = check_plan_call(occupancy, frame, pos_xy, goal_xy, self.config.metres_per_pixel)
+        weight = self.mvprop.conv_h.weight
+        if (self.numpy_plan and not self.config.reach_map and weight.device.type == "cpu"
+                and weight.dtype == torch.float32):
+            return self._plan_numpy(occ, frame, pos_xy, goal_xy, value_map)
+        return self._plan_torch(occ, frame, pos_xy, goal_xy, value_map)
+
+    def _plan_torch(self, occ: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray,
+                    value_map: ValueMapFn | None) -> PlanResult:
+        """:meth:`plan` through the batched torch :meth:`window` (a batch of one), on the planner's device."""
         device = next(self.parameters()).device
         grid = torch.from_numpy(occ).to(device)[None]
         pos_rc = torch.from_numpy(frame.world_to_pixel(pos_xy)).float().to(device)[None]
         goal_rc = torch.from_numpy(frame.pixel_index(goal_xy)).to(device)[None]
         value = (value_map or self.value_map)(grid, goal_rc)
         win = self.window(grid, value, pos_rc)
-        q = self.q_from(value, win.mask)
+        q = self.q_from(value, win.mask)[0].cpu().numpy()
         v = value[0].cpu().numpy()
-        pix, escaped = self.choose_pixel(q, grid, v, frame.pixel_index(pos_xy), goal_rc[0].cpu().numpy())
+        pix, escaped = self.choose_pixel(q, occ, v, frame.pixel_index(pos_xy), goal_rc[0].cpu().numpy())
+        return self._result(frame, pos_xy, pix, escaped, win.covariance[0].double().cpu().numpy(), v,
+                            win.mask[0].cpu().numpy(), q)
+
+    def _plan_numpy(self, occ: np.ndarray, frame: GridFrame, pos_xy: np.ndarray, goal_xy: np.ndarray,
+                    value_map: ValueMapFn | None) -> PlanResult:
+        """:meth:`plan` for one request in a few NumPy calls: the window's batch-1 numpy twins
+        (:meth:`AttentionWindow.params_np`, :meth:`~AttentionWindow.mask_np`) on numpy views of its weights, the
+        line of sight from the same cache (:meth:`VisibilityCache.map_np`), the same float32 formulas as
+        :meth:`_plan_torch`; only the value map (MVProp, or the ``value_map`` hook) stays in torch, on CPU."""
+        h, w = occ.shape
+        pos_rc = frame.world_to_pixel(pos_xy)
+        pos32 = pos_rc.astype(np.float32)  # what the torch path's .float() sees
+        if not (0 <= pos32[0] < h and 0 <= pos32[1] < w):  # as _check_batch: float32 rounding can reach the edge
+            raise ValueError(f"pos_rc outside the {h}×{w} grid: {[pos32.tolist()]}")
+        goal_rc = frame.pixel_index(goal_xy)
+        v = (value_map or self.value_map)(torch.from_numpy(occ[None]), torch.from_numpy(goal_rc[None])).numpy()[0]
+        params = self.attention.params_np(v, occ, pos32)
+        mask = self.attention.mask_np(params, pos32, h, w)
+        if self._visibility is not None:
+            mask = mask * self._visibility.map_np(occ > 0.5, pos32)
+        q = self.config.horizon * (mask * (1.0 + v) - 1.0)  # q_from
+        pix, escaped = self.choose_pixel(q, occ, v, np.floor(pos_rc).astype(np.int64), goal_rc)
+        cov_px = self.attention.covariance_np(params, h, w).astype(np.float64)
+        return self._result(frame, pos_xy, pix, escaped, cov_px, v, mask, q)
+
+    def _result(self, frame: GridFrame, pos_xy: np.ndarray, pix: np.ndarray, escaped: bool, cov_px: np.ndarray,
+                value: np.ndarray, mask: np.ndarray, q: np.ndarray) -> PlanResult:
+        """The :class:`PlanResult` of choosing pixel ``pix`` (row, col); ``cov_px`` (2, 2) float64 px²."""
         absolute = frame.pixel_center(pix)
         relative = absolute - pos_xy
-        cov_px = win.covariance[0].double().cpu().numpy()
         mpp = frame.metres_per_pixel
         jac = np.array([[0.0, mpp], [-mpp, 0.0]])  # (drow, dcol) px → (dx, dy) m
         return PlanResult(
             subgoal=relative if self.config.subgoal_frame == "relative" else absolute,
             frame=self.config.subgoal_frame, relative=relative, absolute=absolute,
             pixel=(int(pix[0]), int(pix[1])), covariance=jac @ cov_px @ jac.T, covariance_px=cov_px,
-            value_map=v, mask=win.mask[0].cpu().numpy(),
-            q=float(q[0, pix[0], pix[1]]), escaped=escaped)
+            value_map=value, mask=mask, q=float(q[pix[0], pix[1]]), escaped=escaped)
 
     # ---- interface --------------------------------------------------------------------------------
 

@@ -114,27 +114,41 @@ class VisibilityCache:
         half = int(math.ceil(self.reach_px)) + MARGIN_PX
         return max(0, r - half), min(h, r + half + 1), max(0, c - half), min(w, c + half + 1)
 
+    def box(self, free: np.ndarray, pos_rc: np.ndarray, digest: bytes | None = None) -> tuple[int, int, np.ndarray]:
+        """Visibility from the pixel containing ``pos_rc`` (2,) on ``free`` (H, W) bool, as ``(r_lo, c_lo, box)``:
+        the targets in the bool ``box`` at rows ``r_lo…``, cols ``c_lo…`` (0 outside it); cached. ``digest``:
+        the grid's key, if the caller has it (else the blake2b of ``free``)."""
+        h, w = free.shape
+        r, c = min(max(math.floor(pos_rc[0]), 0), h - 1), min(max(math.floor(pos_rc[1]), 0), w - 1)
+        if not free[r, c]:
+            r, c = _nearest_free(free[None], np.array([[r, c]]), np.asarray(pos_rc)[None])[0]
+        if digest is None:
+            digest = hashlib.blake2b(free.tobytes(), digest_size=12).digest()
+        key = (digest, int(r), int(c))
+        entry = self._maps.get(key)
+        if entry is None:
+            r_lo, r_hi, c_lo, c_hi = self._box(key[1], key[2], h, w)
+            vis = _visible_in_box(np.ascontiguousarray(free), key[1], key[2], self.clearance, STEP,
+                                  r_lo, r_hi, c_lo, c_hi)
+            entry = self._maps.put(key, (r_lo, c_lo, vis))
+        return entry
+
+    def map_np(self, free: np.ndarray, pos_rc: np.ndarray) -> np.ndarray:
+        """(H, W) float32 mask of :meth:`box`: the batch-1 numpy form of a call."""
+        r_lo, c_lo, vis = self.box(free, pos_rc)
+        out = np.zeros(free.shape, dtype=np.float32)
+        out[r_lo:r_lo + vis.shape[0], c_lo:c_lo + vis.shape[1]] = vis
+        return out
+
     def __call__(self, grid: torch.Tensor, pos_rc: torch.Tensor) -> torch.Tensor:
         """(B, H, W) float mask: 1 where visible from the pixel containing ``pos_rc`` (B, 2)."""
         g = grid.detach().cpu().numpy() > 0.5
-        b, h, w = g.shape
-        pix = np.floor(pos_rc.detach().cpu().numpy()).astype(np.int64)
-        pix[:, 0] = np.clip(pix[:, 0], 0, h - 1)
-        pix[:, 1] = np.clip(pix[:, 1], 0, w - 1)
-        pix = _nearest_free(g, pix, pos_rc.detach().cpu().numpy())
+        pos = pos_rc.detach().cpu().numpy()
         digests: dict[int, bytes] = {}
-        out = np.zeros((b, h, w), dtype=np.float32)
-        for i in range(b):
-            gi = g[i]
+        out = np.zeros(g.shape, dtype=np.float32)
+        for i, gi in enumerate(g):
             raw = gi.tobytes()
             digest = digests.setdefault(hash(raw), hashlib.blake2b(raw, digest_size=12).digest())
-            key = (digest, int(pix[i, 0]), int(pix[i, 1]))
-            entry = self._maps.get(key)
-            if entry is None:
-                r_lo, r_hi, c_lo, c_hi = self._box(key[1], key[2], h, w)
-                vis = _visible_in_box(np.ascontiguousarray(gi), key[1], key[2], self.clearance, STEP,
-                                      r_lo, r_hi, c_lo, c_hi)
-                entry = self._maps.put(key, (r_lo, c_lo, vis))
-            r_lo, c_lo, vis = entry
+            r_lo, c_lo, vis = self.box(gi, pos[i], digest)
             out[i, r_lo:r_lo + vis.shape[0], c_lo:c_lo + vis.shape[1]] = vis
         return torch.from_numpy(out).to(grid.device)

@@ -24,14 +24,22 @@ Both are zero beyond ``truncate`` σ (q > truncate²), which bounds how far a su
 (``reach_px``). Fixed windows are hard squares of 3, 5 or 9 **pixels** per side centred on the agent's
 pixel (at the paper's 1 px/m: 3 m, 5 m, 9 m), like the paper's HiDe-3×3/5×5/9×9 ablation; ``"none"``
 lets the whole map through (the subgoal is then the goal itself).
+
+Batch-1 numpy twins (``params_np``, ``mask_np``, ``covariance_np``, :func:`soft_mask_np`,
+:func:`crop_patch_np`): one live decision (``HiDePlanner.plan``) runs the same float32 formulas in a few NumPy
+calls instead of dozens of small torch ones, on numpy views of the window network's weights.
+``tests/test_fast_plan.py`` checks each twin against its torch original and the whole plan against the torch
+path on the published planners.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -82,6 +90,17 @@ def soft_mask(q: torch.Tensor, shape: MaskShape, radius: float, temperature: flo
     return torch.where(q <= truncate ** 2, m, torch.zeros_like(m))
 
 
+def soft_mask_np(q: np.ndarray, shape: MaskShape, radius: float, temperature: float, truncate: float) -> np.ndarray:
+    """Numpy twin of :func:`soft_mask` (float32 ``q`` in, float32 out)."""
+    if shape == "ellipse":
+        with np.errstate(over="ignore"):  # far pixels: exp → inf, m → 0, as torch's sigmoid gives
+            m = 1.0 / (1.0 + np.exp((q - radius ** 2) / temperature))  # sigmoid((c² − q)/T)
+    else:
+        m = np.exp(-0.5 * q)
+    m[~(q <= truncate ** 2)] = 0.0
+    return m
+
+
 def crop_patches(maps: torch.Tensor, pos_rc: torch.Tensor, size: int, fill: float = 0.0) -> torch.Tensor:
     """Crop (B, C, size, size) patches of ``maps`` (B, C, H, W) centred on the pixels containing ``pos_rc``."""
     b, c, h, w = maps.shape
@@ -98,11 +117,31 @@ def crop_patches(maps: torch.Tensor, pos_rc: torch.Tensor, size: int, fill: floa
     return out.view(b, c, size, size)
 
 
+def crop_patch_np(maps: Sequence[np.ndarray], pos_rc: np.ndarray, size: int, fill: float = 0.0) -> np.ndarray:
+    """Batch-1 numpy twin of :func:`crop_patches`: the (C, size, size) patch of the C maps (H, W) centred on the
+    pixel containing ``pos_rc`` (2,) (clamped to the grid), ``fill`` outside it."""
+    h, w = maps[0].shape
+    half = size // 2
+    r = min(max(int(math.floor(pos_rc[0])), 0), h - 1) - half  # patch origin in the map
+    c = min(max(int(math.floor(pos_rc[1])), 0), w - 1) - half
+    r0, r1, c0, c1 = max(r, 0), min(r + size, h), max(c, 0), min(c + size, w)
+    out = np.full((len(maps), size, size), fill, dtype=maps[0].dtype)
+    for k, m in enumerate(maps):
+        out[k, r0 - r:r1 - r, c0 - c:c1 - c] = m[r0:r1, c0:c1]
+    return out
+
+
 def pixel_offsets(pos_rc: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, H, 1) row and (B, 1, W) column offsets of pixel centres from ``pos_rc``."""
     dr = (torch.arange(h, device=pos_rc.device, dtype=pos_rc.dtype) + 0.5).view(1, h, 1) - pos_rc[:, 0].view(-1, 1, 1)
     dc = (torch.arange(w, device=pos_rc.device, dtype=pos_rc.dtype) + 0.5).view(1, 1, w) - pos_rc[:, 1].view(-1, 1, 1)
     return dr, dc
+
+
+def _linear_np(x: np.ndarray, w_t: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``x @ w_t + b`` for one input vector, without BLAS: OpenBLAS hands the window's first product (452×64)
+    to its thread pool, whose wake-ups on a busy machine cost ~10× the product itself (``bench/bench_plan.py``)."""
+    return np.einsum("i,ij->j", x, w_t) + b
 
 
 class AttentionWindow(nn.Module):
@@ -156,6 +195,67 @@ class AttentionWindow(nn.Module):
         sr = self.sigma_min + span * torch.sigmoid(z[:, 0])
         sc = self.sigma_min + span * torch.sigmoid(z[:, 1])
         return WindowParams(sr, sc, self.rho_max * torch.tanh(z[:, 2]))
+
+    def numpy_weights(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(Wᵀ, b)`` of the learned window's three layers as numpy views, for :meth:`params_np`.
+
+        The views share memory with the parameters: optimiser steps and ``load_state_dict`` write in place, so
+        they stay current; a rebinding (``.to()``, a new ``Parameter``, a deep copy) changes a ``data_ptr`` and
+        rebuilds them (as ``Controller._numpy_params``) — never stale. ``RuntimeError`` unless float32 on CPU."""
+        layers = (self.net._modules["0"], self.net._modules["2"], self._modules["head"])  # as net[0], net[2], head
+        tensors = [t for layer in layers for t in (layer._parameters["weight"], layer._parameters["bias"])]
+        key = tuple(t.data_ptr() for t in tensors)
+        if key != self.__dict__.get("_np_key"):
+            if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
+                raise RuntimeError("AttentionWindow.params_np needs float32 CPU parameters; use params() otherwise")
+            self._np_layers = [(w.detach().numpy().T, b.detach().numpy())
+                               for w, b in zip(tensors[::2], tensors[1::2], strict=True)]
+            self._np_key = key
+        return self._np_layers
+
+    def params_np(self, value: np.ndarray, grid: np.ndarray, pos_rc: np.ndarray) -> np.ndarray | None:
+        """Batch-1 numpy twin of :meth:`params`: ``(σ_row, σ_col, ρ)`` float32 (3,) for the value map and
+        occupancy (H, W) float32 at ``pos_rc`` (2,) float32; ``None`` for fixed windows and ``none``."""
+        if self.kind != "learned":
+            return None
+        (w1, b1), (w2, b2), (w3, b3) = self.numpy_weights()
+        patch = crop_patch_np((1.0 + value, grid), pos_rc, self.patch)
+        frac = pos_rc - np.floor(pos_rc) - 0.5
+        x = np.maximum(_linear_np(np.concatenate([patch.reshape(-1), frac]), w1, b1), 0.0)
+        z = _linear_np(np.maximum(_linear_np(x, w2, b2), 0.0), w3, b3)
+        span = self.sigma_max - self.sigma_min
+        out = np.empty(3, dtype=np.float32)
+        with np.errstate(over="ignore"):  # z ≪ 0: exp → inf, sigmoid → 0, as torch's
+            out[:2] = self.sigma_min + span * (1.0 / (1.0 + np.exp(-z[:2])))
+        out[2:] = self.rho_max * np.tanh(z[2:])
+        return out
+
+    def mask_np(self, params: np.ndarray | None, pos_rc: np.ndarray, h: int, w: int) -> np.ndarray:
+        """Batch-1 numpy twin of :meth:`mask`: (H, W) float32 around ``pos_rc`` (2,) float32."""
+        if self.kind == "none":
+            return np.ones((h, w), dtype=np.float32)
+        if self.kind in FIXED_SIZES:
+            half = FIXED_SIZES[self.kind] // 2
+            r, c = math.floor(pos_rc[0]), math.floor(pos_rc[1])
+            out = np.zeros((h, w), dtype=np.float32)
+            out[max(r - half, 0):max(r + half + 1, 0), max(c - half, 0):max(c + half + 1, 0)] = 1.0
+            return out
+        assert params is not None
+        sr, sc, rho = params[0:1], params[1:2], params[2:3]  # (1,) float32: python scalars stay float32
+        a = ((np.arange(h, dtype=np.float32) + 0.5) - pos_rc[0:1])[:, None] / sr  # as pixel_offsets, mahalanobis2
+        b = ((np.arange(w, dtype=np.float32) + 0.5) - pos_rc[1:2])[None, :] / sc
+        q = (a * a - 2 * rho * a * b + b * b) / (1 - rho * rho)
+        return soft_mask_np(q, self.shape, self.radius, self.temperature, self.truncate)
+
+    def covariance_np(self, params: np.ndarray | None, h: int, w: int) -> np.ndarray:
+        """Batch-1 numpy twin of :meth:`WindowParams.covariance` (learned) or :meth:`fixed_covariance`: (2, 2)
+        float32 px², axes (row, col)."""
+        if params is None:
+            side_r, side_c = (float(h), float(w)) if self.kind == "none" else (float(FIXED_SIZES[self.kind]),) * 2
+            return np.diag(np.array([side_r ** 2 / 12.0, side_c ** 2 / 12.0], dtype=np.float32))
+        sr, sc, rho = params  # float32 scalars: their products stay float32
+        off = rho * sr * sc
+        return np.array([[sr * sr, off], [off, sc * sc]], dtype=np.float32)
 
     def _soft(self, q: torch.Tensor) -> torch.Tensor:
         return soft_mask(q, self.shape, self.radius, self.temperature, self.truncate)

@@ -228,6 +228,9 @@ class LoadedPlanner:
     cell_sizes: tuple[float, ...] | None = None
     """Rank 3: the voxel size per axis, in ``units``."""
     units: str = "m"
+    observes: tuple[str, ...] = ()
+    """What its interface declares it sees beyond a grid, pose and goal (``hide.hierarchy.observes``), read once
+    at load: asking the interface per request cost ~5 % of a warm ``/v1/subgoal``."""
 
     @property
     def key(self) -> PlannerKey:
@@ -330,6 +333,8 @@ class ModelCache:
             hit = self._planners.get(key)
             if hit is not None:
                 return hit
+            from hide.hierarchy import observes
+
             layer = self.registry.load_layer(resolved.ref)
             spec = layer.interface()
             if spec.grid is None:
@@ -339,7 +344,8 @@ class ModelCache:
             return self._planners.put(key, LoadedPlanner(resolved, layer, float(spec.grid.cell_size),
                                                          int(spec.grid.pixels_per_cell),
                                                          float(spec.subgoal.threshold), spec.grid.rank,
-                                                         spec.grid.cell_sizes, spec.grid.units))
+                                                         spec.grid.cell_sizes, spec.grid.units,
+                                                         observes(spec)))
 
     def agent(self, text: str) -> LoadedAgent:
         resolved = self.resolve(text, "agent")

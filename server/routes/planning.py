@@ -17,7 +17,6 @@ from fastapi.responses import Response
 
 from hide.agents.grid import GridFrame
 from hide.artifact import ArtifactError
-from hide.hierarchy import observes
 from hide.server.errors import model_error
 from hide.server.models import InputError, LoadedPlanner, ParsedGrid
 from hide.server.pool import Deadline
@@ -43,7 +42,7 @@ def loaded_planner(state: ServerState, ref: str) -> LoadedPlanner:
         lp = state.models.planner(ref)
     except (ArtifactError, OSError) as exc:
         raise model_error(exc, "planner") from exc
-    if "proprioception" in observes(lp.planner.interface()):
+    if "proprioception" in lp.observes:
         raise InputError(f"{lp.resolved.ref} observes the body's proprioception, which a subgoal call does not "
                          "carry; run it in a composed agent (/v1/sessions and /v1/act)", "planner",
                          "planner_needs_state")
