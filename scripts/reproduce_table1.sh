@@ -33,10 +33,12 @@ pairs() {  # PLANNER CONTROLLER-NAME VERSIONS… -> PLANNER+CONTROLLER@V,…
 case $BODY in
   ball) hide_row=$(published agent/ball-ball 2 4 5)   # seed 0 (the published recipe), seeds 1 and 2
         arena=controller/ball-arena noise=controller/ball-arena-noise ctrl=controller/ball@2 adapt=""
-        declare -A hac=([simple]=hac-ball-simple [complex]=hac-ball) hiro=([simple]=hiro-ball-simple [complex]=hiro-ball) ;;
+        declare -A hac=([simple]=hac-ball-simple [complex]=hac-ball) hiro=([simple]=hiro-ball-simple [complex]=hiro-ball)
+        hiro_versions="4 5 6" ;;   # 1-3 were trained with the bounded critics and the sparse top reward (baselines-hrl.md)
   ant)  hide_row=agent/ant-ant@4
         arena=controller/ant-arena noise=controller/ant-arena-noise ctrl=controller/ant@3 adapt="?clearance=1"
-        declare -A hac=([simple]=hac-ant [complex]=hac-ant-complex) hiro=([simple]=hiro-ant [complex]=hiro-ant-complex) ;;
+        declare -A hac=([simple]=hac-ant [complex]=hac-ant-complex) hiro=([simple]=hiro-ant [complex]=hiro-ant-complex)
+        hiro_versions="1 2 3" ;;
   *) echo "$0: BODY is ball or ant, not $BODY" >&2; exit 2 ;;
 esac
 count() { local n; n=$(tr ',' '\n' <<< "$1" | wc -l); if [ "$n" -gt 1 ]; then echo "$n seeds"; else echo "1 seed"; fi; }
@@ -50,8 +52,9 @@ mkdir -p results/table1
 for suite in $SUITES; do
   rows=(--row "$label=$hide_row")
   for method in HAC HIRO; do
-    if [ $method = HAC ]; then name=${hac[$suite]}; else name=${hiro[$suite]}; fi
-    refs=$(published "agent/$name" 1 2 3)
+    if [ $method = HAC ]; then name=${hac[$suite]} versions="1 2 3"; else name=${hiro[$suite]} versions=$hiro_versions; fi
+    # shellcheck disable=SC2086
+    refs=$(published "agent/$name" $versions)
     if [ -n "$refs" ]; then rows+=(--row "$method ($(count "$refs"), trained on $suite)=$refs"); fi
   done
   rows+=(--row "RRT+LL=$(pairs planner/rrt $arena 1 2 3)"

@@ -116,8 +116,8 @@ CHECKS: dict[str, tuple[int, float]] = {
     "hac-ball": (200, 0.0),              # fails most test episodes (results/baselines/hac-ball-test.md)
     "hac-ball-simple": (200, 0.0),
     "hac-ball-simple-long": (200, 0.0),
-    "hiro-ball": (200, 0.0),             # 0 % on the fixed layouts (results/baselines/hiro-ball-test.md)
-    "hiro-ball-simple": (200, 0.0),
+    "hiro-ball": (200, 0.0),             # @4: 0 % on the fixed layouts (results/baselines/hiro-ball-v4-test.md)
+    "hiro-ball-simple": (200, 0.0),      # @4 (seed 0): 0 %; seed 2 (@6) 100 % on simple/training only
     # the ablations of HiDe (docs/ablations.md), seed 0 (@1, stable), composed with no adapter (as trained)
     "ball-absolute": (500, 0.7),         # 9 of 10 (1 timeout)
     "ball-fixed3": (500, 0.7),           # 9 of 10
