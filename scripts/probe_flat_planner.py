@@ -4,6 +4,8 @@
 For each planner, the greedy subgoal offset from each ``--position`` toward ``--goal`` while the observation is
 zero but for ``--field`` (default ``rot``, the ball's unlimited hinge angle, which grows with the distance rolled)
 set to each of ``--values``. Prints a table and writes JSON. Used in docs/baselines-hrl.md for HIRO's top level.
+``--rollout MAZE`` also runs each planner with the controller of the same name and version for one greedy episode
+(seed 0) on that suite's training layout, and records ``--field`` and the position after every segment.
 
     python scripts/probe_flat_planner.py planner/hiro-ball-simple@4 planner/hiro-ball-simple@6 \\
         --out results/baselines/hiro/probe-top-rot.json
@@ -47,6 +49,37 @@ def probe(planner: Any, positions: list[list[float]], goal: list[float], field: 
     return rows
 
 
+def rollout(planner: Any, controller: Any, maze: str, field: str, segments: int = 12) -> list[dict[str, Any]]:
+    """One greedy episode of the pair on ``maze``'s training layout: each segment's offset, and ``field`` and xy
+    after it."""
+    from hide.agents.bodies import get_body
+    from hide.agents.maze_env import MazeEnv
+    from hide.training.hac import _training_layout
+
+    at = field_index(tuple(planner.config.observation), field)
+    horizon = controller.config.horizon
+    env = MazeEnv(body=get_body(planner.config.body), layouts=_training_layout(maze), max_steps=segments * horizon)
+    obs, _ = env.reset(seed=0)
+    goal, rows, done = obs["desired_goal"], [], False
+    for _ in range(segments):
+        xy = np.asarray(obs["achieved_goal"], np.float32)
+        offset = planner.offset(xy, goal, obs["observation"])
+        target = xy + offset
+        for _ in range(horizon):
+            p = np.asarray(obs["achieved_goal"], np.float32)
+            obs, _, terminated, truncated, info = env.step(controller.act(obs["observation"], target - p, position=p))
+            done = terminated or truncated
+            if done:
+                break
+        rows.append({"offset_m": [round(float(v), 2) for v in offset], field: round(float(obs["observation"][at]), 2),
+                     "position": [round(float(v), 2) for v in obs["achieved_goal"]],
+                     "success": bool(info.get("is_success", False))})
+        if done:
+            break
+    env.close()
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("planners", nargs="+", help="planner/NAME@V of a flat planner (hide.planner.hac)")
@@ -54,6 +87,8 @@ def main() -> None:
     ap.add_argument("--goal", default="-4,4", help="x,y (m): the simple maze's training goal")
     ap.add_argument("--field", default="rot")
     ap.add_argument("--values", default="0,5,20,80")
+    ap.add_argument("--rollout", choices=("simple", "complex"), default=None,
+                    help="also one greedy episode of planner + controller of the same NAME@V on this maze")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     from hide.registry import Registry
@@ -65,11 +100,19 @@ def main() -> None:
     out: dict[str, Any] = {"command": shlex.join(["python", *sys.argv]), "goal": pair(args.goal),
                            "field": args.field, "planners": {}}
     for ref in args.planners:
-        rows = probe(registry.load_layer(ref, kind="planner"), positions, pair(args.goal), args.field, values)
+        planner = registry.load_layer(ref, kind="planner")
+        rows = probe(planner, positions, pair(args.goal), args.field, values)
         out["planners"][ref] = rows
         print(ref)
         for row in rows:
             print(f"  {args.field} {row[args.field]:7.1f}  from {row['position']}  offset {row['offset_m']}")
+        if args.rollout:
+            controller = registry.load_layer(ref.replace("planner/", "controller/", 1), kind="controller")
+            episode = rollout(planner, controller, args.rollout, args.field)
+            out.setdefault("rollouts", {})[ref] = episode
+            print(f"  greedy episode on {args.rollout}/training, after each segment: "
+                  + ", ".join(f"{r['offset_m']} → {r[args.field]} at {r['position']}" for r in episode)
+                  + ("  (reached the goal)" if episode and episode[-1]["success"] else ""))
     if args.out is not None:
         from hide.artifact import write_text_atomic
 
