@@ -34,10 +34,10 @@ def build(body_name: str, critic: str, observe: str, seed: int) -> tuple[Any, An
 
     from hide.agents.bodies import get_body
     from hide.agents.maze_env import MazeEnv, arena_layout
-    from hide.controllers.configs import ControllerConfig
     from hide.controllers.hindsight import controller_replay
     from hide.controllers.networks import Controller
     from hide.controllers.td3 import TD3Learner
+    from hide.training.flat_hrl import flat_controller_config
     from hide.training.hiro import HiroTrainConfig
 
     c = HiroTrainConfig(body=body_name, seed=seed, controller_learner={"critic_head": critic})
@@ -45,12 +45,8 @@ def build(body_name: str, critic: str, observe: str, seed: int) -> tuple[Any, An
     body = get_body(body_name, c.physics)
     env = MazeEnv(body=body, layouts=arena_layout(), max_steps=10**9)
     spec = env.unwrapped.body_spec
-    controller = Controller(ControllerConfig(
-        obs_dim=sum(size for _, size in spec.observation), goal_dim=2, action_dim=spec.action_dim,
-        action_low=spec.action_low, action_high=spec.action_high, horizon=c.horizon, body=body_name,
-        observation=tuple(spec.observation), control_period=spec.control_period, goal_threshold=c.subgoal_threshold,
-        goal_bounds=((-c.subgoal_bound, c.subgoal_bound),) * 2, goal_frame="relative",
-        observes_position=observe == "position", footprint_radius=body.footprint_radius))
+    controller = Controller(flat_controller_config(c, spec, body.footprint_radius, "relative",
+                                                   observes_position=observe == "position"))
     gamma = c.learner_config("controller").gamma
     learner = TD3Learner(controller, c.learner_config("controller", q_bound=c.controller_q_bound(gamma)))
     replay = controller_replay(controller.config.input_obs_dim, spec.action_dim, c.controller_buffer)

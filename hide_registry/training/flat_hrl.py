@@ -165,6 +165,23 @@ def world_bounds(layout: Layout, cell_size: float) -> tuple[tuple[float, float],
     return (-half_x, half_x), (-half_y, half_y)
 
 
+def flat_controller_config(c: FlatTrainConfig, spec: Any, footprint_radius: float | None, goal_frame: str,
+                           box: tuple[tuple[float, float], tuple[float, float]] | None = None, *,
+                           cell_size: float | None = None, observes_position: bool = True) -> Any:
+    """The flat baselines' controller config for body ``spec`` (a ``BodySpec``): goals in ``goal_frame``
+    (``absolute``: within the maze's world ``box``; ``relative``: within ± ``subgoal_bound``), the body's world
+    position observed (``observes_position``; ``False`` only for diagnostics)."""
+    from hide.controllers.ddpg import ControllerConfig
+
+    return ControllerConfig(
+        obs_dim=sum(size for _, size in spec.observation), goal_dim=2, action_dim=spec.action_dim,
+        action_low=spec.action_low, action_high=spec.action_high, horizon=c.horizon, body=c.body,
+        observation=tuple(spec.observation), control_period=spec.control_period, goal_threshold=c.subgoal_threshold,
+        goal_bounds=box if goal_frame == "absolute" else ((-c.subgoal_bound, c.subgoal_bound),) * 2,
+        goal_frame=goal_frame, observes_position=observes_position, cell_size=cell_size,
+        footprint_radius=footprint_radius)
+
+
 class FlatTrainer(JointTrainingLoop):
     """Owns the environment, both levels, their DDPG learners and replay buffers; the loop is shared."""
 
@@ -175,7 +192,7 @@ class FlatTrainer(JointTrainingLoop):
     def __init__(self, config: FlatTrainConfig, run_dir: str | Path) -> None:
         from hide.agents.bodies import get_body
         from hide.agents.maze_env import MazeEnv
-        from hide.controllers.ddpg import Controller, ControllerConfig
+        from hide.controllers.ddpg import Controller
         from hide.controllers.hindsight import controller_replay
         from hide.planners.flat import FlatPlanner, FlatPlannerConfig
 
@@ -197,13 +214,8 @@ class FlatTrainer(JointTrainingLoop):
             horizon=c.horizon, subgoal_bound=c.subgoal_bound, world_bounds=box, cell_size=self.cell_size,
             subgoal_threshold=c.subgoal_threshold, maze=self.layout.name or c.maze, **self.PLANNER_METHOD))
         goal_frame = self.PLANNER_METHOD.get("subgoal_frame", "absolute")
-        self.controller = Controller(ControllerConfig(
-            obs_dim=obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
-            action_high=spec.action_high, horizon=c.horizon, body=c.body, observation=tuple(spec.observation),
-            control_period=spec.control_period, goal_threshold=c.subgoal_threshold,
-            goal_bounds=box if goal_frame == "absolute" else ((-c.subgoal_bound, c.subgoal_bound),) * 2,
-            goal_frame=goal_frame, observes_position=True, cell_size=self.cell_size,
-            footprint_radius=body.footprint_radius))
+        self.controller = Controller(flat_controller_config(c, spec, body.footprint_radius, goal_frame, box,
+                                                            cell_size=self.cell_size))
         self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.planner.config.pixels_per_cell)
         """The training maze's grid frame: subgoals are kept on it, as :meth:`FlatPlanner.plan` keeps them."""
         self.planner_learner, self.controller_learner = self.make_learners()
