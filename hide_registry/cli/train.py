@@ -66,11 +66,13 @@ def register(app: typer.Typer) -> None:
     @app.command("train")
     def train(
         body: str = typer.Argument(..., help="Body to train: ball, ant or humanoid (planner and controller, jointly), "
-                                                 "arm (the push controller, on the empty table), or reacher3d "
-                                                 "(3-D planner and joint-space controller, jointly)."),
-        maze: str = typer.Option("complex", help="Suite whose training layout is used: simple, complex, arena "
-                                                 "(controller pre-training) or random (a new random layout "
-                                                 "every episode)."),
+                                                 "arm (the push controller, on the empty table; with --maze "
+                                                 "random, a planner on random table layouts over a frozen push "
+                                                 "controller), or reacher3d (3-D planner and joint-space "
+                                                 "controller, jointly)."),
+        maze: str = typer.Option(None, help="Suite whose training layout is used: simple, complex (the default), "
+                                            "arena (controller pre-training) or random (a new random layout "
+                                            "every episode)."),
         method: str = typer.Option("hide", help="hide (the functional decomposition: a planner over the map on "
                                                 "a proprioceptive controller), hac or hiro (the flat HRL baselines "
                                                 "of the paper's Table I: both levels see the body's state, no map; "
@@ -116,9 +118,11 @@ def register(app: typer.Typer) -> None:
         flat = method not in ("hide", "locomotion")
         if flat and body in ("arm", "reacher3d"):
             raise _fail(f"--method {method} trains the maze bodies (ball, ant, humanoid), not {body}")
+        push = body == "arm" and maze is None  # the push controller; with a maze, a planner over the table
+        maze = maze or "complex"
         flat_config = HiroTrainConfig if method == "hiro" else FlatTrainConfig
-        config_cls = (LocomotionTrainConfig if locomotion else flat_config if flat else
-                      {"arm": PushTrainConfig, "reacher3d": Reacher3DTrainConfig}.get(body, TrainConfig))
+        config_cls = (LocomotionTrainConfig if locomotion else flat_config if flat else PushTrainConfig if push else
+                      Reacher3DTrainConfig if body == "reacher3d" else TrainConfig)
         try:
             overrides = parse_overrides(set_, config_cls)
             if episodes is not None:
@@ -126,7 +130,7 @@ def register(app: typer.Typer) -> None:
             if locomotion:
                 config: Any = LocomotionTrainConfig(body=body, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-locomotion-s{seed}"
-            elif body == "arm":
+            elif push:
                 config = PushTrainConfig(seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"arm-table-s{seed}"
             elif body == "reacher3d":
@@ -141,7 +145,7 @@ def register(app: typer.Typer) -> None:
             # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
             trainer_cls = (LocomotionTrainer if locomotion else
                            (HiroTrainer if method == "hiro" else FlatTrainer) if flat else
-                           {"arm": PushTrainer, "reacher3d": Reacher3DTrainer}.get(body, Trainer))
+                           PushTrainer if push else Reacher3DTrainer if body == "reacher3d" else Trainer)
             trainer: Any = trainer_cls(config, run_dir)
         except (ValueError, KeyError, MissingExtraError) as exc:  # bad options, another run's folder
             raise _fail(str(exc).strip('"')) from None

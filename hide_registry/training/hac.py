@@ -38,7 +38,7 @@ from hide.agents.grid import GridFrame, occupancy
 from hide.agents.maze import Layout
 from hide.configs import check_overrides, config_from_dict
 from hide.controllers.ddpg import DDPGConfig
-from hide.hierarchy import HierarchicalAgent, evaluate
+from hide.hierarchy import HierarchicalAgent, evaluate, shorten
 from hide.planners.learner import PlannerLearnerConfig
 from hide.training.checkpoint import load_checkpoint, prefixed
 from hide.training.loop import EpisodeReport, JointTrainingLoop
@@ -51,7 +51,9 @@ class TrainConfig:
     """Everything that defines a training run (recorded in checkpoints and published manifests)."""
 
     body: str = "ball"
-    """Body to train: ``ball``, ``ant`` or ``humanoid``."""
+    """Body to train: ``ball``, ``ant`` or ``humanoid``; or ``arm``: a planner over the robosuite table's grid
+    on top of a frozen push controller (``controller_from``), on a random table layout every episode
+    (``maze=random``, :func:`hide.agents.arm.table.random_table_layout`: no fence)."""
     maze: str = "complex"
     """Suite whose ``training`` layout is trained on (``simple`` / ``complex``), or ``arena``: the open
     10 × 10-cell room with a random start and goal every episode — controller pre-training (use it
@@ -155,6 +157,19 @@ class TrainConfig:
     (``ControllerConfig(observes_position=True, goal_frame="absolute")``), with absolute hindsight goals; the
     planner publishes absolute subgoals (``PlannerConfig.subgoal_frame``). Left out of :meth:`to_dict` when
     ``relative``, so the runs made before it existed record the same config."""
+    planner_init: str = ""
+    """A published planner (registry ref, e.g. ``planner/ball@6``) whose weights and layer config start the trained
+    planner — fine-tuning it on this run's body and layouts. The fields this config sets (``body``, ``horizon``,
+    ``window``, ``cell_size``, ``subgoal_threshold``, ``subgoal_frame``) and ``planner_config`` override its
+    config; the networks are pixel-based, so a planner trained on 4 m cells starts one on 5 cm cells. Left out
+    of :meth:`to_dict` when empty."""
+    margin: int = 0
+    """Free cells around each layout that the planner plans on (:meth:`hide.agents.maze.Layout.padded`): the arm's
+    table reaches past its grid, as the composed agent's adapter ``margin`` says. Left out of :meth:`to_dict` at 0."""
+    controller_reach: float = 0.0
+    """Metres: a subgoal farther than this is handed to the controller as the point this far along the way to it
+    (:func:`hide.hierarchy.shorten`, the adapter's ``reach``) — for a frozen controller trained on nearer
+    subgoals than the planner emits (the arm's ±8 cm). 0: unchanged. Left out of :meth:`to_dict` at 0."""
     planner_from: str = ""
     """A published planner (registry ref, e.g. ``planner/rrt@1``) that proposes every subgoal instead of a learned
     one, **frozen** and greedy, exactly as it plans under :class:`~hide.hierarchy.HierarchicalAgent` — the paper's
@@ -187,6 +202,16 @@ class TrainConfig:
             what = f"planner_config {sorted(self.planner_config)}" if self.planner_config else f"window={self.window}"
             raise ValueError(f"{what} configures a learned planner; planner_from={self.planner_from!r} uses a "
                              "published one as it is")
+        if self.body == ARM and (not self.controller_from or self.maze != RANDOM or self.planner_from):
+            raise ValueError("body=arm trains a planner on random table layouts (maze=random) on top of a frozen "
+                             "push controller (controller_from=controller/arm); the controller itself is trained "
+                             "by `hide train arm` on the empty table")
+        if self.margin < 0 or not (np.isfinite(self.controller_reach) and self.controller_reach >= 0):
+            raise ValueError(f"margin must be >= 0 cells and controller_reach >= 0 metres, got {self.margin} and "
+                             f"{self.controller_reach}")
+        if self.planner_init and self.planner_from:
+            raise ValueError("planner_init starts a learned planner; planner_from uses a published one frozen: "
+                             "give one of them")
         if self.maze == RANDOM:
             from hide.agents.generator import _check_args
 
@@ -218,7 +243,8 @@ class TrainConfig:
         return config_from_dict(cls, data)
 
 
-BODIES = ("ball", "ant", "humanoid")
+ARM = "arm"
+BODIES = ("ball", "ant", "humanoid", ARM)
 ARENA = "arena"
 RANDOM = "random"
 PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_threshold", "subgoal_frame")
@@ -226,7 +252,8 @@ PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_thr
 RELATIVE, ABSOLUTE = "relative", "absolute"
 SUBGOAL_FRAMES = (RELATIVE, ABSOLUTE)
 """``TrainConfig.subgoals``: HiDe's relative subgoals, or HiDe-A's absolute ones."""
-OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": ""}
+OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": "", "planner_init": "", "margin": 0,
+                        "controller_reach": 0.0}
 """The ablation fields (Table III), left out of ``TrainConfig.to_dict`` at their defaults: a default run's
 checkpoint and manifests stay byte-identical to those written before the fields existed."""
 RANDOM_LAYOUT_SEED = 900_000
@@ -314,9 +341,19 @@ def planner_hindsight(attempts: list[Attempt], goal: np.ndarray, goal_threshold:
     return out
 
 
-def _scheme(config: TrainConfig) -> tuple[str, float, int]:
-    """The integration scheme a config's body runs under (``physics=""`` resolved to the body's own)."""
+def _table_pool(config: TrainConfig) -> int:
+    """Obstacles the arm's task is built with: every interior cell of a ``random_size`` table (so no layout of
+    the run rebuilds it)."""
+    return (config.random_size - 2) ** 2
+
+
+def _scheme(config: TrainConfig) -> tuple[str, float, int] | None:
+    """The integration scheme a config's body runs under (``physics=""`` resolved to the body's own); ``None``
+    for the arm (robosuite's)."""
     from hide.agents.bodies import get_body
+
+    if config.body == ARM:
+        return None
 
     spec = get_body(config.body, config.physics).spec
     return spec.integrator, spec.timestep, spec.frame_skip
@@ -345,6 +382,11 @@ def random_training_layout(config: TrainConfig, index: int, evaluation: bool = F
 
     rng = np.random.default_rng([RANDOM_LAYOUT_SEED + config.seed, int(evaluation), index])
     kind = "eval" if evaluation else "train"
+    if config.body == ARM:  # the table: no fence, the arm reaches round every side
+        from hide.agents.arm.table import random_table_layout
+
+        return random_table_layout(rng, config.random_size, config.random_p_free, config.random_min_distance,
+                                   name=f"table-random-{kind}-s{config.seed}-{index}")
     return random_layout(rng, config.random_size, config.random_p_free, config.random_min_distance,
                          name=f"random-{kind}-s{config.seed}-{index}")
 
@@ -355,8 +397,7 @@ class Trainer(JointTrainingLoop):
     def __init__(self, config: TrainConfig, run_dir: str | Path) -> None:
         from hide.agents.bodies import get_body
         from hide.agents.maze_env import MazeEnv
-        from hide.controllers.ddpg import Controller, ControllerConfig, DDPGLearner
-        from hide.controllers.hindsight import controller_replay
+        from hide.controllers.ddpg import Controller, ControllerConfig
         from hide.planners.learner import PlannerLearner, PlannerReplay
         from hide.planners.planner import HiDePlanner, PlannerConfig
 
@@ -369,9 +410,15 @@ class Trainer(JointTrainingLoop):
         self.rng = np.random.default_rng(c.seed)
 
         self.layout = random_training_layout(c, 0) if c.maze == RANDOM else _training_layout(c.maze)
-        self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
-                           random_start_goal=c.maze == ARENA, start_noise=c.start_noise)
-        spec = self.env.unwrapped.body_spec
+        if c.body == ARM:
+            from hide.agents.arm.push_env import ArmPushEnv
+
+            self.env: Any = ArmPushEnv(self.layout, max_steps=c.episode_step_cap, max_obstacles=_table_pool(c))
+            spec = None  # the controller is a published one (controller_from)
+        else:
+            self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
+                               random_start_goal=c.maze == ARENA, start_noise=c.start_noise)
+            spec = self.env.unwrapped.body_spec
         self.cell_size = self.env.unwrapped.cell_size
 
         self.planner: Any
@@ -381,18 +428,22 @@ class Trainer(JointTrainingLoop):
         if c.planner_from:
             self.planner = self._published_planner(c.planner_from)
         else:
+            start = self._initial_planner(c.planner_init) if c.planner_init else None
             self.planner = HiDePlanner(PlannerConfig.from_dict({
+                **({} if start is None else start.config.to_dict()),
                 **c.planner_config, "body": c.body, "horizon": c.horizon, "window": c.window,
                 "cell_size": self.cell_size, "subgoal_threshold": c.subgoal_threshold, "subgoal_frame": c.subgoals}))
+            if start is not None:
+                self.planner.load_state_dict(start.state_dict())
             self.planner_learner = PlannerLearner(self.planner, c.planner_learner_config())
             self.planner_replay = PlannerReplay(c.planner_buffer)
         self.ppc = self.planner.config.pixels_per_cell
-        self.grid = occupancy(self.layout, self.ppc)
-        self.grid_t = torch.from_numpy(self.grid)[None]
-        self.frame = GridFrame.for_layout(self.layout, self.cell_size, self.ppc)
-        if self.planner_replay is not None:
-            self.grid_id = self.planner_replay.add_grid(self.grid)
+        self._use_layout(self.layout)
 
+        if spec is None:
+            self.controller = self._published_controller(c.controller_from)
+            self._init_learners(c)
+            return
         obs_dim = sum(size for _, size in spec.observation)
         # The controller sees the subgoals its co-trained planner proposes: the planner's subgoal box.
         # (absolute subgoals, HiDe-A: the planner's box of world positions; the controller observes its own)
@@ -411,9 +462,16 @@ class Trainer(JointTrainingLoop):
             augment = SymmetryAugmentation(get_body(c.body, c.physics).symmetries())
         if c.controller_from:
             self.controller = self._published_controller(c.controller_from)
+        self._init_learners(c, augment)
+
+    def _init_learners(self, c: TrainConfig, augment: Any = None) -> None:
+        """The controller's learner and replay, the counters; then the checkpoint, if the run has one."""
+        from hide.controllers.ddpg import DDPGLearner
+        from hide.controllers.hindsight import controller_replay
+
         self.controller_learner = DDPGLearner(self.controller, c.controller_learner_config(), augment=augment)
-        self.controller_replay = controller_replay(self.controller.config.input_obs_dim, spec.action_dim,
-                                                   c.controller_buffer)
+        self.controller_replay = controller_replay(self.controller.config.input_obs_dim,
+                                                   self.controller.config.action_dim, c.controller_buffer)
         self.counters = Counters()
         self._arena_cache: _Arena | None = None
         if not self.load_checkpoint() and c.controller_init:
@@ -469,7 +527,10 @@ class Trainer(JointTrainingLoop):
         return subgoal.astype(np.float32) if self._absolute else (subgoal - xy).astype(np.float32)
 
     def _act(self, proprio: np.ndarray, xy: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
-        """The controller's greedy action toward ``subgoal``, handed what its interface declares."""
+        """The controller's greedy action toward ``subgoal``, handed what its interface declares (a subgoal
+        farther than ``controller_reach`` as the point that far along the way)."""
+        if self.config.controller_reach:
+            subgoal = xy + shorten(subgoal - xy, self.config.controller_reach)
         if self._absolute:
             return self.controller.act(proprio, self._controller_goal(subgoal, xy), position=xy.astype(np.float32))
         return self.controller.act(proprio, self._controller_goal(subgoal, xy))
@@ -572,11 +633,22 @@ class Trainer(JointTrainingLoop):
     def _use_layout(self, layout: Layout) -> None:
         """Make ``layout`` the current training layout (``maze=random``: a new one every episode)."""
         self.layout = layout
-        self.grid = occupancy(layout, self.ppc)
+        planned = layout.padded(self.config.margin) if self.config.margin else layout
+        self.grid = occupancy(planned, self.ppc)
         self.grid_t = torch.from_numpy(self.grid)[None]
-        self.frame = GridFrame.for_layout(layout, self.cell_size, self.ppc)
+        self.frame = GridFrame.for_layout(planned, self.cell_size, self.ppc)
         if self.planner_replay is not None:
             self.grid_id = self.planner_replay.add_grid(self.grid)
+
+    def _initial_planner(self, ref: str) -> Any:
+        """The published planner of ``planner_init``, whose layer config and weights start this run's planner."""
+        from hide.registry import Registry
+
+        planner = Registry().load_layer(ref, kind="planner")
+        if not hasattr(planner, "attention") or planner.config.subgoal_frame != self.config.subgoals:
+            raise ValueError(f"planner_init: {ref} is not a HiDe planner handing out {self.config.subgoals} "
+                             "subgoals (a learned 2-D grid planner)")
+        return planner
 
     def _published_controller(self, ref: str) -> Any:
         """The frozen controller of ``controller_from`` (``$HIDE_REGISTRY`` or the bundled registry)."""
@@ -649,9 +721,20 @@ class Trainer(JointTrainingLoop):
         from hide.agents.maze_env import MazeEnv
 
         c = self.config
-        agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon)
+        adapter = None
+        if c.margin or c.controller_reach:  # the adapter the composed agent will carry: plan and act as trained
+            from hide.composer import Adapter
+
+            adapter = Adapter(reach=c.controller_reach, margin=c.margin)
+        agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon, adapter=adapter)
         if layouts is None and c.maze == RANDOM:
             layouts = [random_training_layout(c, i, evaluation=True) for i in range(episodes or c.eval_episodes)]
+        if c.body == ARM:
+            from hide.agents.arm.push_env import ArmPushEnv
+
+            env: Any = ArmPushEnv(layouts or [self.layout], max_steps=c.episode_step_cap, max_obstacles=_table_pool(c))
+            return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
+                            seed=seed, max_steps=c.episode_step_cap, env=env)
         env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
                       random_start_goal=layouts is None and c.maze == ARENA)
         return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
