@@ -44,7 +44,7 @@ class ScriptedController:
 
 def main() -> None:
     from hide.agents.arm.push_env import ArmPushEnv
-    from hide.agents.arm.table import load_random_set
+    from hide.agents.arm.table import RANDOM_SETS, load_random_set
     from hide.composer import Adapter
     from hide.hierarchy import HierarchicalAgent, evaluate
     from hide.registry import Registry
@@ -55,17 +55,21 @@ def main() -> None:
     parser.add_argument("--clearance", type=float, default=0.025)
     parser.add_argument("--margin", type=int, default=1)
     parser.add_argument("--reach", type=float, default=0.0, help="Adapter reach (m; 0: no cut).")
-    parser.add_argument("--sets", nargs="+", choices=("simple", "complex"), default=["simple", "complex"])
+    parser.add_argument("--sets", nargs="+", choices=sorted(RANDOM_SETS), default=["simple", "complex"],
+                        help="bundled table sets (the *-validation ones for choices)")
+    parser.add_argument("--planner", default="planner/ball", help="the planner above the pusher (a 4 m-cell "
+                        "ball planner, scaled by 80; or one trained on the table, --scale 1)")
+    parser.add_argument("--scale", type=float, default=80.0, help="adapter scale (planner metres per table metre)")
     parser.add_argument("--out", type=Path, default=Path("results/arm-scripted-baseline.json"))
     args = parser.parse_args()
-    planner = Registry("models").load_layer("planner/ball")
+    planner = Registry().load_layer(args.planner, kind="planner")
     options = " ".join(f"--{k.replace('_', '-')} {' '.join(v) if isinstance(v, list) else v}"
                        for k, v in vars(args).items())
     out: dict[str, Any] = {"command": f"python scripts/arm_scripted_baseline.py {options}", "sets": {}}
     for suite in args.sets:
         layouts = load_random_set(suite)[: args.episodes]
         env = ArmPushEnv(layouts=layouts, max_steps=args.max_steps)
-        adapter = Adapter(80.0, clearance=args.clearance, margin=args.margin, reach=args.reach)
+        adapter = Adapter(args.scale, clearance=args.clearance, margin=args.margin, reach=args.reach)
         agent = HierarchicalAgent(planner, ScriptedController(), adapter=adapter)
         t0 = time.perf_counter()
         result = evaluate(agent, "arm", layouts, seed=0, max_steps=args.max_steps, env=env)

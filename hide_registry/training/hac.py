@@ -496,7 +496,7 @@ class Trainer(JointTrainingLoop):
             return np.asarray(result.absolute, dtype=np.float64)
         pixel = self.planner.explore(
             grid_t, torch.from_numpy(self._pixel(goal, frame))[None],
-            torch.from_numpy(frame.world_to_pixel(xy)).float()[None], self.rng,
+            torch.from_numpy(frame.world_to_pixel(frame.clip_inside(xy))).float()[None], self.rng,
             random_prob=1.0 if rehearsal else c.planner_random_prob,
             noise_px=c.planner_noise / frame.metres_per_pixel)
         return frame.pixel_center(pixel[0].numpy())
@@ -625,7 +625,9 @@ class Trainer(JointTrainingLoop):
                        reward: float, done: bool, reached: bool | None = None) -> None:
         """One planner transition; ``reached``: whether the controller got to ``action_xy``'s pixel from
         ``xy0`` within H steps (the reachability map's label; ``None``: no label)."""
-        to_rc = self.frame.world_to_pixel
+        def to_rc(xy: np.ndarray) -> np.ndarray:  # a pushed cube can leave the grid: planned from its edge
+            return self.frame.world_to_pixel(self.frame.clip_inside(xy))
+
         self.planner_replay.add(self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
                                 action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
                                 done=done, achieved_disp=to_rc(xy1) - to_rc(xy0), reached=reached)
