@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from hide.agents.grid import occupancy
 from hide.training.hac import TrainConfig, Trainer, random_training_layout
 
 TINY = dict(body="arm", maze="random", seed=3, episodes=2, controller_from="controller/arm@3",
             planner_init="planner/ball@6", subgoal_threshold=0.00625, goal_threshold=0.025, random_size=9,
-            random_p_free=0.75, margin=1, controller_reach=0.08, episode_step_cap=60, planner_noise=0.00625,
+            random_p_free=0.75, margin=1, clearance=0.025, controller_reach=0.08, episode_step_cap=60,
+            planner_noise=0.00625,
             planner_updates=2, planner_batch=16, warmup_transitions=5, eval_every=2, eval_episodes=1,
             planner_buffer=2_000, controller_buffer=10)
 
@@ -36,7 +38,9 @@ def test_arm_planner_fine_tunes_over_the_frozen_push_controller(tmp_path: Path) 
     ppc = planner.config.pixels_per_cell
     assert trainer.grid.shape == (11 * ppc, 11 * ppc) and trainer.grid[:ppc].min() == 1.0
     layout = random_training_layout(config, 0)
-    assert layout.n_rows == 9 and "#" not in layout.rows[0] + layout.rows[-1]
+    assert layout.n_rows == 9 and "#" not in layout.rows[0] + layout.rows[-1] and "#" in "".join(layout.rows)
+    # obstacles grown by the cube's 2.5 cm (2 px of 1.25 cm), as the composed agent's adapter does
+    assert trainer.grid.sum() < occupancy(layout.padded(1), ppc).sum()
 
     handed: list[float] = []
     act = trainer.controller.act
@@ -73,6 +77,8 @@ def test_arm_planner_config_is_checked() -> None:
         TrainConfig(planner_init="planner/ball@6", planner_from="planner/rrt@1")
     with pytest.raises(ValueError, match="margin"):
         TrainConfig(margin=-1)
+    with pytest.raises(ValueError, match="clearance"):
+        TrainConfig(clearance=float("nan"))
     # the CLI: `hide train arm` is the push controller, `--maze random` the planner over the table
     result = CliRunner().invoke(app, ["train", "arm", "--maze", "random", "--no-progress"])
     assert result.exit_code == 2 and "controller_from" in result.output

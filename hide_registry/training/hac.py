@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
-from hide.agents.grid import GridFrame, occupancy
+from hide.agents.grid import GridFrame, grow_obstacles, occupancy
 from hide.agents.maze import Layout
 from hide.configs import check_overrides, config_from_dict
 from hide.controllers.ddpg import DDPGConfig
@@ -166,6 +166,11 @@ class TrainConfig:
     margin: int = 0
     """Free cells around each layout that the planner plans on (:meth:`hide.agents.maze.Layout.padded`): the arm's
     table reaches past its grid, as the composed agent's adapter ``margin`` says. Left out of :meth:`to_dict` at 0."""
+    clearance: float = 0.0
+    """Metres by which the planner's obstacles are grown (:func:`hide.agents.grid.grow_obstacles`), as the composed
+    agent's adapter ``clearance`` does: the footprint of a body that is not a point at the planner's scale (the
+    arm's cube, 2.5 cm, which ``hide compose`` derives from the controller's interface). Left out of
+    :meth:`to_dict` at 0."""
     controller_reach: float = 0.0
     """Metres: a subgoal farther than this is handed to the controller as the point this far along the way to it
     (:func:`hide.hierarchy.shorten`, the adapter's ``reach``) — for a frozen controller trained on nearer
@@ -206,9 +211,9 @@ class TrainConfig:
             raise ValueError("body=arm trains a planner on random table layouts (maze=random) on top of a frozen "
                              "push controller (controller_from=controller/arm); the controller itself is trained "
                              "by `hide train arm` on the empty table")
-        if self.margin < 0 or not (np.isfinite(self.controller_reach) and self.controller_reach >= 0):
-            raise ValueError(f"margin must be >= 0 cells and controller_reach >= 0 metres, got {self.margin} and "
-                             f"{self.controller_reach}")
+        if self.margin < 0 or not all(np.isfinite(v) and v >= 0 for v in (self.controller_reach, self.clearance)):
+            raise ValueError(f"margin must be >= 0 cells, controller_reach and clearance >= 0 metres, got "
+                             f"{self.margin}, {self.controller_reach} and {self.clearance}")
         if self.planner_init and self.planner_from:
             raise ValueError("planner_init starts a learned planner; planner_from uses a published one frozen: "
                              "give one of them")
@@ -253,7 +258,7 @@ RELATIVE, ABSOLUTE = "relative", "absolute"
 SUBGOAL_FRAMES = (RELATIVE, ABSOLUTE)
 """``TrainConfig.subgoals``: HiDe's relative subgoals, or HiDe-A's absolute ones."""
 OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": "", "planner_init": "", "margin": 0,
-                        "controller_reach": 0.0}
+                        "controller_reach": 0.0, "clearance": 0.0}
 """The ablation fields (Table III), left out of ``TrainConfig.to_dict`` at their defaults: a default run's
 checkpoint and manifests stay byte-identical to those written before the fields existed."""
 RANDOM_LAYOUT_SEED = 900_000
@@ -637,8 +642,10 @@ class Trainer(JointTrainingLoop):
         self.layout = layout
         planned = layout.padded(self.config.margin) if self.config.margin else layout
         self.grid = occupancy(planned, self.ppc)
-        self.grid_t = torch.from_numpy(self.grid)[None]
         self.frame = GridFrame.for_layout(planned, self.cell_size, self.ppc)
+        if self.config.clearance:
+            self.grid = grow_obstacles(self.grid, self.config.clearance / self.frame.metres_per_pixel)
+        self.grid_t = torch.from_numpy(self.grid)[None]
         if self.planner_replay is not None:
             self.grid_id = self.planner_replay.add_grid(self.grid)
 
@@ -724,10 +731,10 @@ class Trainer(JointTrainingLoop):
 
         c = self.config
         adapter = None
-        if c.margin or c.controller_reach:  # the adapter the composed agent will carry: plan and act as trained
+        if c.margin or c.controller_reach or c.clearance:  # the composed agent's adapter: plan and act as trained
             from hide.composer import Adapter
 
-            adapter = Adapter(reach=c.controller_reach, margin=c.margin)
+            adapter = Adapter(reach=c.controller_reach, margin=c.margin, clearance=c.clearance)
         agent = HierarchicalAgent(self.planner, self.controller, horizon=c.horizon, adapter=adapter)
         if layouts is None and c.maze == RANDOM:
             layouts = [random_training_layout(c, i, evaluation=True) for i in range(episodes or c.eval_episodes)]
