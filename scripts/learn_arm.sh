@@ -11,7 +11,7 @@ train() {  # seed
     --keep-snapshots --set controller_from=controller/arm@3 --set planner_init=planner/ball@6 \
     --set subgoal_threshold=0.00625 --set goal_threshold=0.025 --set random_size=9 --set random_p_free=0.75 \
     --set margin=1 --set controller_reach=0.08 --set episode_step_cap=500 --set planner_noise=0.00625 \
-    --set clearance=0.025 --set planner_updates=20 --set planner_batch=128 --set eval_every=25 --set eval_episodes=10
+    --set clearance=0.025 --set planner.reach_weight=0 --set planner_updates=20 --set planner_batch=128 --set eval_every=25 --set eval_episodes=10
 }
 case "${1:-}" in
   train) train "$2" ;;
