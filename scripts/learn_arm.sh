@@ -1,19 +1,44 @@
 #!/usr/bin/env bash
-# The arm's planner fine-tuned on top of the frozen push controller (issue 19, the arm; recipe and choices in
-# results/arm-learn/choices.md, results in docs/results/learning-arm.md). Resumable: run it again after a kill.
+# The arm's planner fine-tuned on top of the frozen push controller (issue 19, the arm; recipe, amendments and
+# choices in results/arm-learn/choices.md, results in docs/results/learning-arm.md). Every step is resumable:
+# run it again after a kill.
 #
-#   scripts/learn_arm.sh train S     # train seed S (runs/arm-plan-sS, 150 episodes, a snapshot every 25)
+#   scripts/learn_arm.sh train S      # train seed S (runs/arm-plan-sS, 150 episodes, a snapshot every 25)
+#   scripts/learn_arm.sh select S     # choose its snapshot (50, 100, 150) on the two validation sets
+#   scripts/learn_arm.sh test S       # the chosen layer on the two test sets, all 500 layouts, once
 set -euo pipefail
 HIDE=${HIDE:-hide}
+PY=${PY:-python}
 export OMP_NUM_THREADS=1
+out=results/arm-learn
+adapter=(--margin 1 --reach 0.08 --clearance 0.025 --scale 1)
 train() {  # seed
   $HIDE train arm --maze random --seed "$1" --episodes 150 --run-dir "runs/arm-plan-s$1" --no-progress \
     --keep-snapshots --set controller_from=controller/arm@3 --set planner_init=planner/ball@6 \
     --set subgoal_threshold=0.00625 --set goal_threshold=0.025 --set random_size=9 --set random_p_free=0.75 \
     --set margin=1 --set controller_reach=0.08 --set episode_step_cap=500 --set planner_noise=0.00625 \
-    --set clearance=0.025 --set planner.reach_weight=0 --set planner_updates=20 --set planner_batch=128 --set eval_every=25 --set eval_episodes=10
+    --set clearance=0.025 --set planner.reach_weight=0 --set planner_updates=20 --set planner_batch=128 \
+    --set eval_every=25 --set eval_episodes=10
+}
+select_seed() {  # seed
+  $PY scripts/select_snapshot.py "runs/arm-plan-s$1" --at 50,100,150 --episodes 100 --max-steps 500 "${adapter[@]}" \
+    --tasks agents/data/validation/table-complex-random.maze --tasks agents/data/validation/table-simple-random.maze \
+    --json "$out/selection-s$1.json"
+}
+test_seed() {  # seed: import the chosen planner into a scratch registry, compose as trained, evaluate once
+  reg=${REG:-runs/arm-plan-registry}
+  [ -d "$reg" ] || cp -r models "$reg"
+  $HIDE import "runs/arm-plan-s$1/selected/planner" --name "arm-table-s$1" --registry "$reg"
+  $HIDE compose --planner "planner/arm-table-s$1" --controller controller/arm@3 --name "arm-plan-s$1" \
+    "${adapter[@]}" --registry "$reg"
+  for set in complex simple; do
+    $HIDE eval "agent/arm-plan-s$1" --mazes "agents/data/table-$set-random.maze" --episodes 500 --max-steps 500 \
+      --seed 0 --registry "$reg" --json "$out/test-$set-s$1.json"
+  done
 }
 case "${1:-}" in
   train) train "$2" ;;
-  *) echo "usage: $0 train SEED" >&2; exit 2 ;;
+  select) select_seed "$2" ;;
+  test) test_seed "$2" ;;
+  *) echo "usage: $0 train|select|test SEED" >&2; exit 2 ;;
 esac

@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="a validation task file (reacher JSON, or .maze layouts); repeat for several, summed")
     ap.add_argument("--episodes", type=int, default=100, help="the first N tasks of each --tasks")
     ap.add_argument("--from-episode", type=int, default=0, help="only snapshots at or after this episode")
+    ap.add_argument("--at", default="", help="only the snapshots of these episodes (comma-separated, e.g. 50,100,150)")
     ap.add_argument("--seed", type=int, default=0, help="base episode seed (episode i uses seed + i)")
     ap.add_argument("--max-steps", type=int, default=EPISODE_STEPS)
     ap.add_argument("--json", type=Path, required=True, help="the record (resumed if it exists)")
@@ -117,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"refusing {path}: choices are made on validation tasks (agents/data/validation/)", file=sys.stderr)
             return 2
     snapshots = kept_snapshots(args.run_dir, args.from_episode)
+    if args.at:
+        wanted = {int(v) for v in args.at.split(",")}
+        snapshots = [(episode, d) for episode, d in snapshots if episode in wanted]
     if not snapshots:
         print(f"{args.run_dir}: no kept snapshots at or after episode {args.from_episode} "
               "(train with --keep-snapshots)", file=sys.stderr)
