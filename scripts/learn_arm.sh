@@ -4,8 +4,9 @@
 # run it again after a kill.
 #
 #   scripts/learn_arm.sh train S      # train seed S (runs/arm-plan-sS, 150 episodes, a snapshot every 25)
-#   scripts/learn_arm.sh select S     # choose its snapshot (50, 100, 150) on the two validation sets
-#   scripts/learn_arm.sh test S       # the chosen layer on the two test sets, all 500 layouts, once
+#   scripts/learn_arm.sh select S     # choose its snapshot (50, 100, 150) on the complex validation set
+#   scripts/learn_arm.sh test S       # the chosen layer on the complex test set, all 500 layouts, once
+#                                     # (SETS="complex simple" for both)
 set -euo pipefail
 HIDE=${HIDE:-hide}
 PY=${PY:-python}
@@ -22,7 +23,7 @@ train() {  # seed
 }
 select_seed() {  # seed
   $PY scripts/select_snapshot.py "runs/arm-plan-s$1" --at 50,100,150 --episodes 100 --max-steps 500 "${adapter[@]}" \
-    --tasks agents/data/validation/table-complex-random.maze --tasks agents/data/validation/table-simple-random.maze \
+    --tasks agents/data/validation/table-complex-random.maze \
     --json "$out/selection-s$1.json"
 }
 test_seed() {  # seed: import the chosen planner into a scratch registry, compose as trained, evaluate once
@@ -31,7 +32,7 @@ test_seed() {  # seed: import the chosen planner into a scratch registry, compos
   $HIDE import "runs/arm-plan-s$1/selected/planner" --name "arm-table-s$1" --registry "$reg"
   $HIDE compose --planner "planner/arm-table-s$1" --controller controller/arm@3 --name "arm-plan-s$1" \
     "${adapter[@]}" --registry "$reg"
-  for set in complex simple; do
+  for set in ${SETS:-complex}; do
     $HIDE eval "agent/arm-plan-s$1" --mazes "agents/data/table-$set-random.maze" --episodes 500 --max-steps 500 \
       --seed 0 --registry "$reg" --json "$out/test-$set-s$1.json"
   done
