@@ -118,6 +118,7 @@ CHECKS: dict[str, tuple[int, float]] = {
     "hac-ball-simple-long": (200, 0.0),
     "hiro-ball": (200, 0.0),             # @4: 0 % on the fixed layouts (results/baselines/hiro-ball-v4-test.md)
     "hiro-ball-simple": (200, 0.0),      # @4 (seed 0): 0 %; seed 2 (@6) 100 % on simple/training only
+    "hiro-ant": (200, 0.0),              # @1 (seed 0, HIRO's own update schedule): 0 of 10 at every training eval
     # the ablations of HiDe (docs/ablations.md), seed 0 (@1, stable), composed with no adapter (as trained)
     "ball-absolute": (500, 0.7),         # 9 of 10 (1 timeout)
     "ball-fixed3": (500, 0.7),           # 9 of 10
