@@ -22,7 +22,7 @@ train() {  # seed
     --set eval_every=25 --set eval_episodes=10
 }
 select_seed() {  # seed
-  $PY scripts/select_snapshot.py "runs/arm-plan-s$1" --at 50,100,150 --episodes 100 --max-steps 500 "${adapter[@]}" \
+  $PY scripts/select_snapshot.py "runs/arm-plan-s$1" --at "${AT:-50,100,150}" --episodes 100 --max-steps 500 "${adapter[@]}" \
     --tasks agents/data/validation/table-complex-random.maze \
     --json "$out/selection-s$1.json"
 }
