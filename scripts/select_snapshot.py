@@ -13,9 +13,9 @@ It writes a JSON record of every snapshot's score and the choice, and copies the
 
     python scripts/select_snapshot.py runs/reacher3d-s2-keep --tasks agents/data/validation/reacher3d.json \\
         --episodes 100 --from-episode 400 --json results/reacher3d/selection-s2.json
-    python scripts/select_snapshot.py runs/arm-plan-s0 --tasks agents/data/validation/table-complex-random.maze \\
-        --tasks agents/data/validation/table-simple-random.maze --max-steps 500 --margin 1 --reach 0.08 \\
-        --clearance 0 --json results/arm-learn/selection-s0.json
+    python scripts/select_snapshot.py runs/arm-plan-s0 --at 50,100,150 --episodes 100 --max-steps 500 \\
+        --margin 1 --reach 0.08 --clearance 0.025 --scale 1 \\
+        --tasks agents/data/validation/table-complex-random.maze --json results/arm-learn/selection-s0.json
 
 A record already in ``--json`` is resumed: snapshots it scored are not evaluated again.
 """

@@ -346,10 +346,12 @@ def planner_hindsight(attempts: list[Attempt], goal: np.ndarray, goal_threshold:
     return out
 
 
-def _table_pool(config: TrainConfig) -> int:
-    """Obstacles the arm's task is built with: every interior cell of a ``random_size`` table (so no layout of
-    the run rebuilds it)."""
-    return (config.random_size - 2) ** 2
+def _table_env(config: TrainConfig, layouts: list[Layout]) -> Any:
+    """The arm's robosuite table task for ``layouts``, its obstacle pool sized for every interior cell of a
+    ``random_size`` table, so that no layout of the run rebuilds it."""
+    from hide.agents.arm.push_env import ArmPushEnv
+
+    return ArmPushEnv(layouts, max_steps=config.episode_step_cap, max_obstacles=(config.random_size - 2) ** 2)
 
 
 def _scheme(config: TrainConfig) -> tuple[str, float, int] | None:
@@ -416,9 +418,7 @@ class Trainer(JointTrainingLoop):
 
         self.layout = random_training_layout(c, 0) if c.maze == RANDOM else _training_layout(c.maze)
         if c.body == ARM:
-            from hide.agents.arm.push_env import ArmPushEnv
-
-            self.env: Any = ArmPushEnv(self.layout, max_steps=c.episode_step_cap, max_obstacles=_table_pool(c))
+            self.env: Any = _table_env(c, [self.layout])
             spec = None  # the controller is a published one (controller_from)
         else:
             self.env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
@@ -488,6 +488,12 @@ class Trainer(JointTrainingLoop):
         rc = frame.pixel_index(xy)
         return np.clip(rc, 0, [frame.height - 1, frame.width - 1])
 
+    def _pose_pixel(self, xy: np.ndarray, frame: GridFrame | None = None) -> np.ndarray:
+        """Continuous pixel coordinates of a position, moved onto the grid first: a pushed cube can leave it, and
+        is then planned from the grid's edge (as :class:`~hide.hierarchy.HierarchicalAgent` does)."""
+        frame = frame or self.frame
+        return frame.world_to_pixel(frame.clip_inside(xy))
+
     def propose_subgoal(self, xy: np.ndarray, goal: np.ndarray, rehearsal: bool = False) -> np.ndarray:
         """Explored planner decision: an absolute subgoal (world metres) at a pixel centre; in a
         rehearsal episode a uniformly random free pixel of the arena inside the planner's window.
@@ -501,7 +507,7 @@ class Trainer(JointTrainingLoop):
             return np.asarray(result.absolute, dtype=np.float64)
         pixel = self.planner.explore(
             grid_t, torch.from_numpy(self._pixel(goal, frame))[None],
-            torch.from_numpy(frame.world_to_pixel(frame.clip_inside(xy))).float()[None], self.rng,
+            torch.from_numpy(self._pose_pixel(xy, frame)).float()[None], self.rng,
             random_prob=1.0 if rehearsal else c.planner_random_prob,
             noise_px=c.planner_noise / frame.metres_per_pixel)
         return frame.pixel_center(pixel[0].numpy())
@@ -630,9 +636,7 @@ class Trainer(JointTrainingLoop):
                        reward: float, done: bool, reached: bool | None = None) -> None:
         """One planner transition; ``reached``: whether the controller got to ``action_xy``'s pixel from
         ``xy0`` within H steps (the reachability map's label; ``None``: no label)."""
-        def to_rc(xy: np.ndarray) -> np.ndarray:  # a pushed cube can leave the grid: planned from its edge
-            return self.frame.world_to_pixel(self.frame.clip_inside(xy))
-
+        to_rc = self._pose_pixel
         self.planner_replay.add(self.grid_id, goal_rc=self._pixel(goal), pos_rc=to_rc(xy0),
                                 action_rc=self._pixel(action_xy), reward=reward, next_pos_rc=to_rc(xy1),
                                 done=done, achieved_disp=to_rc(xy1) - to_rc(xy0), reached=reached)
@@ -739,11 +743,12 @@ class Trainer(JointTrainingLoop):
         if layouts is None and c.maze == RANDOM:
             layouts = [random_training_layout(c, i, evaluation=True) for i in range(episodes or c.eval_episodes)]
         if c.body == ARM:
-            from hide.agents.arm.push_env import ArmPushEnv
-
-            env: Any = ArmPushEnv(layouts or [self.layout], max_steps=c.episode_step_cap, max_obstacles=_table_pool(c))
-            return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
-                            seed=seed, max_steps=c.episode_step_cap, env=env)
+            env: Any = _table_env(c, layouts or [self.layout])
+            try:
+                return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
+                                seed=seed, max_steps=c.episode_step_cap, env=env)
+            finally:
+                env.close()
         env = MazeEnv(body=get_body(c.body, c.physics), layouts=self.layout, max_steps=c.episode_step_cap,
                       random_start_goal=layouts is None and c.maze == ARENA)
         return evaluate(agent, c.body, layouts or [self.layout], episodes or c.eval_episodes,
