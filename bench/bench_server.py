@@ -27,6 +27,7 @@ pool is saturated by the hostile clients' 128×128 ``/v1/plan_path`` requests) a
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -145,13 +146,16 @@ def hostile_calls() -> list[Call]:
 
 
 def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | None = None,
-          sample: Any = None, pid: int | None = None, probe_healthz: bool = False) -> dict[str, Any]:
+          sample: Any = None, pid: int | None = None, probe_healthz: bool = False,
+          trace: list[tuple[Any, ...]] | None = None) -> dict[str, Any]:
     """Run one thread per entry of ``clients`` (its calls in turn) for ``seconds``.
 
     ``rate=None``: closed loop. ``rate=R``: open loop at R requests/s over the clients, latency from the
     scheduled time. Good calls: latency recorded, anything but 200 is an error. Other calls: status
     counted, a 5xx or a transport error is an error. ``probe_healthz``: one more thread GETs ``/healthz``
-    every 50 ms on its own connection; its latencies are reported as ``healthz_*``.
+    every 50 ms on its own connection; its latencies are reported as ``healthz_*``. ``trace``: a list that
+    gets ``(client, path, good, scheduled, sent, answered, status)`` per request (``time.perf_counter``
+    seconds; client ``-1`` is the ``/healthz`` prober).
     """
     import httpx
 
@@ -179,6 +183,8 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
                     next_t += period
                 else:
                     t0 = time.perf_counter()
+                sent = time.perf_counter()
+                code = 0
                 try:
                     resp = client.post(call.path, content=call.body, headers={"content-type": call.content_type})
                     code = resp.status_code
@@ -187,7 +193,10 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
                         errors[i].append(f"{call.path} HTTP {code}: {resp.text[:200]}")
                 except httpx.HTTPError as exc:
                     errors[i].append(f"{call.path} {type(exc).__name__}: {exc}")
-                (lat if call.good else bad_lat)[i].append((time.perf_counter() - t0) * 1e3)
+                done = time.perf_counter()
+                (lat if call.good else bad_lat)[i].append((done - t0) * 1e3)
+                if trace is not None:
+                    trace.append((i, call.path, call.good, t0, sent, done, code))
 
     health: list[float] = []
     health_errors: list[str] = []
@@ -196,31 +205,44 @@ def drive(url: str, clients: list[list[Call]], seconds: float, *, rate: float | 
         with httpx.Client(base_url=url, timeout=30.0) as client:
             while not stop.is_set():
                 t0 = time.perf_counter()
+                code = 0
                 try:
                     code = client.get("/healthz").status_code
                     if code != 200:
                         health_errors.append(f"/healthz HTTP {code}")
                 except httpx.HTTPError as exc:
                     health_errors.append(f"/healthz {type(exc).__name__}: {exc}")
-                health.append((time.perf_counter() - t0) * 1e3)
+                done = time.perf_counter()
+                health.append((done - t0) * 1e3)
+                if trace is not None:
+                    trace.append((-1, "/healthz", False, t0, t0, done, code))
                 time.sleep(0.05)
 
+    # The load generator's own garbage collections stop every client thread while the latency clock runs on: a
+    # full collection of this process (torch, numpy, httpx imported) took 250-270 ms in traced runs (--trace,
+    # 2026-12-24) and showed up as a server stall. As timeit does, the collector is off while the clients run
+    # (reference counting still frees almost everything; the few cycles wait for the collection after the run).
+    gc.collect()
+    gc.disable()
     threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
     if probe_healthz:
         threads.append(threading.Thread(target=prober, daemon=True))
     cpu0 = cpu_s(pid) if pid else None
-    t0 = time.perf_counter()
-    for t in threads:
-        t.start()
-    samples = []
-    while time.perf_counter() - t0 < seconds:
-        time.sleep(min(1.0, max(0.0, seconds - (time.perf_counter() - t0))))
-        if sample is not None:
-            samples.append(sample())
-    stop.set()
-    for t in threads:
-        t.join()
-    wall = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        samples = []
+        while time.perf_counter() - t0 < seconds:
+            time.sleep(min(1.0, max(0.0, seconds - (time.perf_counter() - t0))))
+            if sample is not None:
+                samples.append(sample())
+        stop.set()
+        for t in threads:
+            t.join()
+        wall = time.perf_counter() - t0
+    finally:
+        gc.enable()
     cpu = (cpu_s(pid) - cpu0) if pid else None
     good = sorted(x for lst in lat for x in lst)
     other = sorted(x for lst in bad_lat for x in lst)
@@ -309,6 +331,61 @@ class FloorServer:
         self.proc.wait(timeout=10)
 
 
+TRACE_SITE = ROOT / "bench" / "stall_trace"
+
+
+def load_trace_events(directory: Path) -> dict[int, list[dict[str, Any]]]:
+    """The stall tracer's events (``bench/stall_trace/sitecustomize.py``), by process id."""
+    out: dict[int, list[dict[str, Any]]] = {}
+    for f in sorted(directory.glob("*.jsonl")):
+        out[int(f.stem)] = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+    return out
+
+
+def stall_report(trace: list[tuple[Any, ...]], events: dict[int, list[dict[str, Any]]], names: dict[int, str],
+                 threshold_ms: float, top: int = 5) -> list[dict[str, Any]]:
+    """Windows in which good requests took over ``threshold_ms``, each with what else happened in it.
+
+    A window is a run of slow good requests whose [scheduled, answered] intervals overlap. For each: how late
+    the clients *sent* (``send_lag``: the client thread was still busy or not scheduled), how long the server
+    took once sent (``service``), the ``/healthz`` probes in flight (the event loop's own latency), the hostile
+    requests in flight, and each traced process's garbage collections and sampler gaps (``names``: pid → role).
+    """
+    slow = sorted((r for r in trace if r[2] and (r[5] - r[3]) * 1e3 > threshold_ms), key=lambda r: r[3])
+    windows: list[list[tuple[Any, ...]]] = []
+    for r in slow:
+        if windows and r[3] <= max(x[5] for x in windows[-1]):
+            windows[-1].append(r)
+        else:
+            windows.append([r])
+    t_ref = min((r[3] for r in trace), default=0.0)
+    report = []
+    for w in sorted(windows, key=lambda w: -max(x[5] - x[3] for x in w))[:top]:
+        lo, hi = min(x[3] for x in w), max(x[5] for x in w)
+        overlapping = [r for r in trace if r[3] < hi and r[5] > lo]
+        health = [r for r in overlapping if r[0] == -1]
+        hostile = [r for r in overlapping if not r[2] and r[0] != -1]
+        procs = {}
+        for pid, evs in events.items():
+            hit = [e for e in evs if e["t"] < hi and e["t"] + e["s"] > lo]
+            if hit:
+                procs[names.get(pid, f"pid {pid}")] = {
+                    "gc_ms": round(sum(e["s"] for e in hit if e["kind"] == "gc") * 1e3, 1),
+                    "gc_generations": sorted({e["gen"] for e in hit if e["kind"] == "gc"}),
+                    "longest_gap_ms": round(max((e["s"] for e in hit if e["kind"] == "gap"), default=0.0) * 1e3, 1),
+                    "gaps": sum(e["kind"] == "gap" for e in hit)}
+        report.append({
+            "at_s": round(lo - t_ref, 3), "span_ms": round((hi - lo) * 1e3, 1), "slow_requests": len(w),
+            "clients": sorted({x[0] for x in w}),
+            "max_latency_ms": round(max(x[5] - x[3] for x in w) * 1e3, 1),
+            "max_send_lag_ms": round(max(x[4] - x[3] for x in w) * 1e3, 1),
+            "max_service_ms": round(max(x[5] - x[4] for x in w) * 1e3, 1),
+            "healthz_in_flight_max_ms": round(max((x[5] - x[4] for x in health), default=0.0) * 1e3, 1),
+            "hostile_in_flight": [f"{x[1]} {x[6]} {round((x[5] - x[4]) * 1e3, 1)} ms" for x in hostile],
+            "processes": procs})
+    return report
+
+
 def split(calls: list[Call], clients: int) -> list[list[Call]]:
     return [calls[i::clients] for i in range(clients)]
 
@@ -328,6 +405,12 @@ def main() -> None:
                     help="offered load (req/s) of the paced runs (below capacity on a busy 2-core machine)")
     ap.add_argument("--serve-args", default="", help="extra options for hide serve, e.g. '--inline-cells 0'")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "server.json")
+    ap.add_argument("--trace", action="store_true",
+                    help="trace stalls in the paced and hostile runs: per-request timestamps, /healthz probes, and "
+                         "each process's GC pauses and scheduling gaps (bench/stall_trace); adds a 'stalls' report. "
+                         "Diagnostic: the tracers cost CPU, so a traced run's targets are not the record")
+    ap.add_argument("--stall-ms", type=float, default=50.0, help="with --trace: a good request slower than this "
+                    "is part of a stall")
     args = ap.parse_args()
 
     tmp = tempfile.TemporaryDirectory(prefix="hide-bench-server-")
@@ -350,7 +433,23 @@ def main() -> None:
         runs["floor_paced"] = drive(floor.url, split(floor_calls, c), args.seconds, rate=args.rate,
                                     pid=floor.proc.pid)
 
-    with ServerProcess(registry, log=Path(tmp.name) / "server.log", extra=shlex.split(args.serve_args)) as srv:
+    trace_dir = Path(tmp.name) / "trace"
+    serve_env: dict[str, str] = {}
+    if args.trace:
+        trace_dir.mkdir()
+        serve_env = {"HIDE_BENCH_TRACE_DIR": str(trace_dir),
+                     "PYTHONPATH": os.pathsep.join([str(TRACE_SITE), *filter(None, [os.environ.get("PYTHONPATH")])])}
+        sys.path.insert(0, str(TRACE_SITE))
+        import sitecustomize as stall_trace  # the tracer, for this (the load generator's) process
+
+        stall_trace._install(str(trace_dir))
+    traces: dict[str, list[tuple[Any, ...]]] = {}
+
+    def traced(name: str) -> list[tuple[Any, ...]] | None:
+        return traces.setdefault(name, []) if args.trace else None
+
+    with ServerProcess(registry, log=Path(tmp.name) / "server.log", extra=shlex.split(args.serve_args),
+                       env=serve_env) as srv:
         import httpx
 
         assert httpx.get(srv.url + "/readyz", timeout=30).status_code == 200
@@ -358,7 +457,8 @@ def main() -> None:
         rss_start = srv.rss_kib()
         runs["warm_1"] = drive(srv.url, [warm], min(args.seconds, 5.0), pid=srv.pid)
         runs["warm_closed"] = drive(srv.url, split(warm, c), args.seconds, pid=srv.pid)
-        runs["warm_paced"] = drive(srv.url, split(warm, c), args.seconds, rate=args.rate, pid=srv.pid)
+        runs["warm_paced"] = drive(srv.url, split(warm, c), args.seconds, rate=args.rate, pid=srv.pid,
+                                   trace=traced("warm_paced"))
         runs["new_grid_1"] = drive(srv.url, [fresh], min(args.seconds, 5.0), pid=srv.pid)
         runs["new_grid_closed"] = drive(srv.url, split(fresh, c), args.seconds, pid=srv.pid)
         rss_hostile0 = srv.rss_kib()
@@ -366,14 +466,18 @@ def main() -> None:
         mix = split(warm, c) + [hostile[i::args.hostile] for i in range(args.hostile)]
         # paced: the good clients offer the warm-paced load, the hostile ones run flat out on top of it
         rate = args.rate * len(mix) / c
-        runs["hostile_mix_paced"] = drive(srv.url, mix, args.seconds, rate=rate, sample=srv.rss_kib, pid=srv.pid)
+        runs["hostile_mix_paced"] = drive(srv.url, mix, args.seconds, rate=rate, sample=srv.rss_kib, pid=srv.pid,
+                                          probe_healthz=args.trace, trace=traced("hostile_mix_paced"))
+        roles = {srv.pid: "server", os.getpid(): "load generator",
+                 **{p: f"heavy worker {p}" for p in srv.children()}}
         rss_hostile_mid = srv.rss_kib()  # the first pass filled the caches for the hostile grids
         # closed loop: the hostile clients' 128x128 plan_path requests keep the heavy pool saturated
         runs["hostile_mix_closed"] = drive(srv.url, mix, args.seconds, sample=srv.rss_kib, pid=srv.pid,
-                                           probe_healthz=True)
+                                           probe_healthz=True, trace=traced("hostile_mix_closed"))
         rss_hostile1 = srv.rss_kib()
         if args.soak > 0:
-            soak = drive(srv.url, split(warm, c), args.soak, sample=srv.rss_kib, rate=args.rate, pid=srv.pid)
+            soak = drive(srv.url, split(warm, c), args.soak, sample=srv.rss_kib, rate=args.rate, pid=srv.pid,
+                         probe_healthz=args.trace, trace=traced("soak"))
             runs["soak"] = soak
         rss_end = srv.rss_kib()
     rss = {"start_kib": rss_start, "before_hostile_kib": rss_hostile0, "after_hostile_paced_kib": rss_hostile_mid,
@@ -400,6 +504,21 @@ def main() -> None:
         "hostile mix: RSS flat (2nd pass growth <= 16 MiB)": (grown, 16.0, grown <= 16.0),
         "/healthz p99 <= 50 ms, heavy pool saturated": (hc["healthz_p99_ms"], 50.0, hc["healthz_p99_ms"] <= 50.0),
     }
+    stalls = pauses = None
+    if args.trace:
+        time.sleep(1.0)  # the tracers flush every half second
+        events = load_trace_events(trace_dir)
+        stalls = {name: stall_report(tr, events, roles, args.stall_ms) for name, tr in traces.items()}
+        spans = [(min(r[3] for r in tr), max(r[5] for r in tr)) for tr in traces.values() if tr]
+        pauses = {}
+        for pid, evs in events.items():
+            during = [e for e in evs if any(e["t"] < hi and e["t"] + e["s"] > lo for lo, hi in spans)]
+            pauses[roles.get(pid, f"pid {pid}")] = {
+                when: {"gc_over_2ms": sum(e["kind"] == "gc" for e in sel),
+                       "longest_gc_ms": round(max((e["s"] for e in sel if e["kind"] == "gc"), default=0.0) * 1e3, 1),
+                       "gaps_over_30ms": sum(e["kind"] == "gap" for e in sel),
+                       "longest_gap_ms": round(max((e["s"] for e in sel if e["kind"] == "gap"), default=0.0) * 1e3, 1)}
+                for when, sel in (("whole_run", evs), ("traced_runs", during))}
     result = {
         "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
         "clients": c, "hostile_clients": args.hostile, "seconds": args.seconds, "rate": args.rate,
@@ -413,6 +532,7 @@ def main() -> None:
         "in_process_plan": direct, "runs": runs, "rss": rss,
         "targets": {k: {"value": v, "limit": lim, "met": ok} for k, (v, lim, ok) in targets.items()},
         "command": " ".join(["bench/bench_server.py", *sys.argv[1:]]),
+        **({"stalls": stalls, "pauses": pauses} if stalls is not None else {}),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
@@ -436,6 +556,21 @@ def main() -> None:
     print("\ntargets (issue 22):")
     for k, (v, lim, ok) in targets.items():
         print(f"  {k:<48} {v:>9.2f}  limit {lim:>8.2f}  {'met' if ok else 'NOT met'}")
+    if stalls is not None:
+        print("\npauses (GC over 2 ms, sampler gaps over 30 ms), whole run | during the traced runs:")
+        for role, by in pauses.items():
+            print(f"  {role}: " + " | ".join(
+                f"{p['gc_over_2ms']} GCs, longest {p['longest_gc_ms']} ms; {p['gaps_over_30ms']} gaps, longest "
+                f"{p['longest_gap_ms']} ms" for p in by.values()))
+        print(f"\nstalls (good requests over {args.stall_ms:g} ms), longest first:")
+        for name, st in ((n, st) for n, sts in stalls.items() for st in sts):
+            print(f"  {name} at {st['at_s']:.2f} s, {st['span_ms']:.0f} ms, {st['slow_requests']} slow (clients "
+                  f"{st['clients']}), max {st['max_latency_ms']} ms: send lag {st['max_send_lag_ms']} ms, service "
+                  f"{st['max_service_ms']} ms, /healthz {st['healthz_in_flight_max_ms']} ms")
+            for role, p in st["processes"].items():
+                print(f"      {role}: GC {p['gc_ms']} ms (gen {p['gc_generations']}), {p['gaps']} gaps, longest "
+                      f"{p['longest_gap_ms']} ms")
+            print(f"      hostile in flight: {', '.join(st['hostile_in_flight']) or 'none'}")
     print(f"\nload average before/after (other processes on the machine): {load_before[0]:.2f} / "
           f"{result['machine']['loadavg_after'][0]:.2f}")
     print(f"wrote {args.out}")
