@@ -66,6 +66,33 @@ def test_arm_planner_fine_tunes_over_the_frozen_push_controller(tmp_path: Path) 
     assert train_command(config).startswith("hide train arm --maze random --seed 3 --episodes 2")
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("contact", [False, True])
+def test_contact_label_marks_only_misses_that_touched_an_obstacle(tmp_path: Path, contact: bool) -> None:
+    """``miss_label=contact``: a missed subgoal (−H) labels the passability unreachable only if the arm touched an
+    obstacle during the attempt. The contact signal is pinned (every step touches, or none does); the rest is real."""
+    config = TrainConfig(**{**TINY, "episodes": 1, "miss_label": "contact", "planner_updates": 0})
+    trainer = Trainer(config, tmp_path)
+    step = trainer.env.step
+
+    def pinned(action: np.ndarray) -> tuple:
+        obs, reward, terminated, truncated, info = step(action)
+        return obs, reward, terminated, truncated, {**info, "arm_hits_obstacle": contact}
+
+    trainer.env.step = pinned  # type: ignore[method-assign]
+    trainer.train(progress=False)
+    n = len(trainer.planner_replay)
+    data = trainer.planner_replay.data
+    penalties = data["reward"][:n] == -float(config.horizon)
+    labels = data["reached"][:n]
+    assert penalties.sum() > 0                       # the frozen pusher missed some subgoals in 60 steps
+    if contact:
+        assert np.array_equal(labels[penalties], np.zeros(penalties.sum()))
+    else:
+        assert np.isnan(labels[penalties]).all()      # an approach miss: no passability label
+    assert set(np.unique(labels[~penalties & np.isfinite(labels)])) <= {1.0}
+
+
 def test_arm_planner_config_is_checked() -> None:
     from hide.cli import app
 
@@ -79,6 +106,10 @@ def test_arm_planner_config_is_checked() -> None:
         TrainConfig(margin=-1)
     with pytest.raises(ValueError, match="clearance"):
         TrainConfig(clearance=float("nan"))
+    with pytest.raises(ValueError, match="miss_label must be one of any, contact"):
+        TrainConfig(miss_label="touch")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="arm_hits_obstacle"):
+        TrainConfig(miss_label="contact")  # the ball's env reports no contact
     # the CLI: `hide train arm` is the push controller, `--maze random` the planner over the table
     result = CliRunner().invoke(app, ["train", "arm", "--maze", "random", "--no-progress"])
     assert result.exit_code == 2 and "controller_from" in result.output

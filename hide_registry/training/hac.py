@@ -182,6 +182,13 @@ class TrainConfig:
     checkpointed planner state). In rehearsal episodes its subgoals are random free pixels inside its declared
     subgoal box. Left out of :meth:`to_dict` when empty."""
 
+    miss_label: Literal["any", "contact"] = "any"
+    """Which missed subgoals label the planner's passability (``reach_map``) *unreachable*: ``any`` (every subgoal
+    the controller missed in H steps, the subgoal test's own verdict) or ``contact`` (only a miss during which the
+    body touched an obstacle, ``info["arm_hits_obstacle"]``: the arm, whose push controller also misses in the
+    open while it gets behind the cube). A miss without contact gets no passability label; the −H penalty of the
+    subgoal test is the same for both. Left out of :meth:`to_dict` at ``any``."""
+
     def __post_init__(self) -> None:
         from hide.agents.layouts import SUITES
 
@@ -214,6 +221,11 @@ class TrainConfig:
         if self.margin < 0 or not all(np.isfinite(v) and v >= 0 for v in (self.controller_reach, self.clearance)):
             raise ValueError(f"margin must be >= 0 cells, controller_reach and clearance >= 0 metres, got "
                              f"{self.margin}, {self.controller_reach} and {self.clearance}")
+        if self.miss_label not in MISS_LABELS:
+            raise ValueError(f"miss_label must be one of {', '.join(MISS_LABELS)}, got {self.miss_label!r}")
+        if self.miss_label == "contact" and self.body != ARM:
+            raise ValueError(f"miss_label=contact needs a body whose env reports contact with obstacles "
+                             f"(info['arm_hits_obstacle']: the arm); body={self.body} does not")
         if self.planner_init and self.planner_from:
             raise ValueError("planner_init starts a learned planner; planner_from uses a published one frozen: "
                              "give one of them")
@@ -257,8 +269,10 @@ PLANNER_LAYER_SET_HERE = ("body", "horizon", "window", "cell_size", "subgoal_thr
 RELATIVE, ABSOLUTE = "relative", "absolute"
 SUBGOAL_FRAMES = (RELATIVE, ABSOLUTE)
 """``TrainConfig.subgoals``: HiDe's relative subgoals, or HiDe-A's absolute ones."""
+MISS_LABELS = ("any", "contact")
+"""``TrainConfig.miss_label``: which missed subgoals label the passability unreachable."""
 OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": "", "planner_init": "", "margin": 0,
-                        "controller_reach": 0.0, "clearance": 0.0}
+                        "controller_reach": 0.0, "clearance": 0.0, "miss_label": "any"}
 """The ablation fields (Table III), left out of ``TrainConfig.to_dict`` at their defaults: a default run's
 checkpoint and manifests stay byte-identical to those written before the fields existed."""
 RANDOM_LAYOUT_SEED = 900_000
@@ -589,7 +603,7 @@ class Trainer(JointTrainingLoop):
             believed = (0.0 if frozen or not planner_learns else
                         self.controller_learner.q_value(obs0, self._controller_goal(subgoal, xy0)))
             seg = Segment(obs=[obs0], xy=[xy0])
-            reached = flipped = False
+            reached = flipped = touched = False
             for _ in range(H):
                 action = self._act(proprio, xy, subgoal)
                 if not frozen:
@@ -602,6 +616,7 @@ class Trainer(JointTrainingLoop):
                 seg.obs.append(self._controller_obs(xy, proprio))
                 seg.xy.append(xy)
                 flipped = c.flip_ends_episode and bool(info.get("flipped", False))
+                touched = touched or bool(info.get("arm_hits_obstacle", False))
                 reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
                 success = not flipped and bool(info.get("is_success", False))
                 if reached or success or flipped or truncated or steps >= c.episode_step_cap:
@@ -612,7 +627,8 @@ class Trainer(JointTrainingLoop):
             failed_all_steps = not reached and len(seg.actions) >= H
             if (planner_learns and not rehearsal and failed_all_steps
                     and believed >= -H + c.penalty_margin):
-                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True, reached=False)
+                self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True,
+                                    reached=False if c.miss_label == "any" or touched else None)
             if success or flipped or steps >= c.episode_step_cap:
                 break
         if planner_learns and not rehearsal:
