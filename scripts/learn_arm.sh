@@ -9,6 +9,7 @@
 #                                     # (SETS="complex simple" for both)
 #   ROUND=2 scripts/learn_arm.sh ...  # round 2: the passability learns from misses with contact only
 #                                     # (runs/arm-plan-r2-sS, results/arm-learn/r2-*)
+#   ROUND=3 scripts/learn_arm.sh ...  # round 3: round 1 started from planner/ball@1 (its line-of-sight mask)
 set -euo pipefail
 HIDE=${HIDE:-hide}
 PY=${PY:-python}
@@ -16,14 +17,15 @@ export OMP_NUM_THREADS=1
 out=results/arm-learn
 round=${ROUND:-1}
 case $round in
-  1) tag="" ; recipe=(--set planner.reach_weight=0) ;;                  # round 1: the passability frozen
-  2) tag="r2-" ; recipe=(--set miss_label=contact) ;;                   # round 2: misses with contact label it
-  *) echo "ROUND must be 1 or 2" >&2; exit 2 ;;
+  1) tag="" ; init=planner/ball@6 ; recipe=(--set planner.reach_weight=0) ;;     # the passability frozen
+  2) tag="r2-" ; init=planner/ball@6 ; recipe=(--set miss_label=contact) ;;      # misses with contact label it
+  3) tag="r3-" ; init=planner/ball@1 ; recipe=(--set planner.reach_weight=0) ;;  # round 1 from ball@1
+  *) echo "ROUND must be 1, 2 or 3" >&2; exit 2 ;;
 esac
 adapter=(--margin 1 --reach 0.08 --clearance 0.025 --scale 1)
 train() {  # seed
   $HIDE train arm --maze random --seed "$1" --episodes 150 --run-dir "runs/arm-plan-${tag}s$1" --no-progress \
-    --keep-snapshots --set controller_from=controller/arm@3 --set planner_init=planner/ball@6 \
+    --keep-snapshots --set controller_from=controller/arm@3 --set "planner_init=$init" \
     --set subgoal_threshold=0.00625 --set goal_threshold=0.025 --set random_size=9 --set random_p_free=0.75 \
     --set margin=1 --set controller_reach=0.08 --set episode_step_cap=500 --set planner_noise=0.00625 \
     --set clearance=0.025 "${recipe[@]}" --set planner_updates=20 --set planner_batch=128 \
