@@ -342,6 +342,24 @@ def load_trace_events(directory: Path) -> dict[int, list[dict[str, Any]]]:
     return out
 
 
+def _longest_ms(events: list[dict[str, Any]], kind: str) -> float:
+    return round(max((e["s"] for e in events if e["kind"] == kind), default=0.0) * 1e3, 1)
+
+
+def pause_summary(events: dict[int, list[dict[str, Any]]], names: dict[int, str],
+                  spans: list[tuple[float, float]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Each traced process's GCs over 2 ms and sampler gaps over 30 ms, over its whole life and within ``spans``
+    (the measured runs' [first scheduled, last answered] intervals)."""
+    out = {}
+    for pid, evs in events.items():
+        during = [e for e in evs if any(e["t"] < hi and e["t"] + e["s"] > lo for lo, hi in spans)]
+        out[names.get(pid, f"pid {pid}")] = {
+            when: {"gc_over_2ms": sum(e["kind"] == "gc" for e in sel), "longest_gc_ms": _longest_ms(sel, "gc"),
+                   "gaps_over_30ms": sum(e["kind"] == "gap" for e in sel), "longest_gap_ms": _longest_ms(sel, "gap")}
+            for when, sel in (("whole_run", evs), ("traced_runs", during))}
+    return out
+
+
 def stall_report(trace: list[tuple[Any, ...]], events: dict[int, list[dict[str, Any]]], names: dict[int, str],
                  threshold_ms: float, top: int = 5) -> list[dict[str, Any]]:
     """Windows in which good requests took over ``threshold_ms``, each with what else happened in it.
@@ -372,7 +390,7 @@ def stall_report(trace: list[tuple[Any, ...]], events: dict[int, list[dict[str, 
                 procs[names.get(pid, f"pid {pid}")] = {
                     "gc_ms": round(sum(e["s"] for e in hit if e["kind"] == "gc") * 1e3, 1),
                     "gc_generations": sorted({e["gen"] for e in hit if e["kind"] == "gc"}),
-                    "longest_gap_ms": round(max((e["s"] for e in hit if e["kind"] == "gap"), default=0.0) * 1e3, 1),
+                    "longest_gap_ms": _longest_ms(hit, "gap"),
                     "gaps": sum(e["kind"] == "gap" for e in hit)}
         report.append({
             "at_s": round(lo - t_ref, 3), "span_ms": round((hi - lo) * 1e3, 1), "slow_requests": len(w),
@@ -439,9 +457,13 @@ def main() -> None:
         trace_dir.mkdir()
         serve_env = {"HIDE_BENCH_TRACE_DIR": str(trace_dir),
                      "PYTHONPATH": os.pathsep.join([str(TRACE_SITE), *filter(None, [os.environ.get("PYTHONPATH")])])}
-        sys.path.insert(0, str(TRACE_SITE))
-        import sitecustomize as stall_trace  # the tracer, for this (the load generator's) process
+        # the tracer, for this (the load generator's) process: loaded from its file, whatever sitecustomize is
+        import importlib.util
 
+        spec = importlib.util.spec_from_file_location("hide_stall_trace", TRACE_SITE / "sitecustomize.py")
+        assert spec is not None and spec.loader is not None
+        stall_trace = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(stall_trace)
         stall_trace._install(str(trace_dir))
     traces: dict[str, list[tuple[Any, ...]]] = {}
 
@@ -510,15 +532,7 @@ def main() -> None:
         events = load_trace_events(trace_dir)
         stalls = {name: stall_report(tr, events, roles, args.stall_ms) for name, tr in traces.items()}
         spans = [(min(r[3] for r in tr), max(r[5] for r in tr)) for tr in traces.values() if tr]
-        pauses = {}
-        for pid, evs in events.items():
-            during = [e for e in evs if any(e["t"] < hi and e["t"] + e["s"] > lo for lo, hi in spans)]
-            pauses[roles.get(pid, f"pid {pid}")] = {
-                when: {"gc_over_2ms": sum(e["kind"] == "gc" for e in sel),
-                       "longest_gc_ms": round(max((e["s"] for e in sel if e["kind"] == "gc"), default=0.0) * 1e3, 1),
-                       "gaps_over_30ms": sum(e["kind"] == "gap" for e in sel),
-                       "longest_gap_ms": round(max((e["s"] for e in sel if e["kind"] == "gap"), default=0.0) * 1e3, 1)}
-                for when, sel in (("whole_run", evs), ("traced_runs", during))}
+        pauses = pause_summary(events, roles, spans)
     result = {
         "bench": "server", "grid_warm": "6x6 cells, 4 px/cell = 24x24 px", "grid_new": "random 12x12 cells, 48x48 px",
         "clients": c, "hostile_clients": args.hostile, "seconds": args.seconds, "rate": args.rate,

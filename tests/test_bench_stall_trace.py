@@ -67,3 +67,8 @@ def test_stall_report_groups_slow_requests_and_names_the_process_that_paused() -
     assert second["max_send_lag_ms"] == 80.0 and second["processes"] == {} and second["at_s"] == 2.0
     assert bench_server.stall_report(trace, events, {}, threshold_ms=1000) == []
     json.dumps(report)  # what --trace writes into the bench's JSON
+    pauses = bench_server.pause_summary(events, {11: "load generator", 22: "server"}, spans=[(10.0, 10.6)])
+    assert pauses["server"]["whole_run"]["longest_gc_ms"] == 100.0 and pauses["server"]["traced_runs"] == {
+        "gc_over_2ms": 0, "longest_gc_ms": 0.0, "gaps_over_30ms": 0, "longest_gap_ms": 0.0}
+    assert pauses["load generator"]["traced_runs"] == {"gc_over_2ms": 1, "longest_gc_ms": 250.0,
+                                                       "gaps_over_30ms": 1, "longest_gap_ms": 270.0}
