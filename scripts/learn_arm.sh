@@ -10,6 +10,7 @@
 #   ROUND=2 scripts/learn_arm.sh ...  # round 2: the passability learns from misses with contact only
 #                                     # (runs/arm-plan-r2-sS, results/arm-learn/r2-*)
 #   ROUND=3 scripts/learn_arm.sh ...  # round 3: round 1 started from planner/ball@1 (its line-of-sight mask)
+#   ROUND=4 scripts/learn_arm.sh ...  # round 4: round 1 with only jammed misses failing the subgoal test
 set -euo pipefail
 HIDE=${HIDE:-hide}
 PY=${PY:-python}
@@ -20,7 +21,8 @@ case $round in
   1) tag="" ; init=planner/ball@6 ; recipe=(--set planner.reach_weight=0) ;;     # the passability frozen
   2) tag="r2-" ; init=planner/ball@6 ; recipe=(--set miss_label=contact) ;;      # misses with contact label it
   3) tag="r3-" ; init=planner/ball@1 ; recipe=(--set planner.reach_weight=0) ;;  # round 1 from ball@1
-  *) echo "ROUND must be 1, 2 or 3" >&2; exit 2 ;;
+  4) tag="r4-" ; init=planner/ball@6 ; recipe=(--set planner.reach_weight=0 --set miss_test=jam) ;;  # jams fail
+  *) echo "ROUND must be 1, 2, 3 or 4" >&2; exit 2 ;;
 esac
 adapter=(--margin 1 --reach 0.08 --clearance 0.025 --scale 1)
 train() {  # seed

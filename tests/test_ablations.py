@@ -265,7 +265,7 @@ def test_the_default_config_records_and_trains_exactly_as_before(tmp_path: Path)
     assert {k: rebuilt[k] for k in config} == config
     assert set(rebuilt) == {f.name for f in fields(TrainConfig)} - {"subgoals", "planner_from", "planner_init",
                                                                     "margin", "controller_reach", "clearance",
-                                                                    "miss_label"}
+                                                                    "miss_label", "miss_test"}
     done = subprocess.run([sys.executable, "-c", _DEFAULT_RUN.format(tests=str(Path(__file__).resolve().parent),
                                                                     out=str(tmp_path / "run"))],
                           capture_output=True, text=True, timeout=300,

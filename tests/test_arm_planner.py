@@ -93,6 +93,41 @@ def test_contact_label_marks_only_misses_that_touched_an_obstacle(tmp_path: Path
     assert set(np.unique(labels[~penalties & np.isfinite(labels)])) <= {1.0}
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("jam", [False, True])
+def test_jam_test_fails_only_misses_where_the_end_effector_was_stuck(tmp_path: Path, jam: bool) -> None:
+    """``miss_test=jam``: a missed subgoal fails the subgoal test (−H, labelled unreachable) only if the end
+    effector was stuck against an obstacle during the attempt; any other miss leaves only its hindsight
+    transitions. The jam signal is pinned (every step jams, or none does); the rest is real."""
+    config = TrainConfig(**{**TINY, "episodes": 1, "miss_test": "jam", "planner_updates": 0})
+    trainer = Trainer(config, tmp_path)
+    step = trainer.env.step
+
+    def pinned(action: np.ndarray) -> tuple:
+        obs, reward, terminated, truncated, info = step(action)
+        return obs, reward, terminated, truncated, {**info, "ee_stuck": jam, "arm_hits_obstacle": jam}
+
+    trainer.env.step = pinned  # type: ignore[method-assign]
+    episodes: list[dict[str, float]] = []
+    run_episode = trainer.run_episode
+
+    def spy(rehearsal: bool = False) -> dict[str, float]:
+        episodes.append(run_episode(rehearsal))
+        return episodes[-1]
+
+    trainer.run_episode = spy  # type: ignore[method-assign]
+    trainer.train(progress=False)
+    n = len(trainer.planner_replay)
+    data = trainer.planner_replay.data
+    penalties = data["reward"][:n] == -float(config.horizon)
+    assert n > 0 and episodes and episodes[0]["subgoal_reach"] < 1.0   # the frozen pusher missed subgoals
+    if jam:
+        assert penalties.sum() > 0 and np.array_equal(data["reached"][:n][penalties], np.zeros(penalties.sum()))
+    else:
+        assert penalties.sum() == 0                 # the pusher's misses in the open are no failed tests
+    assert TrainConfig.from_dict(config.to_dict()).miss_test == "jam"
+
+
 def test_arm_planner_config_is_checked() -> None:
     from hide.cli import app
 
@@ -110,6 +145,10 @@ def test_arm_planner_config_is_checked() -> None:
         TrainConfig(miss_label="touch")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="arm_hits_obstacle"):
         TrainConfig(miss_label="contact")  # the ball's env reports no contact
+    with pytest.raises(ValueError, match="miss_test must be one of any, jam"):
+        TrainConfig(miss_test="stuck")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="ee_stuck"):
+        TrainConfig(miss_test="jam")  # the ball's env reports no jam
     # the CLI: `hide train arm` is the push controller, `--maze random` the planner over the table
     result = CliRunner().invoke(app, ["train", "arm", "--maze", "random", "--no-progress"])
     assert result.exit_code == 2 and "controller_from" in result.output

@@ -188,6 +188,13 @@ class TrainConfig:
     body touched an obstacle, ``info["arm_hits_obstacle"]``: the arm, whose push controller also misses in the
     open while it gets behind the cube). A miss without contact gets no passability label; the −H penalty of the
     subgoal test is the same for both. Left out of :meth:`to_dict` at ``any``."""
+    miss_test: Literal["any", "jam"] = "any"
+    """Which missed subgoals *fail the subgoal test* (the −H penalty that ends the planner's transition, and the
+    passability label ``miss_label`` then gives): ``any`` (every subgoal the controller missed in H steps, HiDe's
+    test) or ``jam`` (only a miss during which the end effector was stuck against an obstacle,
+    ``info["ee_stuck"]`` with ``info["arm_hits_obstacle"]``, the evaluation's ``ee_stuck`` failure: the arm). Any
+    other miss is kept only as the hindsight transition to where the controller got, as a reached subgoal is.
+    Left out of :meth:`to_dict` at ``any``."""
 
     def __post_init__(self) -> None:
         from hide.agents.layouts import SUITES
@@ -226,6 +233,11 @@ class TrainConfig:
         if self.miss_label == "contact" and self.body != ARM:
             raise ValueError(f"miss_label=contact needs a body whose env reports contact with obstacles "
                              f"(info['arm_hits_obstacle']: the arm); body={self.body} does not")
+        if self.miss_test not in MISS_TESTS:
+            raise ValueError(f"miss_test must be one of {', '.join(MISS_TESTS)}, got {self.miss_test!r}")
+        if self.miss_test == "jam" and self.body != ARM:
+            raise ValueError(f"miss_test=jam needs a body whose env reports a jammed end effector "
+                             f"(info['ee_stuck'] and info['arm_hits_obstacle']: the arm); body={self.body} does not")
         if self.planner_init and self.planner_from:
             raise ValueError("planner_init starts a learned planner; planner_from uses a published one frozen: "
                              "give one of them")
@@ -271,8 +283,11 @@ SUBGOAL_FRAMES = (RELATIVE, ABSOLUTE)
 """``TrainConfig.subgoals``: HiDe's relative subgoals, or HiDe-A's absolute ones."""
 MISS_LABELS = ("any", "contact")
 """``TrainConfig.miss_label``: which missed subgoals label the passability unreachable."""
+MISS_TESTS = ("any", "jam")
+"""``TrainConfig.miss_test``: which missed subgoals fail the subgoal test (−H)."""
 OMITTED_WHEN_DEFAULT = {"subgoals": RELATIVE, "planner_from": "", "planner_init": "", "margin": 0,
-                        "controller_reach": 0.0, "clearance": 0.0, "miss_label": "any"}
+                        "controller_reach": 0.0, "clearance": 0.0, "miss_label": "any",
+                        "miss_test": "any"}
 """The ablation fields (Table III), left out of ``TrainConfig.to_dict`` at their defaults: a default run's
 checkpoint and manifests stay byte-identical to those written before the fields existed."""
 RANDOM_LAYOUT_SEED = 900_000
@@ -603,7 +618,7 @@ class Trainer(JointTrainingLoop):
             believed = (0.0 if frozen or not planner_learns else
                         self.controller_learner.q_value(obs0, self._controller_goal(subgoal, xy0)))
             seg = Segment(obs=[obs0], xy=[xy0])
-            reached = flipped = touched = False
+            reached = flipped = touched = jammed = False
             for _ in range(H):
                 action = self._act(proprio, xy, subgoal)
                 if not frozen:
@@ -617,6 +632,7 @@ class Trainer(JointTrainingLoop):
                 seg.xy.append(xy)
                 flipped = c.flip_ends_episode and bool(info.get("flipped", False))
                 touched = touched or bool(info.get("arm_hits_obstacle", False))
+                jammed = jammed or bool(info.get("ee_stuck", False) and info.get("arm_hits_obstacle", False))
                 reached = not flipped and bool(np.max(np.abs(subgoal - xy)) <= c.subgoal_threshold)
                 success = not flipped and bool(info.get("is_success", False))
                 if reached or success or flipped or truncated or steps >= c.episode_step_cap:
@@ -625,7 +641,8 @@ class Trainer(JointTrainingLoop):
                 self._store_controller_segment(seg, subgoal, fell=flipped)
             attempts.append((xy0, subgoal, xy.copy(), reached))
             failed_all_steps = not reached and len(seg.actions) >= H
-            if (planner_learns and not rehearsal and failed_all_steps
+            failed_test = failed_all_steps and (c.miss_test == "any" or jammed)
+            if (planner_learns and not rehearsal and failed_test
                     and believed >= -H + c.penalty_margin):
                 self._store_planner(xy0, subgoal, xy, goal, reward=-float(H), done=True,
                                     reached=False if c.miss_label == "any" or touched else None)
