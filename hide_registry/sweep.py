@@ -47,7 +47,8 @@ class Cell:
         p = self.params
         digest = hashlib.sha256(json.dumps([self.kind, p], sort_keys=True).encode()).hexdigest()[:8]
         if self.kind == "train":
-            stem = f"train-{p['body']}-{p['maze']}-s{p['seed']}"
+            method = f"{p['method']}-" if "method" in p else ""
+            stem = f"train-{method}{p['body']}-{p['maze']}-s{p['seed']}"
         else:
             stem = f"eval-{p['agent'].replace('/', '_').replace('@', '-v')}-{Path(p['mazes']).stem}-s{p['seed']}"
         return f"{stem}-{digest}"
@@ -56,14 +57,63 @@ class Cell:
         return {"kind": self.kind, "params": self.params}
 
 
+TRAIN_METHODS = ("hide", "hac", "hiro")
+"""``hide sweep train --method``: HiDe's trainer, or the flat HRL baselines of the paper's Table I."""
+
+
+def default_run_dir(method: str = "hide") -> str:
+    """The run folder pattern ``hide train`` uses per seed: ``runs/{body}-{maze}-s{seed}`` (HiDe) or
+    ``runs/{method}-{body}-{maze}-s{seed}`` (a flat baseline)."""
+    return "runs/{body}-{maze}-s{seed}" if method == "hide" else f"runs/{method}-{{body}}-{{maze}}-s{{seed}}"
+
+
 def train_cells(body: str, maze: str, seeds: Sequence[int], overrides: dict[str, Any],
-                run_dir: str = "runs/{body}-{maze}-s{seed}") -> list[Cell]:
-    """One training cell per seed; ``run_dir`` may use ``{body}``, ``{maze}`` and ``{seed}``."""
+                run_dir: str | None = None, method: str = "hide") -> list[Cell]:
+    """One training cell per seed; ``run_dir`` may use ``{body}``, ``{maze}``, ``{seed}`` and ``{method}``
+    (default: :func:`default_run_dir`). ``method``: ``hide``, ``hac`` or ``hiro``; a HiDe cell's parameters
+    leave it out (so its id is the one it had before the flat baselines could be swept)."""
+    if method not in TRAIN_METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(TRAIN_METHODS)}")
+    run_dir = run_dir or default_run_dir(method)
     if "{seed}" not in run_dir and len(seeds) > 1:
         raise ValueError(f"--run-dir {run_dir!r} needs {{seed}}: the seeds must not share a run folder")
-    return [Cell("train", {"body": body, "maze": maze, "seed": int(s), "overrides": dict(overrides),
-                           "run_dir": str(Path(run_dir.format(body=body, maze=maze, seed=s)).resolve())})
+    tagged = {} if method == "hide" else {"method": method}
+    return [Cell("train", {**tagged, "body": body, "maze": maze, "seed": int(s), "overrides": dict(overrides),
+                           "run_dir": str(Path(run_dir.format(body=body, maze=maze, seed=s,
+                                                              method=method)).resolve())})
             for s in seeds]
+
+
+def train_config_class(method: str) -> type:
+    """The training config class of ``method``: :class:`~hide.training.hac.TrainConfig` (HiDe),
+    :class:`~hide.training.flat_hrl.FlatTrainConfig` (HAC) or :class:`~hide.training.hiro.HiroTrainConfig`."""
+    if method not in TRAIN_METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(TRAIN_METHODS)}")
+    if method == "hide":
+        from hide.training.hac import TrainConfig
+
+        return TrainConfig
+    from hide.training.flat_hrl import FlatTrainConfig
+    from hide.training.hiro import HiroTrainConfig
+
+    return HiroTrainConfig if method == "hiro" else FlatTrainConfig
+
+
+def train_config(method: str, body: str, maze: str, seed: int, overrides: dict[str, Any]) -> Any:
+    """The training config of one cell (a flat baseline's names its ``method``)."""
+    tagged = {} if method == "hide" else {"method": method}
+    return train_config_class(method)(**tagged, body=body, maze=maze, seed=seed, **overrides)
+
+
+def _trainer(config: Any, run_dir: Path) -> Any:
+    """The trainer of ``config``'s method (it resumes from ``run_dir``'s checkpoint if there is one)."""
+    from hide.training.flat_hrl import FlatTrainer
+    from hide.training.hac import TrainConfig, Trainer
+    from hide.training.hiro import HiroTrainer
+
+    if isinstance(config, TrainConfig):
+        return Trainer(config, run_dir)
+    return (HiroTrainer if config.method == "hiro" else FlatTrainer)(config, run_dir)
 
 
 def eval_cells(agents: Sequence[str], mazes: Sequence[str | Path], seeds: Sequence[int], *, episodes: int | None,
@@ -107,10 +157,9 @@ def _tensors_sha256(path: Path) -> str:
 def _run_train(p: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run and export it; the counters and the sha256 of the exported tensors."""
     from hide.training.export import export_run
-    from hide.training.hac import TrainConfig, Trainer
 
-    config = TrainConfig(body=p["body"], maze=p["maze"], seed=p["seed"], **p["overrides"])
-    trainer = Trainer(config, Path(p["run_dir"]))
+    config = train_config(p.get("method", "hide"), p["body"], p["maze"], p["seed"], p["overrides"])
+    trainer = _trainer(config, Path(p["run_dir"]))
     counters = trainer.train(progress=False)
     if trainer.interrupted is not None:
         raise InterruptedError(f"training {p['run_dir']} was interrupted (signal {trainer.interrupted}); run the "

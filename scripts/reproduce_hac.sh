@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # The flat HRL baseline HAC (the paper's Table I, docs/baselines-hrl.md): train one run per seed, publish its two
-# layers and compose agent/$NAME, one version per seed. Every training run is resumable: if this script is
-# killed, run it again; a seed already published (runs/<run>/published) is not published again.
+# layers and compose agent/$NAME, one version per seed. The seeds train side by side as one `hide sweep train
+# --method $METHOD` on a local Ray (pip install 'hide[ray]'; SWEEP_BACKEND=sequential runs them one after the
+# other, SWEEP_CPUS sets how many at a time). Every training run is resumable: if this script is killed, run it
+# again (finished seeds are kept, the others resume); a seed already published (runs/<run>/published) is not
+# published again.
 #
 #   scripts/reproduce_hac.sh ant simple          # agent/hac-ant, seeds 0 1 2 (the paper's Table I, left)
 #   scripts/reproduce_hac.sh ball complex        # agent/hac-ball
@@ -25,10 +28,13 @@ read -r -a extra <<< "${EXTRA:-}"
 [ "$BODY" = ant ] && extra=(--set flip_ends_episode=true "${extra[@]}")   # as HiDe's ant runs
 [ "$MAZE" = simple ] && extra=(--set episode_step_cap=500 "${extra[@]}")   # as HiDe's simple-maze runs
 
+seeds=()
+for s in $SEEDS; do seeds+=(--seed "$s"); done
+"$HIDE" sweep train "$BODY" --method "$METHOD" --maze "$MAZE" "${seeds[@]}" --episodes "$EPISODES" \
+  --run-dir "$RUNS/$METHOD-$BODY-$MAZE-s{seed}" --out "$RUNS/sweeps/$METHOD-$BODY-$MAZE" \
+  --backend "${SWEEP_BACKEND:-ray}" --num-cpus "${SWEEP_CPUS:-3}" --set max_env_steps="$STEPS" "${extra[@]}"
 for s in $SEEDS; do
   run="$RUNS/$METHOD-$BODY-$MAZE-s$s"
-  "$HIDE" train "$BODY" --method "$METHOD" --maze "$MAZE" --seed "$s" --episodes "$EPISODES" --run-dir "$run" \
-    --no-progress --set max_env_steps="$STEPS" "${extra[@]}"
   [ -e "$run/published" ] && continue
   planner=$("$HIDE" import "$run/export/planner" --kind planner --name "$NAME" | awk '/^published/ {print $2}')
   controller=$("$HIDE" import "$run/export/controller" --kind controller --name "$NAME" | awk '/^published/ {print $2}')

@@ -44,6 +44,50 @@ def test_cells_have_stable_distinct_ids(tmp_path: Path) -> None:
         train_cells("ball", "complex", [0, 1], {}, run_dir=str(tmp_path / "one-folder"))
 
 
+FLAT_TINY = dict(episodes=4, controller_updates=4, planner_updates=4, controller_batch=64, planner_batch=16,
+                 warmup_transitions=20, eval_every=2, eval_episodes=1, episode_step_cap=150, horizon=8,
+                 controller_buffer=20_000, planner_buffer=5_000)
+
+
+def test_train_cells_name_their_method(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    hide_cell, = train_cells("ball", "complex", [0], {})
+    assert "method" not in hide_cell.params and hide_cell.id.startswith("train-ball-complex-s0-")
+    assert hide_cell.params["run_dir"] == str(tmp_path / "runs" / "ball-complex-s0")  # hide train's folder
+    hac, hiro = (train_cells("ant", "simple", [1], {}, method=m)[0] for m in ("hac", "hiro"))
+    assert hac.id.startswith("train-hac-ant-simple-s1-") and hiro.id.startswith("train-hiro-ant-simple-s1-")
+    assert hac.params["run_dir"] == str(tmp_path / "runs" / "hac-ant-simple-s1")
+    with pytest.raises(ValueError, match="unknown method 'ppo'"):
+        train_cells("ball", "complex", [0], {}, method="ppo")
+
+
+def test_sweep_trains_the_flat_baselines(tmp_path: Path) -> None:
+    """``--method hac`` / ``hiro``: each cell trains and exports with the baseline's own trainer; a second run
+    of the sweep finds both records and trains nothing."""
+    from typer.testing import CliRunner
+
+    from hide.cli import app
+
+    cells = [c for m in ("hac", "hiro")
+             for c in train_cells("ball", "complex", [0], FLAT_TINY, str(tmp_path / "{method}-s{seed}"), method=m)]
+    records = Sweep(cells, tmp_path / "out").run()
+    for record, method in zip(records, ("hac", "hiro"), strict=True):
+        result = record["result"]
+        assert result["episodes"] == 4 and set(result["tensors_sha256"]) == {"planner", "controller"}
+        manifest = json.loads((tmp_path / f"{method}-s0" / "export" / "planner" / "manifest.json").read_text())
+        assert manifest["training"]["config"]["method"] == method
+    assert records[0]["result"]["tensors_sha256"] != records[1]["result"]["tensors_sha256"]
+    lines: list[str] = []
+    assert Sweep(cells, tmp_path / "out").run(progress=lines.append) == records
+    assert not [line for line in lines if line.startswith("[1/")]   # nothing ran again
+    bad = CliRunner().invoke(app, ["sweep", "train", "ball", "--out", str(tmp_path / "x"), "--seed", "0",
+                                   "--method", "ppo"])
+    assert bad.exit_code == 2 and "unknown method 'ppo'" in bad.output
+    bad = CliRunner().invoke(app, ["sweep", "train", "ball", "--out", str(tmp_path / "x"), "--seed", "0",
+                                   "--method", "hac", "--set", "planner_init=planner/ball@6"])
+    assert bad.exit_code == 2 and "planner_init" in bad.output   # a HiDe field is no HAC override
+
+
 def test_failed_cell_does_not_stop_the_others(tmp_path: Path, registry: Path) -> None:
     good = eval_cells(["agent/ball-ball@1"], [MAZES], [0], episodes=1, max_steps=30, registry=registry)
     bad = Cell("eval", dict(good[0].params, agent="agent/nothing-here@1"))

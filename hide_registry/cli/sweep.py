@@ -47,25 +47,31 @@ def register(app: typer.Typer) -> None:
         maze: Annotated[str, typer.Option(help="suite whose training layout is used")] = "complex",
         episodes: Annotated[int | None, typer.Option(help="training episodes (default: the config's)")] = None,
         set_: Annotated[list[str], typer.Option("--set", help="config override, as for hide train")] = [],  # noqa: B006
-        run_dir: Annotated[str, typer.Option("--run-dir", help="run folder per seed; {body}, {maze}, {seed} are "
-                                             "filled in")] = "runs/{body}-{maze}-s{seed}",
+        run_dir: Annotated[str | None, typer.Option("--run-dir", help="run folder per seed; {body}, {maze}, "
+                                                    "{seed}, {method} are filled in (default: hide train's, "
+                                                    "runs/{body}-{maze}-s{seed}, or "
+                                                    "runs/{method}-{body}-{maze}-s{seed} for hac and hiro)")]
+        = None,
+        method: Annotated[str, typer.Option(help="hide (HiDe's trainer), or hac or hiro (the flat HRL baselines "
+                                            "of the paper's Table I), as for hide train")] = "hide",
         backend: BackendOpt = "sequential",
         num_cpus: CpusOpt = 2,
     ) -> None:
         """One `hide train` per seed (each resumes from its own checkpoint if it was interrupted)."""
         from hide.cli.train import parse_overrides
-        from hide.sweep import Sweep, train_cells
-        from hide.training.hac import TrainConfig
+        from hide.sweep import TRAIN_METHODS, Sweep, train_cells, train_config, train_config_class
 
         if body not in ("ball", "ant"):
             raise _fail(f"hide sweep train runs ball or ant, not {body!r}")
+        if method not in TRAIN_METHODS:
+            raise _fail(f"unknown method {method!r}; expected one of {', '.join(TRAIN_METHODS)}")
         try:
-            overrides = parse_overrides(set_, TrainConfig)
+            overrides = parse_overrides(set_, train_config_class(method))
             if episodes is not None:
                 overrides["episodes"] = episodes
             for s in seeds:
-                TrainConfig(body=body, maze=maze, seed=s, **overrides)  # every cell's config is valid
-            sweep = Sweep(train_cells(body, maze, seeds, overrides, run_dir), out)
+                train_config(method, body, maze, s, overrides)  # every cell's config is valid
+            sweep = Sweep(train_cells(body, maze, seeds, overrides, run_dir, method=method), out)
         except (ValueError, KeyError) as exc:
             raise _fail(str(exc).strip('"')) from None
         _run(sweep, backend, num_cpus)
