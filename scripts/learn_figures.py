@@ -6,6 +6,7 @@
   and **open** (all 8 neighbouring cells free). Reports the median of Σ's large eigenvalue per class and their
   ratio (open / corridor; issue #19's window target: >= 2), and the same for the small eigenvalue (across a
   corridor).
+* ``--field K`` — every planner's Σ (1σ ellipse) at every free cell of one validation layout, side by side.
 * pictures — value map, window and subgoal (``hide.planners.plots.plot_plan``) at a position next to a wall, for each
   planner given (with and without the mask: the published planner both ways, the learned one).
 
@@ -133,11 +134,57 @@ def picture(planner: Any, label: str, path: Path) -> Path:
     return plot_plan(grid, res, path, frame.world_to_pixel(pos), frame.world_to_pixel(goal), title=label)
 
 
+def sigma_field(planners: list[tuple[str, Any]], layout: Any, path: Path) -> Path:
+    """One panel per planner: the layout and Σ's 1σ ellipse at every free cell centre (goal = the layout's),
+    on the same scale, so that windows of different planners, or fitted for different bodies, compare by eye."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    from hide.agents.grid import GridFrame, occupancy
+
+    fig, axes = plt.subplots(1, len(planners), figsize=(4.2 * len(planners), 4.4), squeeze=False)
+    for ax, (label, planner) in zip(axes[0], planners, strict=True):
+        cfg = planner.config
+        grid = occupancy(layout, cfg.pixels_per_cell)
+        frame = GridFrame.for_layout(layout, cfg.cell_size, cfg.pixels_per_cell)
+        goal = layout.cell_center(*layout.goal, cfg.cell_size)
+        ax.imshow(grid, cmap="gray", vmin=0, vmax=1, extent=(0, grid.shape[1], grid.shape[0], 0))
+        for r in range(layout.n_rows):
+            for c in range(layout.n_cols):
+                if layout.rows[r][c] == "#" or (r, c) == tuple(layout.goal):
+                    continue
+                pos = np.asarray(layout.cell_center(r, c, cfg.cell_size))
+                cov = planner.plan(grid, frame, pos, goal).covariance_px  # (row, col) px²
+                vals, vecs = np.linalg.eigh(cov)
+                angle = float(np.degrees(np.arctan2(vecs[0, 1], vecs[1, 1])))  # the large axis, x = col, y = row
+                rc = frame.world_to_pixel(pos)
+                kind = surroundings(layout, r, c)
+                colour = {"corridor": "tab:red", "open": "tab:blue"}.get(kind or "", "tab:gray")
+                ax.add_patch(Ellipse((rc[1], rc[0]), 2 * np.sqrt(vals[1]), 2 * np.sqrt(vals[0]), angle=angle,
+                                     fill=False, lw=1.2, color=colour))
+        g = frame.world_to_pixel(np.asarray(goal))
+        ax.plot(g[1], g[0], "*", color="gold", ms=14, mec="k")
+        ax.set_title(label, fontsize=10)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle("Σ (1σ) at each free cell: red corridor, blue open room, grey other; ★ goal", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--planner", action="append", required=True, help="LABEL=SPEC (repeatable)")
     ap.add_argument("--layouts", type=int, default=50)
     ap.add_argument("--out", type=Path, required=True, help="output stem (.json and -N.png)")
+    ap.add_argument("--field", type=int, default=None, metavar="K",
+                    help="also draw every planner's Σ at every free cell of validation layout K of random-8x8 "
+                         "side by side (STEM-field.png)")
     args = ap.parse_args()
     import torch
 
@@ -148,15 +195,21 @@ def main() -> None:
     layouts = get_set("random-8x8").layouts("validation")[: args.layouts]
     out: dict[str, Any] = {"layouts": f"random-8x8 validation, first {len(layouts)}", "planners": {}}
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    loaded = []
     for i, item in enumerate(args.planner):
         label, _, spec = item.partition("=")
         planner = load_planner(spec)
+        loaded.append((label, planner))
         entry = {"spec": spec, "window": planner.config.window,
                  "picture": str(picture(planner, label, args.out.with_name(f"{args.out.name}-{i}.png")))}
         if planner.config.window == "learned":
             entry["sigma"] = sigma_stats(planner, layouts)
         out["planners"][label] = entry
         print(label, json.dumps(entry), flush=True)
+    if args.field is not None:
+        field_layout = get_set("random-8x8").layouts("validation")[args.field]
+        field_png = sigma_field(loaded, field_layout, args.out.with_name(f"{args.out.name}-field.png"))
+        out["field"] = {"layout": field_layout.name, "picture": str(field_png)}
     write_text_atomic(args.out.with_suffix(".json"), json.dumps(out, indent=2) + "\n")
 
 

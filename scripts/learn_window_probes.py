@@ -40,7 +40,7 @@ def collect(args: argparse.Namespace, controller: Any, layouts: list[Any], cfg: 
     """Probes: for each layout, ``--starts`` random free cells × ``--directions`` random angles."""
     from hide.agents.grid import GridFrame
     from hide.agents.maze import Layout, MazeError, validate
-    from hide.hierarchy import make_env
+    from hide.hierarchy import make_env, shorten
 
     rng = np.random.default_rng(args.seed)
     env = make_env(args.body, layouts, args.horizon + 1)
@@ -65,8 +65,11 @@ def collect(args: argparse.Namespace, controller: Any, layouts: list[Any], cfg: 
                 target = start + args.distance * np.array([math.cos(theta), math.sin(theta)])
                 for _ in range(args.horizon):
                     xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
+                    toward = target - xy
+                    if args.reach:  # as the composed agent hands it: at most the controller's reach
+                        toward = shorten(toward, args.reach)
                     action = controller.act(np.asarray(obs["observation"], dtype=np.float32),
-                                            (target - xy).astype(np.float32))
+                                            toward.astype(np.float32))
                     obs, _, terminated, truncated, _ = env.step(action)
                     if terminated or truncated:
                         break
@@ -106,6 +109,9 @@ def main() -> None:
     ap.add_argument("--directions", type=int, default=8, help="random probe directions per start")
     ap.add_argument("--distance", type=float, default=12.0, help="probe target distance (m)")
     ap.add_argument("--horizon", type=int, default=40, help="H, primitive steps per probe")
+    ap.add_argument("--reach", type=float, default=None,
+                    help="hand the controller the target at most this far (m), as the composed agent's adapter "
+                         "does (default: the reach its interface declares, if any)")
     ap.add_argument("--sigma-max", type=float, default=12.0, help="the fitted window's σ bound (px)")
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--lr", type=float, default=1e-3)
@@ -128,6 +134,8 @@ def main() -> None:
     start_planner = registry.load_layer(args.planner, kind="planner")
     controller = registry.load_layer(args.controller, kind="controller")
     cfg = start_planner.config
+    if args.reach is None:
+        args.reach = float(controller.interface().extra.get("reach", 0.0) or 0.0)
     layout_config = TrainConfig(body="ball", maze="random", seed=args.seed, random_size=8, random_p_free=0.75)
     layouts = [random_training_layout(layout_config, i) for i in range(args.layouts)]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -153,7 +161,10 @@ def main() -> None:
     pos = torch.from_numpy(probes["pos_rc"])
     disp = torch.from_numpy(probes["disp_rc"])
     rng = np.random.default_rng(args.seed)
-    held = set(rng.permutation(args.layouts)[: int(round(args.held_out * args.layouts))].tolist())
+    n_held = max(1, int(round(args.held_out * args.layouts)))
+    if n_held >= args.layouts or not 0 < args.held_out < 1:
+        raise SystemExit(f"--held-out {args.held_out} of {args.layouts} layouts leaves no layout to fit or to hold out")
+    held = set(rng.permutation(args.layouts)[:n_held].tolist())
     is_held = torch.tensor([int(i) in held for i in probes["layout"]])
 
     fitted = HiDePlanner(dataclasses.replace(cfg, sigma_max=args.sigma_max))
@@ -209,7 +220,8 @@ def main() -> None:
                   "(scripts/learn_window_probes.py)",
         "command": "python " + " ".join(sys.argv), "start": args.planner, "controller": args.controller,
         "seed": args.seed, "layouts": args.layouts, "probes": int(len(li)), "horizon": args.horizon,
-        "distance_m": args.distance, "sigma_max_px": args.sigma_max, "epochs": args.epochs, "lr": args.lr,
+        "distance_m": args.distance, "reach_m": args.reach, "sigma_max_px": args.sigma_max, "epochs": args.epochs,
+        "lr": args.lr,
         "collect_s": round(collect_s, 1),
     }
     fit = {
