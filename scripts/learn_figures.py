@@ -6,7 +6,8 @@
   and **open** (all 8 neighbouring cells free). Reports the median of Σ's large eigenvalue per class and their
   ratio (open / corridor; issue #19's window target: >= 2), and the same for the small eigenvalue (across a
   corridor).
-* ``--field K`` — every planner's Σ (1σ ellipse) at every free cell of one validation layout, side by side.
+* ``--field K`` — every planner's Σ (an ellipse of half-axes ½σ) at every free cell of one validation layout,
+  side by side.
 * pictures — value map, window and subgoal (``hide.planners.plots.plot_plan``) at a position next to a wall, for each
   planner given (with and without the mask: the published planner both ways, the learned one).
 
@@ -135,7 +136,7 @@ def picture(planner: Any, label: str, path: Path) -> Path:
 
 
 def sigma_field(planners: list[tuple[str, Any]], layout: Any, path: Path) -> Path:
-    """One panel per planner: the layout and Σ's 1σ ellipse at every free cell centre (goal = the layout's),
+    """One panel per planner: the layout and Σ's ellipse (half-axes ½σ) at every free cell centre (goal = the layout's),
     on the same scale, so that windows of different planners, or fitted for different bodies, compare by eye."""
     import matplotlib
 
@@ -163,14 +164,17 @@ def sigma_field(planners: list[tuple[str, Any]], layout: Any, path: Path) -> Pat
                 rc = frame.world_to_pixel(pos)
                 kind = surroundings(layout, r, c)
                 colour = {"corridor": "tab:red", "open": "tab:blue"}.get(kind or "", "tab:gray")
-                ax.add_patch(Ellipse((rc[1], rc[0]), 2 * np.sqrt(vals[1]), 2 * np.sqrt(vals[0]), angle=angle,
-                                     fill=False, lw=1.2, color=colour))
+                ax.add_patch(Ellipse((rc[1], rc[0]), np.sqrt(vals[1]), np.sqrt(vals[0]), angle=angle,
+                                     fill=False, lw=1.4, color=colour))  # half-axes ½σ: less overlap
         g = frame.world_to_pixel(np.asarray(goal))
         ax.plot(g[1], g[0], "*", color="gold", ms=14, mec="k")
+        ax.set_xlim(0, grid.shape[1])
+        ax.set_ylim(grid.shape[0], 0)
         ax.set_title(label, fontsize=10)
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle("Σ (1σ) at each free cell: red corridor, blue open room, grey other; ★ goal", fontsize=10)
+    fig.suptitle("Σ at each free cell, drawn at ½σ: red corridor, blue open room, grey other; ★ goal",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
