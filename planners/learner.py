@@ -9,7 +9,9 @@ Per update (batch of planner transitions s = (grid, goal, pos) → a pixel → s
 * loss = MSE(Q, y) (the soft mask carries this error into Σ), plus with ``window_loss`` =
   ``likelihood``/``both`` the negative log-likelihood of the displacement the controller actually
   achieved (``achieved_disp``, pixels, relative to the start position) under N(0, Σ(s)) — with
-  ``likelihood`` alone Σ is detached from the Bellman term;
+  ``likelihood`` alone Σ is detached from the Bellman term; with ``frozen`` the window gets no gradient at all
+  (a window fitted beforehand, e.g. to the controller's probes by ``scripts/learn_window_probes.py``, stays as
+  it is);
 * with a learned reachability map (``PlannerConfig.reach_map``): ``m_s(a)`` is multiplied by ``r(s, a)``
   (detached in the Bellman term), and ``reach_weight`` × the binary cross-entropy of ``r(s, a)`` against the
   ``reached`` label (1: the controller got to pixel a from s within H steps; 0: it missed; NaN: unknown);
@@ -32,7 +34,7 @@ import torch.nn.functional as F
 from hide.configs import config_from_dict
 from hide.planners.planner import HiDePlanner
 
-WindowLoss = Literal["bellman", "likelihood", "both"]
+WindowLoss = Literal["bellman", "likelihood", "both", "frozen"]
 
 
 @dataclass(frozen=True)
@@ -51,8 +53,8 @@ class PlannerLearnerConfig:
     """Weight of the reachability map's cross-entropy (only planners with ``reach_map``)."""
 
     def __post_init__(self) -> None:
-        if self.window_loss not in ("bellman", "likelihood", "both"):
-            raise ValueError(f"window_loss must be bellman, likelihood or both, got {self.window_loss!r}")
+        if self.window_loss not in ("bellman", "likelihood", "both", "frozen"):
+            raise ValueError(f"window_loss must be bellman, likelihood, both or frozen, got {self.window_loss!r}")
         if not (0 < self.tau <= 1 and 0 <= self.gamma <= 1 and self.lr > 0 and self.batch_size > 0):
             raise ValueError(f"bad learner config: {self}")
 
@@ -122,7 +124,8 @@ class PlannerLearner:
         value_u = self.planner.value_map(ugrid, ugoal)                          # (U,H,W), grad
         v_det = value_u.detach()[inv]                                           # (B,H,W)
         win_s = self.planner.attention.params(v_det, grid, pos)
-        bell_params = win_s.detach() if (win_s is not None and cfg.window_loss == "likelihood") else win_s
+        detach = win_s is not None and cfg.window_loss in ("likelihood", "frozen")
+        bell_params = win_s.detach() if detach else win_s
         m_a = self.planner.attention.mask_at(bell_params, pos, act)
         visible = self.planner.visibility(grid, pos)
         if visible is not None:  # a subgoal out of sight is out of the window (see hide.planners.visibility)

@@ -88,8 +88,10 @@ def collect(args: argparse.Namespace, controller: Any, layouts: list[Any], cfg: 
 
 
 def gaussian_nll(params: Any, d: Any) -> Any:
-    """Per-probe negative log-likelihood (without the constant) of displacements ``d`` (B, 2) px under
-    N(0, Σ) with Σ from the window's (σ_row, σ_col, ρ)."""
+    """Per-probe negative log-likelihood of displacements ``d`` (B, 2) px under N(0, Σ(params)), without the
+    constant log 2π: :meth:`hide.planners.window.WindowParams.nll` written with log(1 − ρ²) for its log1p
+    (tested equal). Kept as the fit of ``planner/ball@7`` ran it, so that the published weights reproduce
+    bit for bit."""
     import torch
 
     sr, sc, rho = params.sigma_row, params.sigma_col, params.rho
@@ -140,16 +142,20 @@ def main() -> None:
     layouts = [random_training_layout(layout_config, i) for i in range(args.layouts)]
     args.out.mkdir(parents=True, exist_ok=True)
     probes_path = args.out / "probes.npz"
-    t0 = time.perf_counter()
     if probes_path.is_file():  # a rerun (another fit) reuses the probes it collected
         with np.load(probes_path, allow_pickle=False) as z:
             probes = {k: z[k] for k in ("layout", "pos_rc", "disp_rc")}
+            collect_s = float(z["collect_s"]) if "collect_s" in z else float("nan")
+        if probes["layout"].size and int(probes["layout"].max()) >= args.layouts:
+            raise SystemExit(f"{probes_path} holds probes of {int(probes['layout'].max()) + 1} layouts, more than "
+                             f"--layouts {args.layouts}: give the --layouts (and --seed) they were collected with")
     else:
+        t0 = time.perf_counter()
         probes = collect(args, controller, layouts, cfg)
+        collect_s = time.perf_counter() - t0
         tmp = probes_path.with_name(".probes.tmp.npz")
-        np.savez(tmp, **probes)
+        np.savez(tmp, **probes, collect_s=np.float64(collect_s))
         tmp.replace(probes_path)
-    collect_s = time.perf_counter() - t0
 
     grids = torch.from_numpy(np.stack([occupancy(lay, cfg.pixels_per_cell) for lay in layouts]))
     frames = [GridFrame.for_layout(lay, cfg.cell_size, cfg.pixels_per_cell) for lay in layouts]
@@ -208,7 +214,7 @@ def main() -> None:
     d_held = disp[is_held].double().numpy()
     inv = np.linalg.inv(pooled)
     const_nll = float(np.mean(0.5 * np.einsum("bi,ij,bj->b", d_held, inv, d_held))
-                      + 0.5 * np.log(np.linalg.det(pooled)))
+                      + 0.5 * np.log(np.linalg.det(pooled)))  # as gaussian_nll: without log 2π
     start_nll, start_sig = nll_of(start_planner.attention, is_held)
     fit_nll, fit_sig = nll_of(window, is_held)
 

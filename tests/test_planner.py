@@ -188,6 +188,26 @@ def test_window_network_learns_from_the_loss(window_loss):
         assert "nll" in metrics
 
 
+def test_frozen_window_keeps_its_weights_while_the_rest_learns():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    occ = occupancy_from_rows(MAZE, 4)
+    buf = _random_batch(occ, 300, rng)
+    planner = HiDePlanner(PlannerConfig())
+    learner = PlannerLearner(planner, PlannerLearnerConfig(batch_size=64, window_loss="frozen"))
+    before = {k: v.clone() for k, v in planner.state_dict().items()}
+    for _ in range(3):
+        metrics = learner.update(buf.sample(64, rng))
+    assert "nll" not in metrics and all(p.grad is None for p in planner.attention.parameters())
+    changed = {k for k, v in planner.state_dict().items() if not torch.equal(v, before[k])}
+    assert any(k.startswith("mvprop.") for k in changed) and not any(k.startswith("attention.") for k in changed)
+    # the target's window stays too, up to the rounding of the Polyak average of two equal tensors
+    assert all(torch.allclose(v, before[k], rtol=1e-6, atol=1e-7)
+               for k, v in learner.target.state_dict().items() if k.startswith("attention."))
+    with pytest.raises(ValueError, match="bellman, likelihood, both or frozen"):
+        PlannerLearnerConfig(window_loss="fixed")
+
+
 def test_bellman_alone_reaches_sigma():
     """The soft mask carries the Bellman error into Σ (the reference's binarised mask does not)."""
     torch.manual_seed(0)

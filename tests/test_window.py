@@ -111,6 +111,16 @@ def test_likelihood_fit_recovers_the_displacement_covariance():
     np.testing.assert_allclose(cov, emp, atol=0.15)
 
 
+def test_window_nll_is_the_bivariate_gaussian() -> None:
+    g = torch.Generator().manual_seed(0)
+    sr, sc = 0.5 + 5 * torch.rand(64, generator=g), 0.5 + 5 * torch.rand(64, generator=g)
+    rho = 1.8 * torch.rand(64, generator=g) - 0.9
+    d = 6 * torch.randn(64, 2, generator=g)
+    cov = torch.stack([torch.stack([sr * sr, rho * sr * sc], -1), torch.stack([rho * sr * sc, sc * sc], -1)], -2)
+    exact = -torch.distributions.MultivariateNormal(torch.zeros(2), covariance_matrix=cov).log_prob(d)
+    torch.testing.assert_close(WindowParams(sr, sc, rho).nll(d), exact, atol=1e-4, rtol=1e-4)
+
+
 def test_bad_window_options_raise():
     with pytest.raises(ValueError, match="fixed7"):
         AttentionWindow("fixed7")  # type: ignore[arg-type]

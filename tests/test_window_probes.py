@@ -1,10 +1,9 @@
-"""``scripts/learn_window_probes.py`` (issue #19, the window): the probe likelihood is the Gaussian one, and a tiny
-real run (real MuJoCo probes of the published ball controller) refits only the window of ``planner/ball@6``
-into an artifact that ``hide import`` publishes."""
+"""``scripts/learn_window_probes.py`` (issue #19, the window): its likelihood is the window's, and a tiny real
+run (real MuJoCo probes of the published ball controller) refits only the window of ``planner/ball@6`` into an
+artifact that ``hide import`` publishes."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -19,25 +18,21 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _script():  # noqa: ANN202 - a module
-    spec = importlib.util.spec_from_file_location("learn_window_probes", ROOT / "scripts" / "learn_window_probes.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def test_probe_likelihood_is_the_window_nll_without_its_constant() -> None:
+    import importlib.util
 
-
-def test_probe_likelihood_is_the_bivariate_gaussian() -> None:
     from hide.planners.window import WindowParams
 
-    g = torch.Generator().manual_seed(0)
-    sr, sc = 0.5 + 5 * torch.rand(64, generator=g), 0.5 + 5 * torch.rand(64, generator=g)
-    rho = 1.8 * torch.rand(64, generator=g) - 0.9
+    spec = importlib.util.spec_from_file_location("learn_window_probes", ROOT / "scripts" / "learn_window_probes.py")
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    g = torch.Generator().manual_seed(1)
+    params = WindowParams(0.5 + 5 * torch.rand(64, generator=g), 0.5 + 5 * torch.rand(64, generator=g),
+                          1.8 * torch.rand(64, generator=g) - 0.9)
     d = 6 * torch.randn(64, 2, generator=g)
-    nll = _script().gaussian_nll(WindowParams(sr, sc, rho), d)
-    cov = torch.stack([torch.stack([sr * sr, rho * sr * sc], -1), torch.stack([rho * sr * sc, sc * sc], -1)], -2)
-    exact = -torch.distributions.MultivariateNormal(torch.zeros(2), covariance_matrix=cov).log_prob(d)
-    assert torch.allclose(nll + math.log(2 * math.pi), exact, atol=1e-4)
+    torch.testing.assert_close(script.gaussian_nll(params, d) + math.log(2 * math.pi), params.nll(d),
+                               atol=1e-4, rtol=1e-5)
 
 
 @pytest.mark.slow

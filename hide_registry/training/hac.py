@@ -95,7 +95,8 @@ class TrainConfig:
     window_loss: str = "both"
     """How the learned window is trained: ``bellman`` (the Bellman error through the soft mask),
     ``likelihood`` (Σ fitted to the displacements the controller achieved) or ``both`` — which the
-    ablation in docs/results/ball.md found robust across seeds."""
+    ablation in docs/results/ball.md found robust across seeds; ``frozen``: the window keeps the weights it
+    starts with (``planner_init``'s, e.g. fitted to the controller's probes)."""
     eval_every: int = 100
     """Episodes between greedy evaluations on the training layout."""
     eval_episodes: int = 10
