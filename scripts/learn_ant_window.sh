@@ -30,3 +30,14 @@ if [ "${BASELINES:-1}" = 1 ] && [ ! -f "$out/ant-validation-wprobe-starts.json" 
     --row "start: ball@6 with the ant's probe window, untuned=planner/ball-window-ant+controller/ant@3" \
     --row "planner/ball@6 untuned, no adapter=planner/ball@6+controller/ant@3"
 fi
+# Amendment 5: the ball's round-2 planners untouched on the ant, no adapter at all (seed 0 is planner/ball@6,
+# measured above; seeds 1 and 2 retrained by the ball's own recipe).
+if [ "${BALL_SEEDS:-0}" = 1 ] && [ ! -f "$out/ant-validation-ball-round2.json" ]; then
+  STEP=train SEEDS="1 2" HIDE=$HIDE scripts/learn_ball_round2.sh
+  for s in 1 2; do  # into the scratch registry, to pair each with the ant's controller
+    $HIDE list --registry "$reg" | grep -q "planner/ball-vgate-s$s" ||
+      $HIDE import "runs/learn-vgate-s$s/export/planner" --kind planner --name "ball-vgate-s$s" --registry "$reg"
+  done
+  $HIDE report --out "$out/ant-validation-ball-round2" --sets random-8x8,complex,simple --split validation \
+    --row "ball round-2 planner (seeds 1, 2) untouched, no adapter=planner/ball-vgate-s1+controller/ant@3,planner/ball-vgate-s2+controller/ant@3"
+fi

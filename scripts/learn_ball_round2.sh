@@ -3,6 +3,8 @@
 # passability (PlannerConfig.value_gate). Reproduces every run and table of docs/results/learning.md § 7.
 # Choices were made on validation and committed in results/learn/round2/choices.md before the one test run.
 # Every step resumes if killed (training checkpoints, hide report's .partial.json). 1 torch thread.
+# STEP=train SEEDS="1 2" scripts/learn_ball_round2.sh trains only those seeds' value-gated runs (seed 0 is
+# planner/ball@6).
 set -euo pipefail
 HIDE=${HIDE:-hide}
 PY=${PY:-python}
@@ -23,6 +25,10 @@ train() {  # seed gate
     --set planner_layer.reach_map=true --set planner_layer.value_gate="$2" --set planner_updates=20 \
     --set planner_batch=128 --set eval_every=25 --set window_loss=both --no-progress
 }
+if [ "${STEP:-all}" = train ]; then  # STEP=train SEEDS="1 2": only the value-gated runs of those seeds
+  for s in ${SEEDS:-0 1 2}; do train "$s" relative vgate; done
+  exit 0
+fi
 train 0 passability gate   # variant 2a: validation only (Amendment 1 of the choices)
 for s in 0 1 2; do train "$s" relative vgate; done
 
