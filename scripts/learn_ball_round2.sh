@@ -13,12 +13,7 @@ out=results/learn/round2
 extra=(--mazes "$out/validation-extra/random-8x8.maze" --mazes "$out/validation-extra/random-10x10.maze"
        --mazes "$out/validation-extra/dense-6x6.maze")
 
-# 1. Diagnosis on the extra validation pools: round 1's planner/ball@3, and the same weights with the gate.
-$PY scripts/learn_escape.py --planner "planner/ball@3 (round 1, seed 0)=planner/ball@3" \
-  --planner "planner/ball@3, value gated at evaluation=planner/ball@3?value_gate=relative" "${extra[@]}" \
-  --out "$out/escape-validation-extra.json"
-
-# 2. Training, 3 seeds (round 1's recipe + the gate).
+# One training run (round 1's recipe + the gate), run by step 2 below.
 train() {  # seed gate
   $HIDE train ball --maze random --seed "$1" --episodes 100 --run-dir "runs/learn-$3-s$1" \
     --set controller_from=controller/ball@2 --set planner_layer.line_of_sight=false \
@@ -29,6 +24,12 @@ if [ "${STEP:-all}" = train ]; then  # STEP=train SEEDS="1 2": only the value-ga
   for s in ${SEEDS:-0 1 2}; do train "$s" relative vgate; done
   exit 0
 fi
+# 1. Diagnosis on the extra validation pools: round 1's planner/ball@3, and the same weights with the gate.
+$PY scripts/learn_escape.py --planner "planner/ball@3 (round 1, seed 0)=planner/ball@3" \
+  --planner "planner/ball@3, value gated at evaluation=planner/ball@3?value_gate=relative" "${extra[@]}" \
+  --out "$out/escape-validation-extra.json"
+
+# 2. Training, 3 seeds.
 train 0 passability gate   # variant 2a: validation only (Amendment 1 of the choices)
 for s in 0 1 2; do train "$s" relative vgate; done
 
