@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -53,7 +53,7 @@ class PlannerLearnerConfig:
     """Weight of the reachability map's cross-entropy (only planners with ``reach_map``)."""
 
     def __post_init__(self) -> None:
-        if self.window_loss not in ("bellman", "likelihood", "both", "frozen"):
+        if self.window_loss not in get_args(WindowLoss):
             raise ValueError(f"window_loss must be bellman, likelihood, both or frozen, got {self.window_loss!r}")
         if not (0 < self.tau <= 1 and 0 <= self.gamma <= 1 and self.lr > 0 and self.batch_size > 0):
             raise ValueError(f"bad learner config: {self}")

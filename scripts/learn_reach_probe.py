@@ -25,6 +25,42 @@ import numpy as np
 from learn_figures import surroundings
 
 
+def start_at(layout: Any, r: int, c: int) -> Any | None:
+    """``layout`` with its start moved to free cell (r, c); None where no episode can start there (a free
+    pocket cut off from the goal)."""
+    from hide.agents.maze import Layout, MazeError, validate
+
+    rows = [list(row.replace("S", ".")) for row in layout.rows]
+    rows[r][c] = "S"
+    moved = Layout(tuple("".join(row) for row in rows), name=f"{layout.name}@{r},{c}")
+    try:
+        validate(moved)
+    except MazeError:
+        return None
+    return moved
+
+
+def probe(env: Any, controller: Any, layout: Any, seed: int, theta: float, distance: float, horizon: int,
+          reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """One fixed-duration probe: reset on ``layout`` with ``seed``, then drive the controller for ``horizon``
+    primitive steps toward the point ``distance`` m away at angle ``theta`` (handed at most ``reach`` m of it,
+    as the composed agent's adapter does, if ``reach``). The (start, end) world positions."""
+    from hide.hierarchy import shorten
+
+    obs, _ = env.reset(seed=seed, options={"layout": layout})
+    start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
+    target = start + distance * np.array([math.cos(theta), math.sin(theta)])
+    for _ in range(horizon):
+        toward = target - np.asarray(obs["achieved_goal"], dtype=np.float64)
+        if reach:
+            toward = shorten(toward, reach)
+        obs, _, terminated, truncated, _ = env.step(
+            controller.act(np.asarray(obs["observation"], dtype=np.float32), toward.astype(np.float32)))
+        if terminated or truncated:
+            break
+    return start, np.asarray(obs["achieved_goal"], dtype=np.float64)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--controller", default="controller/ball@2")
@@ -37,7 +73,6 @@ def main() -> None:
     import torch
 
     from hide.agents.eval_sets import get_set
-    from hide.agents.maze import Layout, MazeError, validate
     from hide.artifact import write_text_atomic
     from hide.hierarchy import make_env
     from hide.registry import Registry
@@ -54,27 +89,14 @@ def main() -> None:
                 kind = surroundings(layout, r, c) if (r, c) != tuple(layout.goal) else None
                 if kind is None:
                     continue
-                rows = [list(row.replace("S", ".")) for row in layout.rows]
-                rows[r][c] = "S"
-                probe_layout = Layout(tuple("".join(row) for row in rows), name=f"{layout.name}@{r},{c}")
-                try:
-                    validate(probe_layout)
-                except MazeError:  # a free pocket cut off from the goal: no episode starts there
+                probe_layout = start_at(layout, r, c)
+                if probe_layout is None:
                     continue
                 disp = []
                 for k in range(args.directions):
-                    theta = 2.0 * math.pi * k / args.directions
-                    obs, _ = env.reset(seed=li * 1000 + k, options={"layout": probe_layout})
-                    start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
-                    target = start + args.distance * np.array([math.cos(theta), math.sin(theta)])
-                    for _ in range(args.horizon):
-                        xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
-                        action = controller.act(np.asarray(obs["observation"], dtype=np.float32),
-                                                (target - xy).astype(np.float32))
-                        obs, _, terminated, truncated, _ = env.step(action)
-                        if terminated or truncated:
-                            break
-                    disp.append(np.asarray(obs["achieved_goal"], dtype=np.float64) - start)
+                    start, end = probe(env, controller, probe_layout, li * 1000 + k,
+                                       2.0 * math.pi * k / args.directions, args.distance, args.horizon)
+                    disp.append(end - start)
                 d = np.asarray(disp) / base.cell_size * 4.0  # metres → planner pixels (4 px per cell)
                 moment = d.T @ d / len(d)
                 moments[kind].append(np.linalg.eigvalsh(moment).tolist())

@@ -38,9 +38,10 @@ import numpy as np
 
 def collect(args: argparse.Namespace, controller: Any, layouts: list[Any], cfg: Any) -> dict[str, np.ndarray]:
     """Probes: for each layout, ``--starts`` random free cells × ``--directions`` random angles."""
+    from learn_reach_probe import probe, start_at
+
     from hide.agents.grid import GridFrame
-    from hide.agents.maze import Layout, MazeError, validate
-    from hide.hierarchy import make_env, shorten
+    from hide.hierarchy import make_env
 
     rng = np.random.default_rng(args.seed)
     env = make_env(args.body, layouts, args.horizon + 1)
@@ -51,29 +52,12 @@ def collect(args: argparse.Namespace, controller: Any, layouts: list[Any], cfg: 
         free = [(r, c) for r in range(layout.n_rows) for c in range(layout.n_cols) if layout.rows[r][c] != "#"
                 and (r, c) != tuple(layout.goal)]
         for k in rng.permutation(len(free))[: args.starts]:
-            r, c = free[int(k)]
-            rows = [list(row.replace("S", ".")) for row in layout.rows]
-            rows[r][c] = "S"
-            probe_layout = Layout(tuple("".join(row) for row in rows), name=f"{layout.name}@{r},{c}")
-            try:
-                validate(probe_layout)
-            except MazeError:  # a pocket cut off from the goal: no episode starts there
+            probe_layout = start_at(layout, *free[int(k)])
+            if probe_layout is None:
                 continue
             for theta in rng.uniform(0.0, 2.0 * math.pi, args.directions):
-                obs, _ = env.reset(seed=int(rng.integers(2**31)), options={"layout": probe_layout})
-                start = np.asarray(obs["achieved_goal"], dtype=np.float64).copy()
-                target = start + args.distance * np.array([math.cos(theta), math.sin(theta)])
-                for _ in range(args.horizon):
-                    xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
-                    toward = target - xy
-                    if args.reach:  # as the composed agent hands it: at most the controller's reach
-                        toward = shorten(toward, args.reach)
-                    action = controller.act(np.asarray(obs["observation"], dtype=np.float32),
-                                            toward.astype(np.float32))
-                    obs, _, terminated, truncated, _ = env.step(action)
-                    if terminated or truncated:
-                        break
-                end = np.asarray(obs["achieved_goal"], dtype=np.float64)
+                start, end = probe(env, controller, probe_layout, int(rng.integers(2**31)), float(theta),
+                                   args.distance, args.horizon, args.reach)
                 p0, p1 = frame.world_to_pixel(start), frame.world_to_pixel(end)
                 out["layout"].append(li)
                 out["pos_rc"].append(p0)

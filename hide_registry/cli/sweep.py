@@ -59,12 +59,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """One `hide train` per seed (each resumes from its own checkpoint if it was interrupted)."""
         from hide.cli.train import parse_overrides
-        from hide.sweep import TRAIN_METHODS, Sweep, train_cells, train_config, train_config_class
+        from hide.sweep import Sweep, train_cells, train_config, train_config_class
 
         if body not in ("ball", "ant"):
             raise _fail(f"hide sweep train runs ball or ant, not {body!r}")
-        if method not in TRAIN_METHODS:
-            raise _fail(f"unknown method {method!r}; expected one of {', '.join(TRAIN_METHODS)}")
         try:
             overrides = parse_overrides(set_, train_config_class(method))
             if episodes is not None:
