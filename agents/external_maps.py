@@ -31,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 
 from hide.agents.grid import GridFrame
-from hide.agents.maze import FREE, GOAL, START, WALL, Layout, MazeError, validate
+from hide.agents.maze import FREE, GOAL, START, WALL, Layout, MazeError, read_text_file, validate
 
 UNKNOWN = -1
 Unknown = Literal["wall", "free"]
@@ -156,7 +156,7 @@ def read_ros_map(path: str | Path) -> OccupancyMap:
     path = Path(path)
     source = str(path)
     try:
-        meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+        meta = yaml.safe_load(read_text_file(path))
     except yaml.YAMLError as exc:
         raise MazeError(f"invalid YAML: {exc}", source=source) from None
     if not isinstance(meta, dict) or not {"image", "resolution", "origin"} <= set(meta):
@@ -237,7 +237,7 @@ def occupancy_grid_from_dict(msg: dict[str, Any], name: str = "map", source: str
 def read_occupancy_grid_json(path: str | Path) -> OccupancyMap:
     path = Path(path)
     try:
-        msg = json.loads(path.read_text(encoding="utf-8"))
+        msg = json.loads(read_text_file(path))
     except json.JSONDecodeError as exc:
         raise MazeError(f"invalid JSON: {exc.msg}", source=str(path), line=exc.lineno, column=exc.colno) from None
     return occupancy_grid_from_dict(msg, path.stem, str(path))

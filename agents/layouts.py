@@ -38,6 +38,7 @@ from hide.agents.maze import (
     load_maze_file,
     maze_map_layouts,
     parse_maze_text,
+    read_text_file,
     validate,
     write_maze_file,
 )
@@ -164,6 +165,29 @@ def suite_file(name: str) -> Path:
     return path
 
 
+def bundled_mazes() -> dict[str, Path]:
+    """Every bundled layout file by name: ``complex``, ``random-8x8``, …, and the validation twins as
+    ``validation/random-8x8`` (the files of ``agents/data/``, shipped as package data)."""
+    data = Path(str(resources.files(__package__).joinpath("data")))
+    found = {p.stem: p for p in sorted(data.glob("*.maze"))}
+    found.update({f"validation/{p.stem}": p for p in sorted((data / "validation").glob("*.maze"))})
+    return found
+
+
+def maze_file(name: str | Path) -> Path:
+    """``name`` itself if it is a file, else the bundled layout file of that name (``.maze`` optional):
+    ``maze_file("complex")`` is the bundled ``complex.maze`` from any directory. :class:`FileNotFoundError`
+    naming the bundled names otherwise."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    stem = str(name)[:-5] if str(name).endswith(".maze") else str(name)
+    bundled = bundled_mazes()
+    if stem in bundled and not path.exists():
+        return bundled[stem]
+    raise FileNotFoundError(f"{name}: no such file; bundled mazes by name: {', '.join(bundled)}")
+
+
 def load_bundled(name: str) -> list[Layout]:
     """All layouts of a bundled file (see :func:`suite_file`)."""
     return load_maze_file(suite_file(name))
@@ -226,7 +250,7 @@ def read_layouts(path: str | Path, map_cell: float = 1.0) -> list[Layout]:
         return read_map_layouts(path, map_cell)
     if path.suffix.lower() != ".json":
         return load_maze_file(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text_file(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -21,6 +21,10 @@ from pathlib import Path
 WALL, FREE, START, GOAL = "#", ".", "S", "G"
 _NAME_COMMENT = re.compile(r"^;\s*name:\s*(\S.*)$")
 SYMBOLS = frozenset(WALL + FREE + START + GOAL)
+MAX_SIDE = 44
+"""The most cells a layout may have per side (wall fence included): the largest the maze environments run at
+their 4 m cells — MuJoCo refuses a top camera whose view (44 × 4 m, 2 % margin) passes 180 m. Checked first
+by :func:`validate`, so an oversized file fails at once, naming it, instead of in the environment."""
 
 
 class MazeError(ValueError):
@@ -160,6 +164,11 @@ def validate(layout: Layout, *, source: str = "<maze>", index: int | None = None
     """
     if not layout.rows:
         raise MazeError("empty layout", source=source, layout=index)
+    rows, cols = len(layout.rows), max(len(r) for r in layout.rows)
+    if max(rows, cols) > MAX_SIDE:
+        raise MazeError(f"the layout is {rows}×{cols} cells; at most {MAX_SIDE}×{MAX_SIDE} are supported (the maze "
+                        f"environments' limit at 4 m cells)", source=source, layout=index,
+                        line=line_numbers[0] if line_numbers else first_line, column=1)
 
     def line_of(i: int) -> int:
         return line_numbers[i] if line_numbers is not None else first_line + i
@@ -225,7 +234,23 @@ def parse_maze_text(text: str, source: str = "<maze>") -> list[Layout]:
 def load_maze_file(path: str | Path) -> list[Layout]:
     """Read a ``.maze`` file."""
     path = Path(path)
-    return parse_maze_text(path.read_text(encoding="utf-8"), source=str(path))
+    return parse_maze_text(read_text_file(path), source=str(path))
+
+
+def read_text_file(path: str | Path) -> str:
+    """A layout file's text; :class:`MazeError` naming the file if it is not UTF-8 text (a binary file)."""
+    path = Path(path)
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise MazeError(f"not a text file (byte {exc.start} is not UTF-8): expected a .maze text or maze_map "
+                        "JSON", source=str(path), line=line) from None
+    if "\x00" in text:
+        raise MazeError("not a text file (it holds NUL bytes): expected a .maze text or maze_map JSON",
+                        source=str(path), line=text.count("\n", 0, text.index("\x00")) + 1)
+    return text
 
 
 def write_maze_file(path: str | Path, layouts: Iterable[Layout], header: str = "",

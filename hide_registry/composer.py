@@ -27,8 +27,10 @@ from typing import Any
 import numpy as np
 
 from hide.artifact import Artifact, ArtifactError, load_artifact, make_manifest
+from hide.cards import RECORD as CARDS_RECORD
+from hide.cards import adapter_key
 from hide.interface import InterfaceSpec
-from hide.refs import STABLE, Ref, RefError, validate_name
+from hide.refs import STABLE, Ref, RefError, parse_ref, validate_name
 from hide.store import Resolved, Store
 
 AGENT_LAYER_TYPE = "hide.agent.hierarchical"
@@ -380,6 +382,8 @@ class Composition:
     """One line per adapter field: its value, where it came from and why (:func:`derive_adapter`)."""
     stable: Resolved | None = None
     """After saving: what the agent name's bare reference (``@stable``) resolves to."""
+    picked: Pick | None = None
+    """Where :func:`compose` picked the versions from the compatibility record (:func:`pick_pair`)."""
 
     @property
     def ok(self) -> bool:
@@ -393,7 +397,8 @@ class Composition:
                 "derivation": [d.to_dict() for d in self.derivation],
                 "horizon": self.horizon, "notes": list(self.notes),
                 "agent": self.agent.record() if self.agent else None,
-                "stable": self.stable.record() if self.stable else None}
+                "stable": self.stable.record() if self.stable else None,
+                "picked": self.picked.to_dict() if self.picked else None}
 
 
 def _interface(resolved: Resolved) -> InterfaceSpec:
@@ -476,7 +481,7 @@ def compose(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref, 
             adapter: Adapter | str | None = None, check_only: bool = False,
             horizon: int | None = None, reach: float | None = None, margin: int | None = None,
             clearance: float | None = None, strict: bool = False, promote: bool = False,
-            results: dict[str, Any] | None = None, scale: float | None = None) -> Composition:
+            results: dict[str, Any] | None = None, scale: float | None = None, pick: bool = True) -> Composition:
     """Check a planner/controller pair and, if it fits (and not ``check_only``), publish ``agent/<name>``.
 
     ``name`` defaults to ``<planner name>-<controller name>``; ``adapter``, the overrides and ``strict`` as
@@ -484,9 +489,25 @@ def compose(registry: Store, planner_ref: str | Ref, controller_ref: str | Ref, 
     adapter (sealed) and its derivation. Publishing never moves what the name's bare reference resolves
     to (:meth:`Store.keep_stable`) unless ``promote``. ``results`` (eval records) go into the manifest.
     A pair that does not fit is returned with ``mismatches`` filled and nothing saved.
+
+    ``pick`` (default): a **bare** planner or controller reference (``--planner ball``) gets the versions with the
+    best recorded validation result for this pair and these options (:func:`pick_pair`, the registry's
+    compatibility record); ``result.picked`` and the first notes say what was picked and why. A reference with a
+    version or alias (``planner/ball@6``) is kept as given; with no record the stable versions are used.
     """
+    picked = None
+    if pick:
+        p_ref = planner_ref if isinstance(planner_ref, Ref) else parse_ref(planner_ref, "planner")
+        c_ref = controller_ref if isinstance(controller_ref, Ref) else parse_ref(controller_ref, "controller")
+        picked = pick_pair(registry, p_ref, c_ref, adapter=adapter, horizon=horizon, reach=reach, margin=margin,
+                           clearance=clearance, strict=strict, scale=scale)
+        if picked is not None:
+            planner_ref, controller_ref = picked.planner, picked.controller
     result = check_pair(registry, planner_ref, controller_ref, adapter, horizon, reach, margin, clearance, strict,
                         scale)
+    if picked is not None:
+        result.picked = picked
+        result.notes = [*picked.lines, *result.notes]
     agent_name = validate_name(name or f"{result.planner.name}-{result.controller.name}", "agent name")
     if check_only or not result.ok:
         return result
@@ -685,3 +706,338 @@ def compat_matrix(registry: Store) -> dict[str, Any]:
                           "measured": _measured(registry, p, c)})
     return {"registry": str(registry.root), "planners": [str(p.ref) for p in planners],
             "controllers": [str(c.ref) for c in controllers], "pairs": pairs}
+
+
+# ------------------------------------------------------------------------------------------------
+# best by evidence: the compatibility record and the pick `hide compose` makes from it
+# ------------------------------------------------------------------------------------------------
+RECORD = CARDS_RECORD
+"""The compatibility record at a registry's root (``models/compatibility.json``): measured success per
+planner-version × controller-version pair, each entry with its sets, episodes, seeds, adapter, source file and
+command. Derived from recorded result files (:func:`record_from_results`); it hashes nothing and moves nothing."""
+RECORD_SCHEMA = "hide.compatibility/1"
+PICK_RULE = ("the highest pooled validation success on the sets (same episodes and seed) that every compared pair "
+             "was measured on; ties → the stable versions, then the lower versions; a version that a later one "
+             "corrects (same weights, truer interface) is skipped; an explicit version or alias is never changed; "
+             "a record counts only for the adapter and H it was measured with")
+
+
+def load_record(registry: Store) -> list[dict[str, Any]]:
+    """The entries of the compatibility record(s) of ``registry`` (every root it searches, first root first);
+    ``[]`` where there is none. A record that is not this schema is an error, never silently skipped."""
+    from pathlib import Path
+
+    entries: list[dict[str, Any]] = []
+    for root in getattr(registry, "roots", None) or [registry.root]:
+        path = Path(root) / RECORD
+        if not path.is_file():
+            continue
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise ArtifactError(f"{path} is not valid JSON: {exc}") from exc
+        if not isinstance(data, dict) or data.get("schema") != RECORD_SCHEMA or not isinstance(data.get("entries"),
+                                                                                            list):
+            raise ArtifactError(f"{path}: not a {RECORD_SCHEMA} record")
+        entries += [e for e in data["entries"] if isinstance(e, dict)]
+    return entries
+
+
+def _adapter_key(adapter: dict[str, Any] | None) -> str:
+    """An adapter as a comparable string (identity and ``None`` alike): :func:`hide.cards.adapter_key`."""
+    return adapter_key(adapter)
+
+
+def _superseded(registry: Store, kind: str, name: str) -> set[int]:
+    """Versions of ``kind/name`` that a later version corrects (``manifest.corrects.from``)."""
+    out = set()
+    for version in registry.versions(kind, name):
+        source = (registry.resolve(Ref(kind, name, version)).manifest.get("corrects") or {}).get("from")
+        if isinstance(source, str) and "@" in source:
+            base, _, v = source.partition("@")
+            if base == f"{kind}/{name}" and v.isdigit():
+                out.add(int(v))
+    return out
+
+
+@dataclass
+class Candidate:
+    """One planner × controller pair with validation evidence for the adapter and H it would be composed with."""
+
+    planner: Resolved
+    controller: Resolved
+    sets: dict[tuple[str, int, Any], dict[str, Any]]
+    """(set name, episodes, seed) → the entry's record of that set."""
+    sources: list[str]
+
+    @property
+    def label(self) -> str:
+        return f"{self.planner.ref} + {self.controller.ref}"
+
+    def pooled(self, keys: list[tuple[str, int, Any]]) -> tuple[int, int]:
+        return (sum(int(self.sets[k]["successes"]) for k in keys), sum(int(self.sets[k]["episodes"]) for k in keys))
+
+
+@dataclass
+class Pick:
+    """What :func:`pick_pair` chose and why (``lines``), with every pair it compared."""
+
+    planner: Ref
+    controller: Ref
+    lines: list[str]
+    compared: list[dict[str, Any]] = field(default_factory=list)
+    moved: bool = False
+    """Whether the pick differs from what the bare references resolve to (the stable versions)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"planner": str(self.planner), "controller": str(self.controller), "moved": self.moved,
+                "why": list(self.lines), "compared": self.compared, "rule": PICK_RULE}
+
+
+def _candidate_sets(entries: list[dict[str, Any]]) -> tuple[dict[tuple[str, int, Any], dict[str, Any]], list[str]]:
+    sets: dict[tuple[str, int, Any], dict[str, Any]] = {}
+    sources: list[str] = []
+    for entry in entries:
+        for set_name, rec in (entry.get("sets") or {}).items():
+            if (not isinstance(rec, dict) or not isinstance(rec.get("episodes"), int) or rec["episodes"] < 1
+                    or not isinstance(rec.get("successes"), int) or not 0 <= rec["successes"] <= rec["episodes"]):
+                continue
+            sets.setdefault((set_name, rec["episodes"], rec.get("seed")), {**rec, "source": entry.get("source")})
+        if entry.get("source") and entry["source"] not in sources:
+            sources.append(str(entry["source"]))
+    return sets, sources
+
+
+def pick_pair(registry: Store, planner_ref: Ref, controller_ref: Ref, **options: Any) -> Pick | None:
+    """For a bare planner and/or controller reference, the versions with the best recorded validation result.
+
+    ``options`` are :func:`check_pair`'s (adapter, horizon, reach, margin, clearance, strict, scale): a record
+    counts for a candidate pair only if it was measured with the adapter and H this composition would get. A
+    side given with a version or alias (``planner/ball@6``) is kept as given. ``None`` when neither side is
+    bare or no candidate has a validation record (then the stable versions are used, as before). The rule is
+    :data:`PICK_RULE`."""
+    if not (planner_ref.bare or controller_ref.bare):
+        return None
+    entries = [e for e in load_record(registry) if e.get("split") == "validation"]
+    if not entries:
+        return None
+    stable_p, stable_c = registry.resolve(planner_ref, "planner"), registry.resolve(controller_ref, "controller")
+
+    def side(ref: Ref, stable: Resolved) -> list[Resolved]:
+        if not ref.bare:
+            return [stable]
+        skip = _superseded(registry, ref.kind, ref.name)
+        return [registry.resolve(Ref(ref.kind, ref.name, v)) for v in registry.versions(ref.kind, ref.name)
+                if v not in skip or v == stable.version]
+
+    by_sha: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for e in entries:
+        key = ((e.get("planner") or {}).get("sha256"), (e.get("controller") or {}).get("sha256"))
+        by_sha.setdefault(key, []).append(e)  # type: ignore[arg-type]
+    candidates: list[Candidate] = []
+    for p in side(planner_ref, stable_p):
+        for c in side(controller_ref, stable_c):
+            found = by_sha.get((p.sha256, c.sha256))
+            if not found:
+                continue
+            comp = check_pair(registry, p.ref, c.ref, **options)
+            if not comp.ok:
+                continue
+            want = _adapter_key(comp.adapter.to_dict() if comp.adapter else None)
+            same = [e for e in found if _adapter_key(e.get("adapter")) == want
+                    and e.get("horizon") in (None, comp.horizon)]
+            sets, sources = _candidate_sets(same)
+            if sets:
+                candidates.append(Candidate(p, c, sets, sources))
+    if not candidates:
+        return None
+
+    def is_stable(cand: Candidate) -> bool:
+        return cand.planner.ref == stable_p.ref and cand.controller.ref == stable_c.ref
+
+    compared = sorted(candidates, key=lambda k: (not is_stable(k), k.planner.version, k.controller.version))
+    dropped: list[Candidate] = []
+    common = set.intersection(*(set(k.sets) for k in compared))
+    while not common and len(compared) > 1:  # drop the least-measured pair (never the stable one) until some overlap
+        victim = min((k for k in compared if not is_stable(k)),
+                     key=lambda k: (sum(r["episodes"] for r in k.sets.values()), -k.planner.version,
+                                    -k.controller.version))
+        compared.remove(victim)
+        dropped.append(victim)
+        common = set.intersection(*(set(k.sets) for k in compared))
+    keys = sorted(common)
+
+    def score(k: Candidate) -> float:
+        s, n = k.pooled(keys)
+        return s / n if n else 0.0
+
+    best = sorted(compared, key=lambda k: (-score(k), not is_stable(k), k.planner.version, k.controller.version))[0]
+    from hide.stats import wilson_interval
+
+    def line(k: Candidate) -> str:
+        s, n = k.pooled(keys)
+        lo, hi = wilson_interval(s, n)
+        tag = f" ({default})" if is_stable(k) else ""
+        return f"{k.label}{tag}: {s}/{n} = {100 * s / n:.1f} % [95 % {100 * lo:.1f}–{100 * hi:.1f}]"
+
+    default = "the stable versions" if planner_ref.bare and controller_ref.bare else "the versions given"
+    names = sorted({k[0] for k in keys})
+    lines = [f"picked {best.label} by the compatibility record ({RECORD}): the best recorded validation success for "
+             f"{planner_ref.base} × {controller_ref.base} on {len(names)} set(s): {', '.join(names)}"]
+    lines += [f"  {line(k)}" + ("  ← picked" if k is best else "") for k in compared]
+    if not any(is_stable(k) for k in compared):
+        lines.append(f"  {stable_p.ref} + {stable_c.ref} ({default}): no validation record for this adapter and H")
+    lines += [f"  not compared (its sets do not overlap): {k.label}" for k in dropped]
+    evidence = dict.fromkeys(str(k.sets[key]["source"]) for k in compared for key in keys)
+    lines.append(f"  evidence: {', '.join(evidence)}")
+    lines.append(f"  override with an explicit version, e.g. --planner {best.planner.ref} "
+                 f"--controller {best.controller.ref}")
+    records = [{"planner": str(k.planner.ref), "controller": str(k.controller.ref), "stable": is_stable(k),
+                "successes": k.pooled(keys)[0], "episodes": k.pooled(keys)[1], "sources": k.sources}
+               for k in compared]
+    moved = (best.planner.ref, best.controller.ref) != (stable_p.ref, stable_c.ref)
+    return Pick(best.planner.ref, best.controller.ref, lines, records + [
+        {"planner": str(k.planner.ref), "controller": str(k.controller.ref), "not_compared": True} for k in dropped],
+        moved)
+
+
+def _set_record(rec: dict[str, Any]) -> dict[str, Any]:
+    keep = ("episodes", "successes", "seed", "max_steps", "mean_steps_success")
+    return {k: rec[k] for k in keep if rec.get(k) is not None}
+
+
+def _layer_pair(registry: Store, resolved: list[dict[str, Any]]) -> tuple[Resolved, Resolved] | None:
+    """The published planner and controller a result's ``resolved`` list names, each with the sha256 it was
+    evaluated with; ``None`` if either is missing or is no longer that file."""
+    found: dict[str, Resolved] = {}
+    for rec in resolved:
+        if rec.get("kind") in ("planner", "controller") and isinstance(rec.get("ref"), str):
+            try:
+                res = registry.resolve(rec["ref"], rec["kind"])
+            except ArtifactError:
+                return None
+            if res.sha256 != rec.get("sha256"):
+                return None
+            found[rec["kind"]] = res
+    return (found["planner"], found["controller"]) if set(found) == {"planner", "controller"} else None
+
+
+def _entry(p: Resolved, c: Resolved, adapter: dict[str, Any] | None, horizon: Any, split: str, sets: dict[str, Any],
+           source: str, command: Any, evaluated_as: str) -> dict[str, Any]:
+    return {"planner": {"ref": str(p.ref), "sha256": p.sha256}, "controller": {"ref": str(c.ref), "sha256": c.sha256},
+            "adapter": adapter if _adapter_key(adapter) != "none" else None, "horizon": horizon, "split": split,
+            "sets": sets, "evaluated_as": evaluated_as, "source": source, "command": command}
+
+
+def record_from_results(registry: Store, project: Any, files: list[Any] | None = None) -> dict[str, Any]:
+    """Build the compatibility record from recorded result files under ``project`` (default: every
+    ``results/**/*.json``) and the agents' manifests in ``registry``.
+
+    Taken: ``hide report`` files (each member whose layers are published with the sha256 they were evaluated with;
+    its adapter is rebuilt exactly as the report built it: the fields its spec names, the scale derived), ``hide
+    eval --json`` files on a validation maze (``agents/data/validation/``), and each agent manifest's recorded
+    sets. Members that are training runs (``run:``) or unpublished layers are left out. Identical measurements
+    recorded twice are kept once."""
+    from pathlib import Path
+    from urllib.parse import parse_qsl
+
+    root = Path(project)
+    paths = sorted(Path(f) for f in files) if files is not None else sorted((root / "results").glob("**/*.json"))
+    entries: list[dict[str, Any]] = []
+    for path in paths:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            continue
+        if not isinstance(data, dict):
+            continue
+        source = path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
+        if isinstance(data.get("rows"), list) and data.get("split") in ("validation", "test"):
+            for row in data["rows"]:
+                for member in (row.get("members") or []) if isinstance(row, dict) else []:
+                    spec = str(member.get("spec", ""))
+                    pair = _layer_pair(registry, member.get("resolved") or [])
+                    if pair is None or spec.startswith("run:"):
+                        continue
+                    if spec.startswith("agent/"):
+                        agent = next((r for r in member["resolved"] if r.get("kind") == "agent"), None)
+                        try:
+                            config = registry.resolve(agent["ref"], "agent").manifest.get("config") or {}
+                        except (ArtifactError, TypeError, KeyError):
+                            continue
+                        adapter, horizon = config.get("adapter"), config.get("horizon")
+                    else:
+                        query = dict(parse_qsl(spec.partition("?")[2]))
+                        comp = check_pair(registry, pair[0].ref, pair[1].ref, adapter="auto",
+                                          reach=float(query.get("reach", 0.0)),
+                                          clearance=float(query.get("clearance", 0.0)),
+                                          margin=int(query.get("margin", 0)))
+                        adapter, horizon = (comp.adapter.to_dict() if comp.adapter else None), comp.horizon
+                    sets = {name: _set_record(r) for name, r in (member.get("results") or {}).items()
+                            if isinstance(r, dict) and r.get("split", data["split"]) == data["split"]}
+                    if sets:
+                        entries.append(_entry(*pair, adapter, horizon, data["split"], sets, source,
+                                              data.get("command"), spec))
+        elif isinstance(data.get("resolved"), list) and isinstance(data.get("mazes"), str):
+            mazes = Path(data["mazes"]).as_posix()
+            if "agents/data/validation/" not in mazes or not isinstance(data.get("episodes"), int):
+                continue
+            pair = _layer_pair(registry, data["resolved"])
+            if pair is None:
+                continue
+            name = mazes.split("agents/data/", 1)[1].removesuffix(".maze")
+            entries.append(_entry(*pair, data.get("adapter"), data.get("horizon"), "validation",
+                                  {name: _set_record(data)}, source, data.get("command"),
+                                  str(data["resolved"][0].get("ref"))))
+    for entry in registry.list("agent"):
+        for version in entry.versions:
+            agent = registry.resolve(Ref("agent", entry.name, version))
+            m = agent.manifest
+            pair = _layer_pair(registry, list((m.get("layers") or {}).values()))
+            results = m.get("results") or {}
+            if pair is None or not results.get("sets"):
+                continue
+            for split in ("validation", "test"):
+                sets = {n: _set_record(r) for n, r in results["sets"].items()
+                        if isinstance(r, dict) and ("validation" in n) == (split == "validation")}
+                if sets:
+                    base = next((Path(r) for r in getattr(registry, "roots", None) or [registry.root]
+                                 if agent.path.is_relative_to(r)), agent.path.parents[2])
+                    entries.append(_entry(*pair, (m.get("config") or {}).get("adapter"),
+                                          (m.get("config") or {}).get("horizon"), split, sets,
+                                          f"{base.name}/{agent.path.relative_to(base).as_posix()}/manifest.json",
+                                          results.get("command"), str(agent.ref)))
+    unique: dict[str, dict[str, Any]] = {}
+    for e in entries:
+        key = json.dumps([e["planner"], e["controller"], _adapter_key(e["adapter"]), e["horizon"], e["split"],
+                          e["sets"]], sort_keys=True)
+        unique.setdefault(key, e)
+    return {"schema": RECORD_SCHEMA, "rule": PICK_RULE,
+            "made_by": "hide.composer.record_from_results(the bundled registry, the project root): "
+                       "python -c \"from hide.composer import write_record; write_record()\"",
+            "entries": list(unique.values())}
+
+
+def write_record(registry: Store | None = None, project: Any = None) -> Any:
+    """(Re)write ``<registry root>/compatibility.json`` from the project's recorded results (atomically)."""
+    import os
+    from pathlib import Path
+
+    from hide.store import default_root
+
+    reg = registry if registry is not None else Store(default_root())
+    proj = Path(project) if project is not None else Path(__file__).resolve().parent.parent
+    record = record_from_results(reg, proj)
+    path = Path(reg.root) / RECORD
+    try:  # hand-written notes per reference (shown on the cards) are kept across rebuilds
+        notes = json.loads(path.read_text(encoding="utf-8")).get("notes")
+    except (OSError, ValueError, AttributeError):
+        notes = None
+    if isinstance(notes, dict) and notes:
+        record["notes"] = notes
+    tmp = path.with_name(f".{RECORD}.tmp")
+    head = {k: v for k, v in record.items() if k != "entries"}
+    body = ",\n".join("  " + json.dumps(e, sort_keys=True) for e in record["entries"])  # one entry a line
+    tmp.write_text(json.dumps(head, indent=1)[:-2] + ',\n "entries": [\n' + body + "\n ]\n}\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path

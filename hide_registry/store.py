@@ -11,7 +11,13 @@ Layout::
     <root>/planner/ball/aliases.json        {"stable": 1}
     <root>/.staging/<host>-<pid>-<random>/  in-flight publishes (ignored by list/resolve)
 
-The root is ``$HIDE_REGISTRY`` if set, else the bundled registry (:func:`default_root`).
+Where it lives: ``Store(DIR)`` (``--registry DIR``) or ``$HIDE_REGISTRY`` is one root, read and written.
+``Store()`` with neither is the **user's registry over the bundled one**: writes (publish, import, compose,
+alias) go to :func:`user_root` (``$HIDE_HOME/models``, ``$HIDE_HOME`` defaulting to the user's data folder,
+``~/.local/share/hide``), and reads search it, then the bundled registry (:func:`bundled_root`), which is
+never written — neither ``site-packages/hide/bundled_models`` nor a checkout's git-tracked ``models/``. The
+two are one version space: a version published into the user's registry takes the next number after the
+bundled ones, and an alias set there (``hide alias planner/ball@6 stable``) overrides the bundled alias.
 
 Versions are integers, immutable once published. ``latest`` always means the highest published
 version (it is computed, never stored, so it cannot go stale); user aliases such as ``stable`` move only
@@ -43,7 +49,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import hide
 from hide.artifact import (
     KINDS,
     MANIFEST,
@@ -64,6 +69,7 @@ if TYPE_CHECKING:
     import torch
 
 ENV_VAR = "HIDE_REGISTRY"
+HOME_VAR = "HIDE_HOME"
 STAGING = ".staging"
 ALIASES = "aliases.json"
 STALE_AFTER_S = 24 * 3600.0
@@ -74,13 +80,32 @@ class NotFoundError(ArtifactError):
     """A reference that names nothing in the registry (exit code 1 in the CLI)."""
 
 
+def bundled_root() -> Path:
+    """The bundled registry: ``hide_registry/bundled_models``, which is the repository's ``models/`` (a
+    symbolic link in a checkout, package data in an installed wheel). Read-only for :class:`Store`."""
+    return (Path(__file__).parent / "bundled_models").resolve()  # beside this module, in hide/
+
+
+def hide_home() -> Path:
+    """``$HIDE_HOME``, else ``$XDG_DATA_HOME/hide``, else ``~/.local/share/hide``."""
+    env = os.environ.get(HOME_VAR)
+    if env:
+        return Path(env).expanduser()
+    data = os.environ.get("XDG_DATA_HOME")
+    return (Path(data).expanduser() if data else Path.home() / ".local" / "share") / "hide"
+
+
+def user_root() -> Path:
+    """The user's registry, where a default :class:`Store` writes: ``hide_home() / "models"``."""
+    return hide_home() / "models"
+
+
 def default_root() -> Path:
-    """``$HIDE_REGISTRY`` if set, else the bundled registry: ``hide_registry/bundled_models``, which is the
-    repository's ``models/`` (a symbolic link in a checkout, package data in an installed wheel)."""
+    """``$HIDE_REGISTRY`` if set, else the bundled registry (what a default :class:`Store` reads last)."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    return (Path(hide.__file__).parent / "bundled_models").resolve()
+    return bundled_root()
 
 
 @dataclass(frozen=True)
@@ -149,29 +174,65 @@ class Store:
     """
 
     def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
-        self.root = Path(root).expanduser() if root is not None else default_root()
+        self.read_only: tuple[Path, ...] = ()
+        """Registries searched after :attr:`root`, never written (the bundled one, for a default store)."""
+        if root is not None:
+            self.root = Path(root).expanduser()
+        elif os.environ.get(ENV_VAR):
+            self.root = default_root()
+        else:
+            self.root = user_root()
+            bundled = bundled_root()
+            if self.root.resolve() != bundled:
+                self.read_only = (bundled,)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({str(self.root)!r})"
+        extra = "".join(f", read_only={str(r)!r}" for r in self.read_only)
+        return f"{type(self).__name__}({str(self.root)!r}{extra})"
+
+    @property
+    def roots(self) -> tuple[Path, ...]:
+        """Every registry a read searches, in order: :attr:`root` (written), then :attr:`read_only`."""
+        return (self.root, *self.read_only)
+
+    def describe(self) -> str:
+        """The roots as one phrase for messages: ``/a`` or ``/a (then /b, read-only)``."""
+        rest = ", ".join(map(str, self.read_only))
+        return f"{self.root} (then {rest}, read-only)" if rest else str(self.root)
 
     # ---------------------------------------------------------------------------------------------
     # reading
     # ---------------------------------------------------------------------------------------------
     def _name_dir(self, kind: str, name: str) -> Path:
+        """Where ``kind/name`` is written: under :attr:`root`."""
         if kind not in KINDS:
             raise ArtifactError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
         return self.root / kind / validate_name(name)
 
-    def versions(self, kind: str, name: str) -> list[int]:
-        """Published versions of ``kind/name``, ascending (empty if none)."""
-        d = self._name_dir(kind, name)
+    def _name_dirs(self, kind: str, name: str) -> list[Path]:
+        """Where ``kind/name`` is read, in search order (every root)."""
+        first = self._name_dir(kind, name)
+        return [first, *(r / kind / name for r in self.read_only)]
+
+    @staticmethod
+    def _dir_versions(d: Path) -> list[int]:
         if not d.is_dir():
             return []
-        return sorted(int(p.name) for p in d.iterdir() if p.name.isdigit() and (p / MANIFEST).is_file())
+        return [int(p.name) for p in d.iterdir() if p.name.isdigit() and (p / MANIFEST).is_file()]
 
-    def aliases(self, kind: str, name: str) -> dict[str, int]:
-        """User aliases of ``kind/name`` (``latest`` is computed, not listed here)."""
-        path = self._name_dir(kind, name) / ALIASES
+    def _version_dir(self, kind: str, name: str, version: int) -> Path:
+        """The directory of one version: in the first root that has it."""
+        for d in self._name_dirs(kind, name):
+            if (d / str(version) / MANIFEST).is_file():
+                return d / str(version)
+        return self._name_dir(kind, name) / str(version)
+
+    def versions(self, kind: str, name: str) -> list[int]:
+        """Published versions of ``kind/name`` in every root, ascending (empty if none)."""
+        return sorted({v for d in self._name_dirs(kind, name) for v in self._dir_versions(d)})
+
+    @staticmethod
+    def _read_aliases(path: Path) -> dict[str, int]:
         if not path.is_file():
             return {}
         try:
@@ -180,6 +241,14 @@ class Store:
             raise ArtifactError(f"{path} is not valid JSON: {exc}") from exc
         return {str(k): int(v) for k, v in data.items()}
 
+    def aliases(self, kind: str, name: str) -> dict[str, int]:
+        """User aliases of ``kind/name`` (``latest`` is computed, not listed here); an alias set in
+        :attr:`root` overrides the same alias of a read-only registry."""
+        merged: dict[str, int] = {}
+        for d in reversed(self._name_dirs(kind, name)):
+            merged.update(self._read_aliases(d / ALIASES))
+        return merged
+
     def resolve(self, ref: str | Ref, kind: str | None = None) -> Resolved:
         """The exact version a reference names; :class:`NotFoundError` listing what exists otherwise."""
         parsed = ref if isinstance(ref, Ref) else parse_ref(ref, kind)
@@ -187,7 +256,7 @@ class Store:
         if not versions:
             known = [e.name for e in self.list(parsed.kind)]
             hint = f"; {parsed.kind}s here: {', '.join(known)}" if known else f"; no {parsed.kind}s published"
-            raise NotFoundError(f"{parsed.base} not found in registry {self.root}{hint}")
+            raise NotFoundError(f"{parsed.base} not found in registry {self.describe()}{hint}")
         sel = parsed.selector
         if parsed.bare and sel == LATEST:
             sel = STABLE if STABLE in self.aliases(parsed.kind, parsed.name) else LATEST
@@ -207,7 +276,7 @@ class Store:
             if version not in versions:
                 raise NotFoundError(f"alias {parsed.base}@{sel} points at version {version}, which is "
                                     "missing")
-        path = self._name_dir(parsed.kind, parsed.name) / str(version)
+        path = self._version_dir(parsed.kind, parsed.name, version)
         return Resolved(Ref(parsed.kind, parsed.name, version), path, read_manifest(path),
                         requested=str(ref))
 
@@ -217,15 +286,12 @@ class Store:
             raise ArtifactError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
         out = []
         for k in [kind] if kind else KINDS:
-            kdir = self.root / k
-            if not kdir.is_dir():
-                continue
-            for d in sorted(kdir.iterdir()):
-                if not d.is_dir() or not NAME_RE.match(d.name):
-                    continue  # staging/temp dirs start with '.', so they never show up
-                versions = self.versions(k, d.name)
+            names = {d.name for root in self.roots if (root / k).is_dir() for d in (root / k).iterdir()
+                     if d.is_dir() and NAME_RE.match(d.name)}  # staging/temp dirs start with '.'
+            for name in sorted(names):
+                versions = self.versions(k, name)
                 if versions:
-                    out.append(Entry(k, d.name, versions, self.aliases(k, d.name)))
+                    out.append(Entry(k, name, versions, self.aliases(k, name)))
         return out
 
     def load(self, ref: str | Ref, kind: str | None = None) -> Artifact:
@@ -338,9 +404,10 @@ class Store:
             final = fill(stage, base)
             name_dir.mkdir(parents=True, exist_ok=True)
             pause_point("staged")
+            below = max((v for d in self._name_dirs(kind, name)[1:] for v in self._dir_versions(d)), default=0)
             for _ in range(10_000):
                 existing = [int(p.name) for p in name_dir.iterdir() if p.name.isdigit()]
-                version = max(existing, default=0) + 1
+                version = max([*existing, below]) + 1
                 final["version"] = version
                 write_manifest(stage, final)
                 write_card(stage, final)  # the model card (README.md), generated from the manifest
@@ -418,10 +485,11 @@ class Store:
 
     def _set_alias(self, kind: str, name: str, alias: str, version: int, only_if_missing: bool = False) -> None:
         name_dir = self._name_dir(kind, name)
+        name_dir.mkdir(parents=True, exist_ok=True)  # a name only a read-only registry has so far
         with _locked(name_dir / ".aliases.lock"):
-            aliases = self.aliases(kind, name)
-            if only_if_missing and alias in aliases:
+            if only_if_missing and alias in self.aliases(kind, name):
                 return
+            aliases = self._read_aliases(name_dir / ALIASES)  # only this root's: read-only ones stay theirs
             aliases[alias] = version
             tmp = name_dir / f".{ALIASES}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
             tmp.write_text(json.dumps(dict(sorted(aliases.items())), indent=2) + "\n", encoding="utf-8")

@@ -1,5 +1,6 @@
 """Sweeps: training seeds and evaluations (agents × layouts × seeds) as independent cells, run one after the
-other in this process or as tasks on a local Ray (``hide sweep``, the ``ray`` extra).
+other in this process, side by side as single-threaded processes on this machine (``--backend processes``: one
+per core), or as tasks on a local Ray (``hide sweep``, the ``ray`` extra).
 
 A **cell** is one training run (``hide train`` with a body, maze, seed and overrides) or one evaluation (``hide
 eval`` of an agent on a maze file with a seed). Its record is written, atomically, to
@@ -29,7 +30,7 @@ from typing import Any, Literal
 from hide.artifact import write_text_atomic
 
 SWEEP_FORMAT = "hide-sweep/1"
-BACKENDS = ("sequential", "ray")
+BACKENDS = ("sequential", "processes", "ray")
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 """Set in every Ray worker (and for a sequential sweep's cells): one thread per cell."""
 
@@ -269,7 +270,7 @@ class Sweep:
         todo = [c for c in self.cells if c.id not in records]
         n = len(self.cells)
         say(f"sweep {self.out}: {n} cells, {n - len(todo)} done already, {len(todo)} to run ({backend}"
-            + (f", {num_cpus} CPUs)" if backend == "ray" else ")"))
+            + (f", {num_cpus} CPUs)" if backend != "sequential" else ")"))
 
         failures: list[tuple[str, str]] = []
 
@@ -289,6 +290,8 @@ class Sweep:
                 except Exception as exc:  # reported with the cell; the other cells go on
                     rec = exc
                 finished(c, rec)
+        elif todo and backend == "processes":
+            _run_on_processes(todo, num_cpus, finished)
         elif todo:
             _run_on_ray(todo, num_cpus, finished)
         if failures:
@@ -297,6 +300,33 @@ class Sweep:
         write_text_atomic(self.out / "sweep.json", json.dumps({"format": SWEEP_FORMAT, "cells": len(ordered),
                                                                "records": ordered}, indent=2, sort_keys=True) + "\n")
         return ordered
+
+
+def _run_on_processes(cells: list[Cell], num_cpus: int,
+                      finished: Callable[[Cell, dict[str, Any] | BaseException], None]) -> None:
+    """``cells`` on ``num_cpus`` fresh single-threaded processes of this machine (spawned, so BLAS and OpenMP
+    load with :data:`THREAD_ENV`); ``finished`` as each completes."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)  # the workers inherit it when they start
+    try:
+        with ProcessPoolExecutor(max_workers=min(num_cpus, len(cells)),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            pending = {pool.submit(run_cell, c.to_dict()): c for c in cells}
+            while pending:
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                for future in done:
+                    cell = pending.pop(future)
+                    exc = future.exception()
+                    finished(cell, exc if exc is not None else future.result())
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _run_on_ray(cells: list[Cell], num_cpus: int,

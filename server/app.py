@@ -63,6 +63,7 @@ Health
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 from collections.abc import AsyncIterator
@@ -71,7 +72,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from hide.registry import Registry
-from hide.server.errors import install_error_handlers
+from hide.server.errors import Redactor, install_error_handlers
 from hide.server.guard import RequestGuard
 from hide.server.models import GridCache, ModelCache, OccupancyCache, ValueCache
 from hide.server.pool import Gate, WorkPool
@@ -79,9 +80,12 @@ from hide.server.routes import acting, health, planning, registry
 from hide.server.sessions import RedisSessions, SessionStore, SignedSessions
 from hide.server.state import ServerConfig, ServerState
 
-__all__ = ["CONFIG_ENV", "ServerConfig", "ServerState", "app_from_env", "create_app"]
+__all__ = ["CONFIG_ENV", "CONFIG_FILE_ENV", "ServerConfig", "ServerState", "app_from_env", "create_app"]
 CONFIG_ENV = "HIDE_SERVE_CONFIG"
-"""Environment variable through which ``hide serve --workers N`` hands its ServerConfig (JSON) to each worker."""
+"""Environment variable that may hold a worker's ServerConfig (JSON) itself (:func:`app_from_env`)."""
+CONFIG_FILE_ENV = "HIDE_SERVE_CONFIG_FILE"
+"""Environment variable naming the file (mode 600) through which ``hide serve --workers N`` hands its ServerConfig
+(JSON) to each worker."""
 log = logging.getLogger("hide.server")
 
 
@@ -99,7 +103,9 @@ def build_state(config: ServerConfig, *, worker: bool = False) -> ServerState:
     if config.heavy_processes and not worker:
         from hide.server.procpool import ProcessPool
 
-        procs = ProcessPool(config.heavy_processes, config.heavy_queue, config.request_budget_s, config.to_json())
+        # the heavy workers plan; they need neither the publish token nor the session secret (nor see them)
+        plain = dataclasses.replace(config, token=None, session_secret=None)
+        procs = ProcessPool(config.heavy_processes, config.heavy_queue, config.request_budget_s, plain.to_json())
     return ServerState(
         config, reg,
         ModelCache(reg, planners=config.planner_cache, agents=config.agent_cache, ref_ttl_s=config.ref_ttl_s),
@@ -107,11 +113,12 @@ def build_state(config: ServerConfig, *, worker: bool = False) -> ServerState:
         OccupancyCache(config.occupancy_cache_bytes),
         ValueCache(config.value_cache_bytes),
         SessionStore(ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
-                     min_idle_s=config.session_min_idle_s),
+                     min_idle_s=config.session_min_idle_s, max_per_client=config.max_sessions_per_client),
         (SignedSessions(bytes.fromhex(config.session_secret), ttl_s=config.session_ttl_s)
          if config.session_secret and not config.session_store else None),
         (RedisSessions(config.session_store, ttl_s=config.session_ttl_s, max_sessions=config.max_sessions,
-                       timeout_s=config.session_store_timeout_s) if config.session_store and not worker else None),
+                       timeout_s=config.session_store_timeout_s, max_per_client=config.max_sessions_per_client)
+         if config.session_store and not worker else None),
         WorkPool(config.threads, config.queue_depth, config.request_budget_s),
         WorkPool(config.heavy_threads, config.heavy_queue, config.request_budget_s, nice=config.heavy_nice),
         Gate(config.max_concurrent_uploads, 4 * config.max_concurrent_uploads, "uploads"),
@@ -141,7 +148,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.hide = state
-    install_error_handlers(app)
+    app.state.edge_limits = config.edge_limits()  # read by hide.server.edge's protocol, per worker process
+    install_error_handlers(app, Redactor.for_registry(state.registry.root, config.registry))
     for module in (health, planning, acting, registry):
         app.include_router(module.router)
     if health.STATIC.is_dir():
@@ -152,6 +160,12 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
 
 def app_from_env() -> FastAPI:
-    """The app for one of several uvicorn worker processes: its :class:`ServerConfig` comes as JSON in
-    ``$HIDE_SERVE_CONFIG`` (``uvicorn.run("hide.server.app:app_from_env", factory=True, workers=N)``)."""
+    """The app for one of several uvicorn worker processes: its :class:`ServerConfig` comes as JSON in the file
+    ``$HIDE_SERVE_CONFIG_FILE`` names (``hide serve --workers N``: the config holds the publish token and the
+    session secret, which must not sit in every worker's environment), or in ``$HIDE_SERVE_CONFIG`` itself
+    (``uvicorn.run("hide.server.app:app_from_env", factory=True, workers=N)``)."""
+    path = os.environ.get(CONFIG_FILE_ENV)
+    if path:
+        with open(path, encoding="utf-8") as fh:
+            return create_app(ServerConfig.from_json(fh.read()))
     return create_app(ServerConfig.from_json(os.environ[CONFIG_ENV]))

@@ -83,20 +83,42 @@ def model_error(exc: Exception, field_name: str) -> ApiError:
     return ApiError(422, "model_unusable", str(exc), field_name)
 
 
-def install_error_handlers(app: FastAPI) -> None:
-    """Route every known exception type to the one error shape (unknown ones: see RequestGuard)."""
+class Redactor:
+    """Replaces the server's own filesystem paths (the registry root, as given and resolved) in error messages
+    with ``<registry>``: a client learns what is wrong, not where the server keeps its files."""
+
+    def __init__(self, paths: tuple[str, ...] = ()) -> None:
+        # longest first: a resolved root may contain the configured one as a prefix
+        self.paths = tuple(sorted({p for p in paths if p and p not in (".", "/")}, key=len, reverse=True))
+
+    @classmethod
+    def for_registry(cls, root: Any, configured: Any = None) -> Redactor:
+        """The paths of a registry ``root`` (a Path: as is, absolute, resolved) and the one it was configured as."""
+        return cls((str(root), str(root.absolute()), str(root.resolve()), str(configured or "")))
+
+    def __call__(self, message: str) -> str:
+        for path in self.paths:
+            if path in message:
+                message = message.replace(path, "<registry>")
+        return message
+
+
+def install_error_handlers(app: FastAPI, redact: Redactor | None = None) -> None:
+    """Route every known exception type to the one error shape (unknown ones: see RequestGuard); ``redact``
+    takes the server's paths out of every message."""
+    clean = redact or Redactor()
 
     @app.exception_handler(ApiError)
     async def _api_error(_: Request, exc: ApiError) -> JSONResponse:
-        return error_response(exc.status, exc.code, exc.message, exc.field, exc.headers)
+        return error_response(exc.status, exc.code, clean(exc.message), exc.field, exc.headers)
 
     @app.exception_handler(InputError)
     async def _input_error(_: Request, exc: InputError) -> JSONResponse:
-        return error_response(exc.status, exc.code, exc.message, exc.field)
+        return error_response(exc.status, exc.code, clean(exc.message), exc.field)
 
     @app.exception_handler(SessionError)
     async def _session_error(_: Request, exc: SessionError) -> JSONResponse:
-        return error_response(exc.status, exc.code, exc.message, "session", exc.headers)
+        return error_response(exc.status, exc.code, clean(exc.message), "session", exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _request_validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -370,3 +370,63 @@ class ModelCache:
             planner_cell = float(template.planner.interface().grid.cell_size)
             return self._agents.put(key, LoadedAgent(resolved, template, fields, spec.observation_dim,
                                                      action_dim, planner_cell / template.scale))
+
+
+# --------------------------------------------------------------------------------------------------
+# the compatibility matrix
+# --------------------------------------------------------------------------------------------------
+class CompatInProgress(Exception):
+    """Another request is computing the compatibility matrix (503 with Retry-After)."""
+
+
+class CompatCache:
+    """``GET /v1/compat``'s answer (JSON bytes) for the registry as it is listed now.
+
+    Computing the matrix builds every planner × controller pair (seconds on a big registry: 11.9 s on the
+    bundled one, outside every pool and budget, six at once took 91 s each). So it is computed in the heavy pool
+    under the request budget, **one computation at a time** (a call while one runs is a 503 with Retry-After, not a
+    second computation), and kept until the registry's listing (names, versions, aliases) changes; a listing
+    checked less than ``ttl_s`` ago is trusted without looking. A computation that outlives its caller's budget
+    still finishes and fills the cache for the next call."""
+
+    def __init__(self, ttl_s: float = 2.0) -> None:
+        self.ttl_s = ttl_s
+        self._lock = threading.Lock()
+        self._key: Any = None
+        self._body: bytes | None = None
+        self._checked = -math.inf
+        self._running: Any = None
+
+    @staticmethod
+    def listing(registry: Registry) -> Any:
+        """What the matrix depends on: every kind/name with its versions and aliases (versions are immutable)."""
+        return tuple((e.kind, e.name, tuple(e.versions), tuple(sorted(e.aliases.items())))
+                     for e in registry.list())
+
+    def fresh(self) -> bytes | None:
+        """The cached answer if its listing was checked less than ``ttl_s`` ago (no disk access), else ``None``."""
+        with self._lock:
+            if self._body is not None and time.monotonic() - self._checked < self.ttl_s:
+                return self._body
+        return None
+
+    def get(self, registry: Registry, compute: Any) -> bytes:
+        """The answer for the registry's current listing: cached, or ``compute(registry)`` (bytes) now. Raises
+        :class:`CompatInProgress` while another computation runs."""
+        key = self.listing(registry)
+        with self._lock:
+            if key == self._key and self._body is not None:
+                self._checked = time.monotonic()
+                return self._body
+            if self._running is not None:
+                raise CompatInProgress("the compatibility matrix is being computed for the registry's current "
+                                       "contents; retry in a few seconds")
+            self._running = key
+        try:
+            body = compute(registry)
+            with self._lock:
+                self._key, self._body, self._checked = key, body, time.monotonic()
+            return body
+        finally:
+            with self._lock:
+                self._running = None

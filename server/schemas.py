@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, StringConstraints, Tag
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, StringConstraints, Tag, model_validator
 
 # Hard caps that bound parsing cost whatever the server's configured limits are; the configured,
 # usually smaller, grid limit is checked afterwards with a message naming it (see hide.server.app).
@@ -46,9 +46,9 @@ Grid3D = Annotated[
                       "characters (axis 2); grid[i][j][k] is voxel (i, j, k); '#' occupied, '.' free",
           examples=[[["...", ".#."], ["...", "..."]]]),
 ]
-GRID_TAGS = ("maze", "voxels")
-"""The members of a request's ``grid`` union; :func:`hide.server.errors.validation_error` leaves them out of
-field names."""
+GRID_TAGS = ("maze", "voxels", "ros_pose", "ros_xy")
+"""The members of a request's unions (``grid``, a map's ``origin``); :func:`hide.server.errors.validation_error`
+leaves them out of field names."""
 
 
 def _grid_kind(value: Any) -> str:
@@ -122,22 +122,124 @@ class ModelInfo(BaseModel):
     sha256: str = Field(description="sha256 of the model.safetensors that answered")
 
 
+# A ROS map as JSON. Every number is strict and bounded *before* anything is derived from it: a side is a whole
+# number (no "8", 8.9 or true), a resolution or coordinate a finite number in a physical range (no 1e999, 5e-324
+# or a 400-digit origin). The cost the map implies (cells per planner pixel, the padded cell count) is then
+# checked by the route before any array is allocated (hide.server.routes.planning.check_map_cost).
+MAP_MAX_SIDE_CELLS = 16384
+"""Largest map side in map cells (``hide.agents.external_maps``' own range)."""
+MAP_MIN_RESOLUTION = 1.0e-6
+"""Smallest map resolution accepted (metres per map cell): a micrometre."""
+MAP_MAX_COORD = 1.0e9
+"""Largest map-frame coordinate accepted (metres), for origins, poses and goals on maps."""
+MapSide = Annotated[int, Field(ge=1, le=MAP_MAX_SIDE_CELLS, description="map cells")]
+MapResolution = Annotated[float, Field(ge=MAP_MIN_RESOLUTION, le=1.0e4, allow_inf_nan=False,
+                                       description="metres per map cell")]
+MapCoord = Annotated[float, Field(ge=-MAP_MAX_COORD, le=MAP_MAX_COORD, allow_inf_nan=False)]
+Quaternion = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+MapXY = Annotated[list[MapCoord], Field(min_length=2, max_length=2, description="map-frame [x, y] in metres")]
+
+
+class _RosPart(BaseModel):
+    # Strict numbers like _Strict, but fields this server does not read (a ROS message's header,
+    # map_load_time, ...) are ignored rather than refused: real OccupancyGrid JSON carries them.
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False, strict=True)
+
+
+class MapPoint(_RosPart):
+    x: MapCoord = 0.0
+    y: MapCoord = 0.0
+    z: MapCoord = 0.0
+
+
+class MapQuaternion(_RosPart):
+    x: Quaternion = 0.0
+    y: Quaternion = 0.0
+    z: Quaternion = 0.0
+    w: Quaternion = 1.0
+
+
+class MapPose(_RosPart):
+    """``geometry_msgs/Pose``: the map origin (its yaw must be 0)."""
+
+    position: MapPoint = Field(default_factory=MapPoint)
+    orientation: MapQuaternion = Field(default_factory=MapQuaternion)
+
+
+def _origin_kind(value: Any) -> str:
+    return "ros_pose" if isinstance(value, dict) else "ros_xy"
+
+
+MapOrigin = Annotated[
+    Annotated[MapPose, Tag("ros_pose")]
+    | Annotated[list[MapCoord], Field(min_length=2, max_length=3, description="[x, y(, yaw)]"), Tag("ros_xy")],
+    Discriminator(_origin_kind)]
+
+
+class MapInfo(_RosPart):
+    """``nav_msgs/MapMetaData``."""
+
+    resolution: MapResolution
+    width: MapSide
+    height: MapSide
+    origin: MapOrigin = Field(default_factory=MapPose)
+
+
+class OccupancyGridMessage(_RosPart):
+    """``nav_msgs/OccupancyGrid`` as JSON, nested (``info``) or flat (``resolution``, ``width``, ``height``,
+    ``origin`` at the top level)."""
+
+    info: MapInfo | None = None
+    resolution: MapResolution | None = None
+    width: MapSide | None = None
+    height: MapSide | None = None
+    origin: MapOrigin | None = None
+    data: list[Annotated[int, Field(ge=-1, le=100)]] = Field(
+        description="-1 (unknown) or 0..100 per cell, row-major from the south-west cell")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> OccupancyGridMessage:
+        if self.info is None and (self.resolution is None or self.width is None or self.height is None):
+            raise ValueError("an OccupancyGrid needs 'info' {resolution, width, height, origin} or "
+                             "resolution, width and height at the top level")
+        return self
+
+    @property
+    def meta(self) -> MapInfo:
+        """The map's metadata, whichever form it came in."""
+        if self.info is not None:
+            return self.info
+        return MapInfo(resolution=self.resolution, width=self.width, height=self.height,  # type: ignore[arg-type]
+                       origin=self.origin if self.origin is not None else MapPose())
+
+    def as_dict(self) -> dict[str, Any]:
+        """The flat dict :func:`hide.agents.external_maps.occupancy_grid_from_dict` reads (``data`` not copied)."""
+        meta = self.meta
+        origin = meta.origin
+        if isinstance(origin, MapPose):
+            origin_out: Any = {"position": origin.position.model_dump(), "orientation": origin.orientation.model_dump()}
+        else:
+            origin_out = list(origin)
+        return {"resolution": meta.resolution, "width": meta.width, "height": meta.height, "origin": origin_out,
+                "data": self.data}
+
+
 class MapSubgoalRequest(_Strict):
     """``POST /v1/subgoal/map``: the subgoal on a ROS ``nav_msgs/OccupancyGrid`` map, in the map's frame."""
 
     planner: Ref = Field("ball", description="planner reference: name, planner/name, name@3 or name@alias")
-    occupancy_grid: dict[str, Any] = Field(
+    occupancy_grid: OccupancyGridMessage = Field(
         description="a nav_msgs/OccupancyGrid as JSON: {info: {resolution, width, height, origin: {position: "
                     "{x, y}}}, data: [-1 | 0..100, row-major from the south-west cell]} (or the flat form with "
                     "resolution, width, height, origin [x, y, yaw] and data at the top level)")
     map_metres_per_pixel: float | None = Field(
-        None, gt=0.0, le=1.0e4, allow_inf_nan=False,
+        None, ge=MAP_MIN_RESOLUTION, le=1.0e4, allow_inf_nan=False,
         description="map metres one planner pixel covers (a whole number of map cells; default: the planner's "
                     "own metres per pixel, no change of scale); an explicit scale, reported in the answer")
     occupied_at: int = Field(65, ge=0, le=100, description="a cell with occupancy >= this is a wall (ROS: 65)")
     unknown: Literal["wall", "free"] = Field("wall", description="what an unknown cell (-1) counts as")
-    pose: XY = Field(description="the agent's [x, y] in the map frame (metres)")
-    goal: XY = Field(description="the goal's [x, y] in the map frame (metres)")
+    pose: MapXY = Field(description="the agent's [x, y] in the map frame (metres)")
+    goal: MapXY = Field(description="the goal's [x, y] in the map frame (metres)")
 
 
 class MapSubgoalResponse(BaseModel):

@@ -61,17 +61,21 @@ class Session:
     created: float
     last_used: float
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    owner: str | None = None
+    """The client address that created it (per-client quota), or ``None``."""
 
 
 class SessionStore:
     """A TTL + LRU bounded map of sessions (thread-safe)."""
 
     def __init__(self, *, ttl_s: float = 600.0, max_sessions: int = 64, min_idle_s: float = 5.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        if ttl_s <= 0 or max_sessions < 1 or min_idle_s < 0:
+                 max_per_client: int = 0, clock: Callable[[], float] = time.monotonic) -> None:
+        if ttl_s <= 0 or max_sessions < 1 or min_idle_s < 0 or max_per_client < 0:
             raise ValueError(f"bad session limits: ttl_s={ttl_s}, max_sessions={max_sessions}, "
-                             f"min_idle_s={min_idle_s}")
+                             f"min_idle_s={min_idle_s}, max_per_client={max_per_client}")
         self.ttl_s, self.max_sessions, self.min_idle_s = float(ttl_s), int(max_sessions), float(min_idle_s)
+        self.max_per_client = int(max_per_client)
+        """Live sessions one client address may hold (0: no per-client quota)."""
         self._clock = clock
         self._live: OrderedDict[str, Session] = OrderedDict()  # least recently used first
         self._ended: OrderedDict[str, str] = OrderedDict()  # id -> why it ended
@@ -96,11 +100,28 @@ class SessionStore:
                 break
             self._end(sid, "expired")
 
-    def create(self, agent: Any, info: dict[str, Any]) -> Session:
-        """Register a new session; may evict the LRU idle session; :class:`SessionError` 429 if all are busy."""
+    def create(self, agent: Any, info: dict[str, Any], owner: str | None = None) -> Session:
+        """Register a new session for client ``owner``; may evict an idle session; :class:`SessionError` 429 if the
+        client's quota or the table is full of busy sessions.
+
+        A client at its quota (``max_per_client``) makes room only among its **own** sessions (its least recently
+        used one, if idle at least ``min_idle_s``): one client cannot fill the table and then evict everyone else.
+        A full table evicts the least recently used idle session of any client; a session used in the last
+        ``min_idle_s`` is never evicted."""
         with self._lock:
             now = self._clock()
             self._purge(now)
+            if owner is not None and self.max_per_client:
+                mine = [(sid, s) for sid, s in self._live.items() if s.owner == owner]  # least recently used first
+                if len(mine) >= self.max_per_client:
+                    sid, oldest = mine[0]
+                    if now - oldest.last_used < self.min_idle_s:
+                        raise SessionError(429, "too_many_sessions_for_client",
+                                           f"your address holds {len(mine)} open sessions (the limit per client is "
+                                           f"{self.max_per_client}), all used in the last {self.min_idle_s:g} s; "
+                                           "delete finished sessions (DELETE /v1/sessions/{id}) or retry later",
+                                           {"Retry-After": str(max(1, round(self.min_idle_s)))})
+                    self._end(sid, "evicted")
             if len(self._live) >= self.max_sessions:
                 sid, oldest = next(iter(self._live.items()))
                 idle = now - oldest.last_used
@@ -108,9 +129,10 @@ class SessionStore:
                     raise SessionError(429, "too_many_sessions",
                                        f"{len(self._live)} sessions are open (the limit is {self.max_sessions}) "
                                        f"and all were used in the last {self.min_idle_s:g} s; delete finished "
-                                       "sessions (DELETE /v1/sessions/{id}) or retry later")
+                                       "sessions (DELETE /v1/sessions/{id}) or retry later",
+                                       {"Retry-After": str(max(1, round(self.min_idle_s)))})
                 self._end(sid, "evicted")
-            sess = Session(secrets.token_urlsafe(16), agent, info, now, now)
+            sess = Session(secrets.token_urlsafe(16), agent, info, now, now, owner=owner)
             self._live[sess.id] = sess
             return sess
 
@@ -259,19 +281,29 @@ class StoredSession:
     seq: int
 
 
-# KEYS: session hash, marker, index. ARGV: id, value, ttl ms, marker ttl ms, now ms, max sessions.
-# 1 created; 0 full (max sessions live)
+# KEYS: session hash, marker, index, the client's index. ARGV: id, value, ttl ms, marker ttl ms, now ms, max sessions,
+# max per client (0: none), owner. 1 created; 0 full (max sessions live); -1 the client holds its quota
 _CREATE = """
 redis.call('ZREMRANGEBYSCORE', KEYS[3], '-inf', ARGV[5])
+local per_client = tonumber(ARGV[7])
+if per_client > 0 then
+  redis.call('ZREMRANGEBYSCORE', KEYS[4], '-inf', ARGV[5])
+  if redis.call('ZCARD', KEYS[4]) >= per_client then return -1 end
+end
 if redis.call('ZCARD', KEYS[3]) >= tonumber(ARGV[6]) then return 0 end
-redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', '0')
+redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', '0', 'owner', ARGV[8])
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('SET', KEYS[2], 'live', 'PX', ARGV[4])
 redis.call('ZADD', KEYS[3], tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[1])
+if per_client > 0 then
+  redis.call('ZADD', KEYS[4], tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[1])
+  redis.call('PEXPIRE', KEYS[4], ARGV[3])
+end
 return 1
 """
-# KEYS: session hash, marker, index. ARGV: expected seq, new value, ttl ms, marker ttl ms, now ms, id.
-# 1 written; 0 the session is gone (deleted or expired meanwhile: never resurrect it); -1 another write came first
+# KEYS: session hash, marker, index. ARGV: expected seq, new value, ttl ms, marker ttl ms, now ms, id, client index
+# prefix. 1 written; 0 the session is gone (deleted or expired meanwhile: never resurrect it); -1 another write came
+# first. The client's index ({prefix}c:{owner}) is named from the stored owner (one Redis, not a cluster).
 _UPDATE = """
 local seq = redis.call('HGET', KEYS[1], 'seq')
 if not seq then return 0 end
@@ -280,13 +312,24 @@ redis.call('HSET', KEYS[1], 'value', ARGV[2], 'seq', tostring(tonumber(seq) + 1)
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('SET', KEYS[2], 'live', 'PX', ARGV[4])
 redis.call('ZADD', KEYS[3], tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[6])
+local owner = redis.call('HGET', KEYS[1], 'owner')
+if owner and owner ~= '' then
+  local client = ARGV[7] .. owner
+  if redis.call('ZSCORE', client, ARGV[6]) then
+    redis.call('ZADD', client, tonumber(ARGV[5]) + tonumber(ARGV[3]), ARGV[6])
+    redis.call('PEXPIRE', client, ARGV[3])
+  end
+end
 return 1
 """
-# KEYS: session hash, marker, index. ARGV: marker ttl ms, id. 1 deleted; else the marker's value (or false)
+# KEYS: session hash, marker, index. ARGV: marker ttl ms, id, client index prefix. 1 deleted; else the marker's
+# value (or false)
 _DELETE = """
+local owner = redis.call('HGET', KEYS[1], 'owner')
 if redis.call('DEL', KEYS[1]) == 1 then
   redis.call('SET', KEYS[2], 'deleted', 'PX', ARGV[1])
   redis.call('ZREM', KEYS[3], ARGV[2])
+  if owner and owner ~= '' then redis.call('ZREM', ARGV[3] .. owner, ARGV[2]) end
   return 1
 end
 return redis.call('GET', KEYS[2])
@@ -313,15 +356,16 @@ class RedisSessions:
     """
 
     def __init__(self, url: str, *, ttl_s: float = 600.0, max_sessions: int = 64, timeout_s: float = 1.0,
-                 prefix: str = "hide:", clock: Callable[[], float] = time.time) -> None:
+                 prefix: str = "hide:", max_per_client: int = 0, clock: Callable[[], float] = time.time) -> None:
         try:
             import redis.asyncio as aredis
             from redis.asyncio.retry import Retry
             from redis.backoff import NoBackoff
         except ImportError as exc:
             raise ValueError("a Redis session store needs the redis client: pip install 'hide[redis]'") from exc
-        if ttl_s <= 0 or timeout_s <= 0 or max_sessions < 1:
-            raise ValueError("ttl_s and timeout_s must be > 0 and max_sessions >= 1")
+        if ttl_s <= 0 or timeout_s <= 0 or max_sessions < 1 or max_per_client < 0:
+            raise ValueError("ttl_s and timeout_s must be > 0, max_sessions >= 1 and max_per_client >= 0")
+        self.max_per_client = int(max_per_client)
         if not url.startswith(("redis://", "rediss://", "unix://")):
             raise ValueError(f"not a Redis URL: {url!r} (redis://HOST:PORT/DB)")
         self.url, self.ttl_s, self.prefix, self.max_sessions = url, float(ttl_s), prefix, int(max_sessions)
@@ -351,12 +395,19 @@ class RedisSessions:
             raise SessionError(503, "session_store_unavailable", f"the session store does not answer "
                                f"({type(exc).__name__}: {exc}); retry shortly", {"Retry-After": "1"}) from None
 
-    async def create(self, record: SessionRecord) -> str:
-        """Store a new session; its id."""
+    async def create(self, record: SessionRecord, owner: str | None = None) -> str:
+        """Store a new session for client ``owner``; its id. 429 when the store holds ``max_sessions`` or the client
+        ``max_per_client`` live sessions (no eviction: a session ends by delete or expiry)."""
         sid = secrets.token_urlsafe(16)
-        done = await self._call(self._create(keys=self._keys(sid), args=[sid, record.to_bytes(), self._ttl_ms,
-                                                                        self._marker_ms, self._now_ms(),
-                                                                        self.max_sessions]))
+        per_client = self.max_per_client if owner else 0
+        done = await self._call(self._create(keys=[*self._keys(sid), f"{self.prefix}c:{owner or ''}"],
+                                             args=[sid, record.to_bytes(), self._ttl_ms, self._marker_ms,
+                                                   self._now_ms(), self.max_sessions, per_client, owner or ""]))
+        if done == -1:
+            raise SessionError(429, "too_many_sessions_for_client",
+                               f"your address holds {self.max_per_client} open sessions (the limit per client); "
+                               "delete finished sessions (DELETE /v1/sessions/{id}) or retry when some expire",
+                               {"Retry-After": "5"})
         if done != 1:
             raise SessionError(429, "too_many_sessions", f"{self.max_sessions} sessions are open (the limit); "
                                "delete finished sessions (DELETE /v1/sessions/{id}) or retry when some expire")
@@ -386,7 +437,7 @@ class RedisSessions:
         """Write the episode's next state (compare-and-set on the sequence number read with it)."""
         done = await self._call(self._update(keys=self._keys(stored.id),
                                              args=[str(stored.seq), record.to_bytes(), self._ttl_ms, self._marker_ms,
-                                                   self._now_ms(), stored.id]))
+                                                   self._now_ms(), stored.id, f"{self.prefix}c:"]))
         if done == 0:
             raise self._gone(stored.id, (await self._call(self._client.get(self._keys(stored.id)[1]))))
         if done == -1:
@@ -396,7 +447,7 @@ class RedisSessions:
 
     async def delete(self, sid: str) -> None:
         """Revoke ``sid`` at once (every worker's next act on it is a 410); 404/410 for ids that are not live."""
-        done = await self._call(self._delete(keys=self._keys(sid), args=[self._marker_ms, sid]))
+        done = await self._call(self._delete(keys=self._keys(sid), args=[self._marker_ms, sid, f"{self.prefix}c:"]))
         if done != 1:
             raise self._gone(sid, done)
 

@@ -14,7 +14,8 @@ from fastapi import Depends, Request
 from pydantic import BaseModel
 
 from hide.registry import Registry
-from hide.server.models import GridCache, ModelCache, OccupancyCache, ValueCache
+from hide.server.edge import EdgeLimits
+from hide.server.models import CompatCache, GridCache, ModelCache, OccupancyCache, ValueCache
 from hide.server.pool import Deadline, Gate, WorkPool
 from hide.server.sessions import RedisSessions, SessionStore, SignedSessions
 
@@ -85,6 +86,9 @@ class ServerConfig:
     session_ttl_s: float = 600.0
     max_sessions: int = 64
     session_min_idle_s: float = 5.0
+    max_sessions_per_client: int = 8
+    """Live sessions one client address may hold (in memory and in Redis; 429 beyond, after evicting only that
+    client's own idle sessions); 0: no per-client quota (behind a reverse proxy every client has its address)."""
     session_secret: str | None = None
     """Hex secret (>= 16 bytes) for signed session tokens: set, sessions live in the client's token instead of
     this process (``hide serve --workers N`` sets it, shared by every worker); unset, in memory."""
@@ -95,6 +99,25 @@ class ServerConfig:
     """Connect and reply timeout towards the session store (an outage is a 503 after about twice this)."""
     torch_threads: int | None = 1
     """Intra-op threads for torch in the server process (1: requests, not ops, are the parallelism)."""
+    max_header_bytes: int = 32 * 1024
+    """The request line and headers of one request at most (431 beyond; :mod:`hide.server.edge`)."""
+    max_headers: int = 100
+    """Header fields of one request at most (431 beyond)."""
+    header_timeout_s: float = 10.0
+    """A request's head must arrive within this (from its first byte, or from the connection's opening for the
+    first request): a partial head then gets 408, a silent connection is closed."""
+    keep_alive_s: float = 5.0
+    """An idle keep-alive connection is closed after this."""
+    max_connections: int = 1000
+    """Open connections at most (a connection beyond gets 503 and is closed)."""
+    max_connections_per_client: int = 100
+    """Open connections from one client address at most (503 beyond); 0: no per-client cap (behind a reverse
+    proxy every connection comes from the proxy)."""
+
+    def edge_limits(self) -> EdgeLimits:
+        """The connection limits :class:`hide.server.edge.GuardedHttpToolsProtocol` applies."""
+        return EdgeLimits(self.max_header_bytes, self.max_headers, self.header_timeout_s, self.keep_alive_s,
+                          self.max_connections, self.max_connections_per_client)
 
     def to_json(self) -> str:
         """This config as JSON, for the processes that rebuild it (``hide serve --workers``, heavy workers)."""
@@ -129,6 +152,8 @@ class ServerState:
     """Uploads being read or verified (``max_concurrent_uploads``) or waiting for that."""
     procs: ProcessPool | None = None
     """Heavy planning in worker processes (``heavy_processes``), or ``None``: in the ``heavy`` threads."""
+    compat: CompatCache = dataclasses.field(default_factory=CompatCache)
+    """``GET /v1/compat``'s answer, computed once per registry listing."""
 
     async def run_planning(self, route: str, req: BaseModel, fn: Callable[[Deadline], bytes], cells: int,
                            calls: int = 1) -> bytes:

@@ -246,18 +246,19 @@ _DEFAULT_RUN = """
 import json, sys
 sys.path.insert(0, {tests!r})
 from pathlib import Path
-from test_training_loop import _digest, _tiny_run
+from test_training_loop import _tiny_run, fingerprint
 _tiny_run(Path({out!r}), pause_at=None)
-print(json.dumps(_digest(Path({out!r}))))
+print(json.dumps(fingerprint(Path({out!r}))))
 """
 
 
 def test_the_default_config_records_and_trains_exactly_as_before(tmp_path: Path) -> None:
     """At their defaults the ablation fields leave no trace: the config records the keys it recorded before
-    (the published ant planner's), and the tiny run of ``test_training_loop`` checkpoints to its pinned digest."""
+    (the published ant planner's), and the tiny run of ``test_training_loop`` checkpoints to its reference (within
+    its tolerance: float bits depend on the CPU)."""
     from dataclasses import fields
 
-    from test_training_loop import PINNED
+    from test_training_loop import REFERENCE, fingerprint_mismatches
 
     recorded = json.loads((Path(__file__).resolve().parents[1] / "models/planner/ant/4/manifest.json").read_text())
     config = recorded["training"]["config"]
@@ -271,8 +272,7 @@ def test_the_default_config_records_and_trains_exactly_as_before(tmp_path: Path)
                           capture_output=True, text=True, timeout=300,
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     assert done.returncode == 0, done.stderr[-2000:]
-    digest = json.loads(done.stdout.strip().splitlines()[-1])
-    capability = torch.backends.cpu.get_cpu_capability()
-    if torch.__version__.split("+")[0] != "2.13.0" or capability not in PINNED:
-        pytest.skip(f"no digest pinned for torch {torch.__version__} on {capability}")
-    assert digest == PINNED[capability]
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    if torch.__version__.split("+")[0] != "2.13.0":
+        pytest.skip(f"the reference was computed with torch 2.13.0, this is {torch.__version__}")
+    assert fingerprint_mismatches(got, json.loads(REFERENCE.read_text())["tensors"]) == []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -286,7 +287,11 @@ def test_classical_planners_serve_over_rest_and_the_server_lists_compat(tmp_path
             local = Registry(root).load_layer(f"planner/{name}").plan(
                 occupancy(layout, 4), GridFrame.for_layout(layout, 4.0, 4), np.array(start), np.array(goal))
             np.testing.assert_allclose(out["absolute"], local.absolute, atol=1e-9)
-        matrix = client.get("/v1/compat")
+        # a matrix that outlives the request budget (503) goes on computing and is served from the cache once done
+        deadline = time.monotonic() + 120
+        while (matrix := client.get("/v1/compat")).status_code == 503 and time.monotonic() < deadline:
+            assert matrix.json()["error"]["code"] in ("time_budget_exceeded", "compat_in_progress"), matrix.text
+            time.sleep(float(matrix.headers.get("Retry-After", 2)))
         assert matrix.status_code == 200, matrix.text
         pairs = json.dumps(matrix.json())
         assert "planner/shortest-path" in pairs and "controller/ball" in pairs

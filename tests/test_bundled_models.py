@@ -59,15 +59,19 @@ def test_corrected_interfaces_keep_the_weights_and_are_stable() -> None:
             corrected[f"{kind}/{name}"] = version
     assert corrected == {"planner/ball": 2, "planner/ant": 4, "controller/ball": 2, "controller/ant": 4,
                          "controller/arm": 4}
+    moved = {"planner/ball": 6}  # stable moved on validation evidence (models/compatibility.json, issue 42)
     for base, version in corrected.items():
-        assert REGISTRY.resolve(base).version == version, f"bare {base} resolves to its corrected version"
+        assert REGISTRY.resolve(base).version == moved.get(base, version), f"bare {base}: its corrected version"
     arm = REGISTRY.resolve("controller/arm").manifest
     d = arm["training"]["config"]["max_displacement"]
     assert arm["interface"]["subgoal"]["bounds"] == [[-d, d], [-d, d]], "the arm declares the box it trained on"
 
 
 # The README's commands name these agents by bare reference; composing or importing must not move them.
-PUBLISHED = {"ball-ball": 1, "ant-ball": 3, "ant-ant": 4, "ball-ant": 5, "ball-arm": 3}  # ball-ant@5: no flags
+# ball-ant@5: no flags; ball-ball@6 (planner/ball@6 + controller/ball@2): moved from @1 on validation, 1600/1600
+# against 1528/1600 for @1's weights (planner/ball@2 + controller/ball@2) on the 12 ball validation sets
+# (models/compatibility.json, tests/test_defaults.py)
+PUBLISHED = {"ball-ball": 6, "ant-ball": 3, "ant-ant": 4, "ball-ant": 5, "ball-arm": 3}
 
 
 def test_bare_agent_refs_resolve_to_the_published_agents() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hide.cards import CARD, render_card, wilson_interval, write_card
+from hide.cards import CARD, read_record, render_card, wilson_interval, write_card
 from hide.cli import app
 from hide.registry import Registry
 from hide.store import default_root
@@ -25,7 +25,9 @@ def _digests(directory: Path) -> dict[str, str]:
 def test_every_bundled_version_has_its_generated_card(manifest: Path) -> None:
     card = manifest.parent / CARD
     assert card.is_file(), f"{card} missing: run scripts/write_model_cards.py"
-    assert card.read_text() == render_card(json.loads(manifest.read_text())), "stale: run scripts/write_model_cards.py"
+    record = read_record(default_root())  # the rows the compatibility record measured with this version
+    assert card.read_text() == render_card(json.loads(manifest.read_text()), record), \
+        "stale: run scripts/write_model_cards.py"
 
 
 def test_card_content_interval_and_untouched_artifact(tmp_path: Path) -> None:

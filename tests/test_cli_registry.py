@@ -26,6 +26,7 @@ def _tiny_types():
 
 @pytest.fixture
 def reg(tmp_path):
+    (tmp_path / "models").mkdir()  # --registry must name an existing folder
     return Registry(tmp_path / "models")
 
 
@@ -186,15 +187,16 @@ def test_compose_derives_the_adapter_unless_strict(reg):
                     "--adapter must be 'auto' or 'none'")
     reached = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
                    "--reach", "0.1", "--name", "short")
-    assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in reached.output
-    assert "reach = 0.1 (flag)" in reached.output
+    said = " ".join(reached.output.split())  # the table wraps its prose at 80 columns
+    assert reached.exit_code == 0 and "subgoals cut to 0.1 m ahead" in said
+    assert "reach = 0.1 (flag)" in said
     _one_line_error(hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--strict", "--reach", "0.1"),
                     2, "--strict refuses every adapter")
     adapter = json.loads(hide(reg, "show", "agent/short", "--json").output)["manifest"]["config"]["adapter"]
     assert adapter["scale"] == 80.0 and adapter["reach"] == 0.1
     grown = hide(reg, "compose", "--planner", "ball", "--controller", "arm", "--adapter", "auto",
                  "--clearance", "0.05", "--name", "wide")
-    assert grown.exit_code == 0 and "obstacles grown by 0.05 m" in grown.output
+    assert grown.exit_code == 0 and "obstacles grown by 0.05 m" in " ".join(grown.output.split())
     adapter = json.loads(hide(reg, "show", "agent/wide", "--json").output)["manifest"]["config"]["adapter"]
     assert adapter["scale"] == 80.0 and adapter["clearance"] == 0.05   # replaces the controller's 0.025
     before = len(reg.list("agent"))
@@ -226,7 +228,7 @@ def test_compat_table_and_json(reg):
     out = hide(reg, "compat")
     text = " ".join(out.output.split())
     assert out.exit_code == 0 and "2 pairs" in text and "as is" in text
-    assert "with adapter" in text and "scale 80" in text
+    assert "adapter scale 80" in text
     matrix = json.loads(hide(reg, "compat", "--json").output)
     assert [(p["controller"]["name"], p["fits_as_is"], p["fits"]) for p in matrix["pairs"]] == [
         ("ant", True, True), ("arm", False, True)]

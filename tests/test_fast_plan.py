@@ -28,6 +28,10 @@ from hide.store import default_root
 
 REGISTRY = Registry(default_root())
 PUBLISHED = ["ball", "ball-absolute", "ball-fixed3", "ball-fixed5", "ball-fixed9", "ant"]
+BALL = "planner/ball@2"
+"""The ball's line-of-sight-masked planner, which these cases cover (bare ``planner/ball`` is ``@6`` since its
+stable alias moved on validation evidence; ``@6`` plans on the torch path)."""
+PINNED = {"ball": BALL}
 VARIANTS: dict[str, dict[str, object]] = {
     "as published": {}, "no line of sight": {"line_of_sight": False}, "gaussian mask": {"mask_shape": "gaussian"},
     "no window": {"window": "none"},
@@ -83,7 +87,7 @@ def assert_same(slow: PlanResult, fast: PlanResult, where: str) -> None:
 
 def cases(planners: list[str]) -> Iterator[tuple[str, str, HiDePlanner]]:
     for name in planners:
-        published = REGISTRY.load_layer(f"planner/{name}")
+        published = REGISTRY.load_layer(PINNED.get(name, f"planner/{name}"))
         for label, over in VARIANTS.items():
             yield name, label, variant(published, **over) if over else published
 
@@ -123,7 +127,7 @@ def test_numpy_plan_matches_the_torch_path_on_random_problems(name: str, monkeyp
 
 def test_the_comparison_covers_escapes_and_line_of_sight() -> None:
     """Problems like those above include corner escapes and windows cut by the line of sight."""
-    planner = variant(REGISTRY.load_layer("planner/ball"), mask_shape="gaussian")
+    planner = variant(REGISTRY.load_layer(BALL), mask_shape="gaussian")
     rng = np.random.default_rng(3)
     escapes = cut = 0
     for _ in range(40):
@@ -143,7 +147,7 @@ def test_the_comparison_covers_escapes_and_line_of_sight() -> None:
 
 def test_window_twins_match_torch() -> None:
     rng = np.random.default_rng(0)
-    learned = REGISTRY.load_layer("planner/ball").attention
+    learned = REGISTRY.load_layer(BALL).attention
     for _ in range(100):
         h, w = (int(v) for v in rng.integers(4, 40, 2))
         occ = (rng.random((h, w)) > 0.3).astype(np.float32)
@@ -189,7 +193,7 @@ def test_visibility_map_np_is_the_batched_call() -> None:
 def test_numpy_plan_reads_the_weights_as_they_are_now() -> None:
     """In-place updates (an optimiser step, ``load_state_dict``), rebound parameters and deep copies: the numpy
     path never answers from stale weights."""
-    planner = variant(REGISTRY.load_layer("planner/ball"))
+    planner = variant(REGISTRY.load_layer(BALL))
     other = REGISTRY.load_layer("planner/ant")
     occ = np.kron(np.array([[1, 1, 1, 0], [1, 0, 1, 1], [1, 1, 1, 1]], dtype=np.float32), np.ones((4, 4), np.float32))
     frame = GridFrame(*occ.shape, planner.config.metres_per_pixel)
@@ -224,7 +228,7 @@ def test_planners_outside_the_numpy_path_take_the_torch_one(monkeypatch: pytest.
     monkeypatch.setattr(HiDePlanner, "_plan_numpy", lambda *a, **k: pytest.fail("took the numpy path"))
     occ = np.ones((16, 16), dtype=np.float32)
     frame = GridFrame(16, 16, 1.0)
-    reach = variant(REGISTRY.load_layer("planner/ball"), reach_map=True)
+    reach = variant(REGISTRY.load_layer(BALL), reach_map=True)
     assert reach.plan(occ, frame, np.array([-3.2, 2.5]), np.array([4.0, -4.0])).pixel
 
 

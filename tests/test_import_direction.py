@@ -117,21 +117,24 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "leaves": ("hide.interface", "hide.configs", "hide.extras", "hide.stats", "hide.faults"),
     "storage": ("hide.artifact", "hide.refs", "hide.cards", "hide.store"),
     "bodies, planners, controllers": ("hide.agents", "hide.planners", "hide.controllers"),
-    "composition": ("hide.layers", "hide.composer", "hide.hierarchy", "hide.registry", "hide.byo",
+    "composition": ("hide.layers", "hide.composer", "hide.hierarchy", "hide.registry", "hide.byo", "hide.hf",
                     "hide.comparison", "hide.reacher3d_layers"),
     "training": ("hide.training", "hide.sweep"),  # hide.sweep: the dist branch's Ray sweeps (train + eval grids)
     "server": ("hide.server",),
+    "api": ("hide.api",),
     "cli": ("hide.cli",),
 }
-"""Each module's layer: a module belongs to the layer whose name is it or a package above it."""
+"""Each module's layer: a module belongs to the layer whose name is it or a package above it. The package ``hide``
+itself only re-exports the Python API (``hide.load``, ...): it imports ``hide.api`` and nothing else."""
 MAY_IMPORT: dict[str, set[str]] = {
-    "package": set(),
+    "package": {"api"},
     "leaves": set(),
     "storage": {"leaves"},
     "bodies, planners, controllers": {"leaves"},
     "composition": {"leaves", "storage", "bodies, planners, controllers"},
     "training": {"leaves", "storage", "bodies, planners, controllers", "composition"},
     "server": {"leaves", "storage", "bodies, planners, controllers", "composition"},
+    "api": {"leaves", "storage", "bodies, planners, controllers", "composition"},
     "cli": {"leaves", "storage", "bodies, planners, controllers", "composition", "training", "server"},
 }
 """The layers below each one (its own layer and the package ``hide`` itself are always allowed)."""

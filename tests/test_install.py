@@ -78,6 +78,8 @@ print(json.dumps({
     "maze": str(suite_file("complex").relative_to(site)),
     "env": type(gymnasium.make("hide/BallMaze-complex-v0").unwrapped).__module__,
     "static": (site / "hide" / "server" / "static" / "index.html").is_file(),
+    "typed": all((site / "hide" / sub / "py.typed").is_file() for sub in ("", "agents", "planners", "controllers",
+                                                                         "server")),
 }))
 """
 
@@ -101,8 +103,9 @@ def test_a_non_editable_install_works_from_any_directory(tmp_path: Path) -> None
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got == {"files": ["True"], "old_names": [], "root": "hide/bundled_models",
-                   "verified": "agent/ball-ball@1", "layer_module": "hide.planners.classical",
-                   "maze": "hide/agents/data/complex.maze", "env": "hide.agents.maze_env", "static": True}
+                   "verified": "agent/ball-ball@6", "layer_module": "hide.planners.classical",
+                   "maze": "hide/agents/data/complex.maze", "env": "hide.agents.maze_env", "static": True,
+                   "typed": True}
 
 
 def test_a_missing_extra_names_the_pip_line(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from hide.training.locomotion import LocomotionTrainConfig, LocomotionTrainer, step_reward
 
 TINY = dict(max_env_steps=240, horizon=20, episode_step_cap=60, random_steps=60, batch_size=32, buffer=5_000,
-            hidden=(16, 16), eval_every=4, eval_goals=2, her_copies=2)
+            hidden=(16, 16), eval_every=4, probe_every_steps=120, eval_goals=2, her_copies=2)
 
 
 def test_the_reward_is_velocity_toward_the_target_plus_alive_minus_effort() -> None:
@@ -57,6 +57,7 @@ def test_a_tiny_humanoid_run_learns_and_resumes_like_an_unbroken_one(
     assert a.keys() == b.keys() and all(torch.equal(a[key], b[key]) for key in a)
     row = k.history[-1]
     assert 0.0 <= row["eval_reached"] <= 1.0 and 0.0 <= row["eval_falls"] <= 1.0
+    assert 0.0 <= row["eval_reached_upright"] <= row["eval_reached"]
     assert row["eval_final_distance_m"] > 0 and np.isfinite(row["controller/critic_loss"])
 
 

@@ -349,14 +349,15 @@ def test_plot_plan_writes_a_picture(tmp_path):
 def test_plan_escapes_when_the_window_offers_only_the_agents_own_pixel():
     """Pressed into a corner of clearance-grown obstacles (table layout 7 at table scale), the bundled ball
     planner's window sees nothing but the cube's own pixel (line of sight hides the rest), so it used to
-    send the cube to where it already was, every step; plan() then steps to the best free neighbour."""
+    send the cube to where it already was, every step; plan() then steps to the best free neighbour. (``@2``: the
+    weights that did this; bare ``planner/ball`` is ``@6`` since its stable alias moved on validation.)"""
     from hide.agents.arm.table import load_random_set
     from hide.agents.grid import grow_obstacles, occupancy
     from hide.registry import Registry
     from hide.store import default_root
 
     layout = load_random_set("simple")[7]
-    planner = Registry(default_root()).load_layer("planner/ball")
+    planner = Registry(default_root()).load_layer("planner/ball@2")  # the line-of-sight-masked weights
     frame = GridFrame.for_layout(layout, 4.0, 4)
     grid = grow_obstacles(occupancy(layout, 4), 2.0)   # the arm adapter's 2.5 cm clearance, at 1 m pixels
     goal = np.array([-0.05, -0.1]) * 80

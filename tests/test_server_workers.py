@@ -85,4 +85,9 @@ def test_sessions_work_across_two_workers(registry: Path) -> None:
         replay = httpx.post(srv.url + "/v1/act", json={"session": first, "observation": [0.0] * 4,
                                                         "position": START, "goal": GOAL}, timeout=30).json()
         assert replay["steps"] == 1 and replay["replanned"] is True
-        assert httpx.delete(f"{srv.url}/v1/sessions/{token}", timeout=30).status_code == 204
+        # a signed token cannot be revoked: DELETE says so (405) instead of a 204 while the token keeps working
+        gone = httpx.delete(f"{srv.url}/v1/sessions/{token}", timeout=30)
+        assert gone.status_code == 405 and gone.json()["error"]["code"] == "session_not_revocable", gone.text
+        still = httpx.post(srv.url + "/v1/act", json={"session": token, "observation": [0.0] * 4,
+                                                       "position": START, "goal": GOAL}, timeout=30)
+        assert still.status_code == 200, still.text

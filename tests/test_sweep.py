@@ -148,3 +148,18 @@ def test_ray_sweep_equals_sequential(tmp_path: Path, registry: Path) -> None:
     assert results["ray"] == results["sequential"]  # byte-identical: the same tensors, the same episodes
     train = [json.loads(r) for r in results["ray"][:2]]
     assert train[0]["tensors_sha256"] != train[1]["tensors_sha256"] and all(t["episodes"] == 3 for t in train)
+
+
+@pytest.mark.slow
+def test_a_sweep_on_processes_equals_sequential(tmp_path: Path, registry: Path) -> None:
+    """Seeds as single-threaded processes side by side (one per core) give the sequential sweep's bytes."""
+    results = {}
+    for backend in ("sequential", "processes"):
+        cells = [*train_cells("ball", "complex", [0, 1], TINY, run_dir=str(tmp_path / backend / "ball-s{seed}")),
+                 *eval_cells(["agent/ball-ball@1"], [MAZES], [0], episodes=2, max_steps=150, registry=registry)]
+        records = Sweep(cells, tmp_path / f"out-{backend}").run(backend, num_cpus=2, progress=lambda line: None)
+        assert all(r["timing"]["torch_threads"] == 1 for r in records)
+        pids = {r["timing"]["pid"] for r in records}
+        assert (pids == {os.getpid()}) if backend == "sequential" else (os.getpid() not in pids)
+        results[backend] = [json.dumps(r["result"], sort_keys=True) for r in records]
+    assert results["processes"] == results["sequential"]

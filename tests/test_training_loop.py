@@ -27,29 +27,65 @@ TINY = dict(episodes=6, controller_updates=4, planner_updates=2, controller_batc
             warmup_transitions=50, eval_every=3, eval_episodes=1, episode_step_cap=200, horizon=10,
             controller_buffer=20_000, planner_buffer=5_000, rehearsal_every=4)
 
-PINNED = {
-    "AVX512": "ce77b4d8f754c88741dfb83adeccf1ac59f7b7352bf27f70087126a89d5a8d21",
-    "AVX2": "671138de6e4e87966646b500b5cd46e220cd2c3cb90101421b7c57cdf7337d9f",
-}
-"""sha256 of the final checkpoint tensors of :func:`_tiny_run` as the hand-written loop wrote them before the
-shared one replaced it (commit 531d374), torch 2.13.0 CPU, by the kernels torch picks for the CPU
-(``torch.backends.cpu.get_cpu_capability()``): float reductions round differently with AVX2 and AVX-512.
-The AVX2 digest was computed on 2026-12-18 by running commit 531d374's own ``Trainer`` on an AMD EPYC
-(AVX2, no AVX-512). The other was pinned on an earlier machine whose capability was not recorded; it is not
-the AVX2 one, so it is filed under AVX512."""
+REFERENCE = Path(__file__).resolve().parent / "data" / "tiny_run_reference.json"
+"""Per-tensor fingerprints (shape, dtype, sum, sum of magnitudes, L2 norm) of the final checkpoint of
+:func:`_tiny_run`, torch 2.13.0 CPU. Float bits depend on the CPU (AVX2 or AVX-512 kernels, MKL's code path,
+even on two AVX-512 machines), so the run is compared within :data:`RTOL`, not by a digest. The file was
+written on an AMD EPYC (AVX-512) where the run is bit-identical to the hand-written loop of commit 531d374
+that the shared loop replaced (:func:`test_the_shared_loop_matches_the_old_loop_rederived_here` checks that
+on the machine it runs on)."""
+RTOL = 1e-4
+"""Relative to each tensor's magnitude. Different kernels (forced AVX2 / AVX-512 ATen, oneDNN and MKL paths)
+move these fingerprints by at most ~2e-6; one changed update, seed or episode moves them by far more."""
+OLD_LOOP = "531d374"
+"""The commit whose hand-written training loop the shared one replaced."""
+OLD_PACKAGE = "hide_registry"
+"""Its top-level package (before the one-namespace codemod), imported from its own extracted tree."""
 ADDED_SINCE = ("planner_replay/data.reached",)
-"""Checkpoint tensors added after the digest was pinned (the reachability labels, all 0/1/NaN of a run without a
-learned reachability map); left out of the digest, which still covers every tensor that existed then."""
+"""Checkpoint tensors added after the old loop (the reachability labels, all 0/1/NaN of a run without a
+learned reachability map); left out of the digest compared with the old loop."""
+
+
+def _checkpoint_tensors(run_dir: Path) -> dict[str, torch.Tensor]:
+    state = json.loads((run_dir / "checkpoint.json").read_text())
+    return load_file(str(run_dir / state["weights"]))
 
 
 def _digest(run_dir: Path) -> str:
-    state = json.loads((run_dir / "checkpoint.json").read_text())
-    tensors = load_file(str(run_dir / state["weights"]))
+    """sha256 over the checkpoint's tensors (bit-exact: for runs on one machine)."""
+    tensors = _checkpoint_tensors(run_dir)
     h = hashlib.sha256()
     for key in sorted(k for k in tensors if k not in ADDED_SINCE):
         h.update(key.encode())
         h.update(tensors[key].contiguous().numpy().tobytes())
     return h.hexdigest()
+
+
+def fingerprint(run_dir: Path) -> dict[str, dict]:
+    """Per tensor: shape, dtype, and float64 sum, sum of magnitudes and L2 norm (NaN counted as 0)."""
+    out = {}
+    for key, tensor in sorted(_checkpoint_tensors(run_dir).items()):
+        values = tensor.double().nan_to_num(0.0)
+        out[key] = {"shape": list(tensor.shape), "dtype": str(tensor.dtype).removeprefix("torch."),
+                    "sum": values.sum().item(), "abs": values.abs().sum().item(), "norm": values.norm().item()}
+    return out
+
+
+def fingerprint_mismatches(got: dict[str, dict], want: dict[str, dict], rtol: float = RTOL) -> list[str]:
+    """What differs beyond ``rtol``: missing or extra tensors, shapes, dtypes, and sums / norms (each relative
+    to the reference tensor's magnitude; integer tensors exactly)."""
+    problems = [f"{key}: missing" for key in sorted(set(want) - set(got))]
+    problems += [f"{key}: not in the reference" for key in sorted(set(got) - set(want))]
+    for key in sorted(set(got) & set(want)):
+        g, w = got[key], want[key]
+        if (g["shape"], g["dtype"]) != (w["shape"], w["dtype"]):
+            problems.append(f"{key}: {g['dtype']}{g['shape']} against {w['dtype']}{w['shape']}")
+            continue
+        floating = w["dtype"].startswith(("float", "bfloat"))
+        for stat, scale in (("sum", w["abs"]), ("abs", w["abs"]), ("norm", w["norm"])):
+            if abs(g[stat] - w[stat]) > (rtol * max(scale, 1e-12) if floating else 0.0):
+                problems.append(f"{key}.{stat}: {g[stat]!r} against {w[stat]!r}")
+    return problems
 
 
 def _tiny_run(run_dir: Path, pause_at: int | None) -> Trainer:
@@ -75,9 +111,9 @@ print(json.dumps({{"episodes": [paused.counters.episode, straight.counters.episo
 
 
 def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> None:
-    """Paused and resumed at episode 2 or run straight through: the same bits, and (same torch build)
-    the bits the pre-refactor loop wrote. In a fresh interpreter: MKL's float reductions depend on how
-    memory happens to be aligned, so bits also depend on what earlier tests in this process allocated."""
+    """Paused and resumed at episode 2 or run straight through: the same bits; and the old loop's result
+    (:data:`REFERENCE`) within :data:`RTOL` on any CPU. In a fresh interpreter: MKL's float reductions depend
+    on how memory happens to be aligned, so bits also depend on what earlier tests in this process allocated."""
     script = _BIT_RUNS.format(tests=str(Path(__file__).resolve().parent), out=str(tmp_path))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
@@ -85,12 +121,81 @@ def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> 
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["episodes"] == [6, 6] and result["rehearsals"] == 1
     assert result["digests"][0] == result["digests"][1]
+    assert fingerprint(tmp_path / "paused") == fingerprint(tmp_path / "straight")
     if torch.__version__.split("+")[0] != "2.13.0":
-        pytest.skip(f"the pinned digest was computed with torch 2.13.0, this is {torch.__version__}")
-    capability = torch.backends.cpu.get_cpu_capability()
-    if capability not in PINNED:
-        pytest.skip(f"no digest pinned for CPU capability {capability} (pinned: {', '.join(PINNED)})")
-    assert result["digests"][0] == PINNED[capability]
+        pytest.skip(f"the reference was computed with torch 2.13.0, this is {torch.__version__}")
+    reference = json.loads(REFERENCE.read_text())["tensors"]
+    assert fingerprint_mismatches(fingerprint(tmp_path / "straight"), reference) == []
+
+
+def test_the_fingerprint_comparison_catches_a_changed_run(tmp_path: Path) -> None:
+    """The tolerance is not a blanket: another seed's run, or one tensor off by 1e-3, is reported."""
+    reference = json.loads(REFERENCE.read_text())["tensors"]
+    nudged = {key: dict(stats) for key, stats in reference.items()}
+    key = next(k for k, v in nudged.items() if v["dtype"] == "float32" and v["abs"] > 0)
+    nudged[key]["sum"] += 1e-3 * nudged[key]["abs"]
+    assert fingerprint_mismatches(nudged, reference) == [f"{key}.sum: {nudged[key]['sum']!r} against "
+                                                         f"{reference[key]['sum']!r}"]
+    shrunk = dict(reference)
+    del shrunk[key]
+    assert fingerprint_mismatches(shrunk, reference) == [f"{key}: missing"]
+    config = TrainConfig(body="ball", maze="complex", seed=12, **{**TINY, "episodes": 2})
+    Trainer(config, tmp_path).train(progress=False)
+    assert fingerprint_mismatches(fingerprint(tmp_path), reference)
+
+
+_OLD_RUN = """
+import hashlib, json, sys
+sys.path.insert(0, {old!r})
+from pathlib import Path
+from importlib import import_module
+from safetensors.torch import load_file
+hac = import_module({package!r} + ".hac")
+TrainConfig, Trainer = hac.TrainConfig, hac.Trainer
+out = Path({out!r})
+Trainer(TrainConfig(body="ball", maze="complex", seed=11, **{tiny!r}), out).train(progress=False)
+state = json.loads((out / "checkpoint.json").read_text())
+tensors = load_file(str(out / state["weights"]))
+h = hashlib.sha256()
+for key in sorted(tensors):
+    h.update(key.encode())
+    h.update(tensors[key].contiguous().numpy().tobytes())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_the_shared_loop_matches_the_old_loop_rederived_here(tmp_path: Path) -> None:
+    """Bit for bit on this machine: the hand-written loop of :data:`OLD_LOOP` (from git, in a fresh
+    interpreter) and the shared loop write the same checkpoint tensors. Needs the checkout's git history."""
+    repo = Path(__file__).resolve().parents[1]
+    old = tmp_path / "old"
+    old.mkdir()
+    archive = subprocess.run(["git", "-C", str(repo), "archive", OLD_LOOP, "hide_registry", "agents", "planners",
+                              "controllers"], capture_output=True, timeout=120)
+    if archive.returncode != 0:
+        pytest.skip(f"commit {OLD_LOOP} is not in this checkout's git history: {archive.stderr.decode()[:200]}")
+    subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True, timeout=120)
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    ran = subprocess.run([sys.executable, "-c", _OLD_RUN.format(old=str(old), out=str(tmp_path / "old-run"),
+                                                                 tiny=TINY, package=OLD_PACKAGE)],
+                         capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    new = subprocess.run([sys.executable, "-c", _DIGEST_RUN.format(tests=str(Path(__file__).resolve().parent),
+                                                                   out=str(tmp_path / "new-run"))],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert new.returncode == 0, new.stderr[-2000:]
+    assert json.loads(new.stdout.strip().splitlines()[-1]) == ran.stdout.strip().splitlines()[-1]
+
+
+_DIGEST_RUN = """
+import json, sys
+sys.path.insert(0, {tests!r})
+from pathlib import Path
+from test_training_loop import _digest, _tiny_run
+_tiny_run(Path({out!r}), pause_at=None)
+print(json.dumps(_digest(Path({out!r}))))
+"""
 
 
 def test_resume_keeps_the_elapsed_time(tmp_path: Path) -> None:

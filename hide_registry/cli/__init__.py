@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-import typer
+import os
 
-from hide.cli import demo, maze, registry, report, serve, sweep, train, video
+# One BLAS thread per process, set before numpy loads (an explicit OPENBLAS_NUM_THREADS wins): numpy's small
+# products (a controller's act) split over OpenBLAS threads that spin on the other core, 1.1-1.4x slower end to
+# end; trainers use more cores as processes (`hide sweep --backend processes`) or the collector's threads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import typer  # noqa: E402
+
+from hide.cli import demo, hf, maze, registry, report, serve, sweep, train, video
 
 app = typer.Typer(
     name="hide",
@@ -14,8 +21,29 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for module in (demo, maze, train, sweep, report, registry, serve, video):
+for module in (demo, maze, train, sweep, report, registry, serve, video, hf):  # hf after registry: wraps import
     module.register(app)
+
+
+def package_version() -> str:
+    """The installed distribution's version (``pyproject.toml``): :data:`hide.__version__`."""
+    from hide import __version__
+
+    return __version__
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"hide {package_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Modular hierarchical RL (HiDe): train, publish, compose, evaluate and serve planners and controllers."""
 
 
 def main() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import typer
@@ -17,9 +18,12 @@ def register(app: typer.Typer) -> None:
         suite: str = typer.Option("complex", help="Maze suite: simple or complex (its four layouts)."),
         out: Path = typer.Option(Path("out/demo"), help="Folder for the pictures and the JSON summary."),
         seed: int = typer.Option(0, help="Seed of the episodes' reset noise."),
-        registry: Path = typer.Option(None, envvar="HIDE_REGISTRY", help="Registry root (default: bundled models/)."),
+        registry: Path = typer.Option(None, envvar="HIDE_REGISTRY", help="Registry directory (default: yours, "
+                                      "$HIDE_HOME/models, over the bundled one)."),
     ) -> None:
-        """Run the bundled agent greedily on each layout of a suite; save trajectory and value-map pictures."""
+        """Run the bundled agent greedily on each layout of a suite; save trajectory and value-map pictures.
+
+        Each layout's outcome is printed on stderr as it finishes."""
         from rich.console import Console
         from rich.table import Table
 
@@ -27,28 +31,42 @@ def register(app: typer.Typer) -> None:
         from hide.agents.layouts import SUITES
         from hide.agents.render import plot_trajectory
         from hide.artifact import ArtifactError
+        from hide.cli.registry import open_registry
         from hide.composer import open_agent
         from hide.hierarchy import evaluate
         from hide.planners.plots import plot_plan
-        from hide.registry import Registry
+        from hide.refs import RefError
 
-        console = Console()
+        console, log = Console(), Console(stderr=True, highlight=False)
         if suite not in SUITES:
             raise typer.BadParameter(f"unknown suite {suite!r}; expected one of {sorted(SUITES)}")
+
+        def fail(message: str, code: int = 1) -> typer.Exit:
+            typer.echo(f"error: {message}", err=True)
+            return typer.Exit(code)
+
         try:
-            hier, resolved, layers = open_agent(Registry(registry), agent)
+            hier, resolved, layers = open_agent(open_registry(registry), agent)
         except ArtifactError as exc:
-            console.print(f"[red]error:[/red] {exc}")
-            raise typer.Exit(1) from exc
+            raise fail(str(exc), 2 if isinstance(exc, RefError) else 1) from None
         body = hier.controller.interface().body
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise fail(f"--out {out}: cannot create it: {exc.strerror}", 2) from None
+        n = len(SUITES[suite])
+        log.print(f"demo: {resolved.ref} ({body}) on the {n} layouts of the {suite} maze suite -> {out}/")
         table = Table(title=f"{resolved.ref} ({body}) on the {suite} maze suite")
         for col in ("layout", "success", "steps", "subgoals", "picture"):
             table.add_column(col)
         summary = []
-        for variant, layout in SUITES[suite].items():
+        for i, (variant, layout) in enumerate(SUITES[suite].items(), start=1):
+            started = time.monotonic()
+            log.print(f"[{i}/{n}] {suite}/{variant}: running ...")
             result = evaluate(hier, body, [layout], episodes=1, seed=seed, keep_trajectories=True)
             record = result.records[0]
+            log.print(f"[{i}/{n}] {suite}/{variant}: {'success' if record.success else record.cause} in "
+                      f"{record.steps} steps ({time.monotonic() - started:.1f} s)")
             picture = plot_trajectory(layout, 4.0, record.trajectory, out / f"{suite}-{variant}.png",
                                       subgoals=record.subgoals,
                                       title=f"{resolved.ref}: {suite}/{variant} — "

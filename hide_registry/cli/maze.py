@@ -27,10 +27,12 @@ def _fail(message: str, as_json: bool) -> None:
 
 def _read(path: Path, as_json: bool = False) -> list[Layout]:
     # Imported here so `hide --help` does not load the bundled suites.
-    from hide.agents.layouts import read_layouts
+    from hide.agents.layouts import maze_file, read_layouts
 
-    if not path.is_file():
-        _fail(f"{path}: no such file", as_json)
+    try:
+        path = maze_file(path)
+    except FileNotFoundError as exc:
+        _fail(str(exc), as_json)
     try:
         return read_layouts(path)
     except MazeError as exc:
@@ -71,17 +73,21 @@ def check(
                                                "mean": sum(lengths) / len(lengths)},
                                "items": items}))
         return
-    table = Table(title=f"{file} — {len(layouts)} layout(s) OK", title_justify="left")
-    for col, justify in (("index", "right"), ("name", "left"), ("size", "right"), ("start (r,c)", "right"),
-                         ("goal (r,c)", "right"), (f"start xy (m, {cell_size:g} m cells)", "right"),
-                         ("goal xy (m)", "right"), ("path (moves)", "right")):
-        table.add_column(col, justify=justify)
+    from rich import box
+
+    table = Table(title=f"{file} — {len(layouts)} layout(s) OK; start → goal as cells (row, col) and as world "
+                        f"xy (m, {cell_size:g} m cells); path in moves", title_justify="left", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    table.add_column("index", justify="right")
+    table.add_column("name", overflow="fold", min_width=max([4, *(len(it["name"]) for it in items)]))
+    for col in ("size", "cells", "xy (m)", "path"):
+        table.add_column(col, justify="right", no_wrap=True)
     for it in items:
         table.add_row(str(it["index"]), it["name"], f"{it['rows']}×{it['cols']}",
-                      "({}, {})".format(*it["start"]), "({}, {})".format(*it["goal"]),
-                      "({:+g}, {:+g})".format(*it["start_xy"]), "({:+g}, {:+g})".format(*it["goal_xy"]),
+                      "({}, {}) → ".format(*it["start"]) + "({}, {})".format(*it["goal"]),
+                      "({:+g}, {:+g}) → ".format(*it["start_xy"]) + "({:+g}, {:+g})".format(*it["goal_xy"]),
                       str(it["path_length"]))
-    Console(width=max(120, Console().width)).print(table)
+    Console().print(table)
 
 
 @maze_app.command("random")
@@ -192,7 +198,7 @@ def sets_cmd(
         table.add_row(r["set"], f"{t['episodes']} | {v['episodes']}",
                       f"{100 * t['line_of_sight']:.1f} % | {100 * v['line_of_sight']:.1f} %", str(r["max_steps"]),
                       r["description"])
-    Console(width=140).print(table)
+    Console().print(table)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,6 +1,9 @@
 """`hide list|show|verify|alias|import|compose|compat|eval`: the registry, the composer and evaluation.
 
-Every command takes ``--registry DIR`` (or ``$HIDE_REGISTRY``; default: the project's ``models/``).
+Every command takes ``--registry DIR`` (or ``$HIDE_REGISTRY``), which must exist (``hide import`` may
+create it). Without one, writes go to the user's registry (``$HIDE_HOME/models``, by default
+``~/.local/share/hide/models``) and reads search it, then the bundled registry, which is never written
+(:class:`hide.store.Store`).
 Exit codes: 0 ok, 1 a check failed or something was not found / is corrupt, 2 a usage error (bad
 reference or option). Errors are one line on stderr, never a traceback.
 """
@@ -25,14 +28,27 @@ from hide.store import Resolved
 
 RegistryOpt = Annotated[Path | None, typer.Option(
     "--registry", envvar="HIDE_REGISTRY", show_envvar=True,
-    help="registry root directory (default: the project's models/)")]
+    help="registry directory, which must exist (default: yours, $HIDE_HOME/models, over the bundled one)")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="print JSON instead of a table")]
 PromoteOpt = Annotated[bool, typer.Option("--promote", help="also point the name's `stable` alias (what a bare "
                                                             "reference resolves to) at the new version")]
 
 
 def _console() -> Console:
-    return Console(width=max(120, Console().width), highlight=False)
+    """Stdout at the terminal's width (80 when it is not a terminal): tables wrap their long cells instead."""
+    return Console(highlight=False)
+
+
+def open_registry(registry: Path | None, *, create: bool = False) -> Registry:
+    """The registry a command works on: ``--registry DIR`` / ``$HIDE_REGISTRY`` must be an existing directory
+    (``create``: one that does not exist yet is made, for ``hide import``); ``None`` is the user's registry
+    over the bundled one."""
+    if registry is not None and not registry.is_dir():
+        if registry.exists() or not create:
+            raise RefError(f"--registry {registry}: " + ("not a directory" if registry.exists() else
+                                                          "no such directory (create it first, or leave "
+                                                          "--registry out for your own registry)"))
+    return Registry(registry)
 
 
 def _fail(message: str, code: int = 1) -> None:
@@ -67,7 +83,7 @@ def _resolve_any(reg: Registry, text: str) -> Resolved:
     if len(found) == 1:
         return found[0]
     if not found:
-        raise ArtifactError(f"{text!r} matches nothing in {reg.root}; write kind/name, e.g. planner/{text}")
+        raise ArtifactError(f"{text!r} matches nothing in {reg.describe()}; write kind/name, e.g. planner/{text}")
     raise RefError(f"{text!r} is ambiguous: {', '.join(r.ref.base for r in found)}; add the kind")
 
 
@@ -95,7 +111,7 @@ def list_cmd(
     with _errors():
         if kind is not None and kind not in KINDS:
             raise RefError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
-        reg = Registry(registry)
+        reg = open_registry(registry)
         rows = []
         for entry in reg.list(kind):
             latest = reg.resolve(f"{entry.kind}/{entry.name}@{entry.latest}")
@@ -107,17 +123,45 @@ def list_cmd(
                          "layer_type": latest.manifest.get("layer_type"), "sha256": latest.sha256,
                          "created": latest.manifest.get("created")})
     if as_json:
-        typer.echo(json.dumps({"registry": str(reg.root), "entries": rows}, indent=2))
+        typer.echo(json.dumps({"registry": str(reg.root), "read_only": [str(r) for r in reg.read_only],
+                               "entries": rows}, indent=2))
         return
-    table = Table(title=f"registry {reg.root} — {len(rows)} entr{'y' if len(rows) == 1 else 'ies'}",
-                  title_justify="left")
-    for col in ("ref", "versions", "aliases", "body", "layer type", "sha256 (latest)", "created"):
-        table.add_column(col)
-    for r in rows:
+    table = _wide_table(f"registry {reg.describe()} — {len(rows)} entr{'y' if len(rows) == 1 else 'ies'} "
+                        "(layer types, dates: --json)")
+    refs = [f"{r['kind']}/{r['name']}" for r in rows]
+    _ref_column(table, "ref", refs)
+    for col in ("versions", "aliases", "body"):
+        table.add_column(col, overflow="fold", min_width=len(col))
+    table.add_column("sha256", no_wrap=True)  # of the latest version
+    for ref, r in zip(refs, rows, strict=True):
         aliases = ", ".join(f"{a}→{v}" for a, v in sorted(r["aliases"].items()))
-        table.add_row(f"{r['kind']}/{r['name']}", ", ".join(map(str, r["versions"])), aliases, str(r["body"]),
-                      str(r["layer_type"]), _short(r["sha256"]), str(r["created"]))
+        table.add_row(ref, _ranges(r["versions"]), aliases, str(r["body"]), _short(r["sha256"]))
     _console().print(table)
+
+
+def _wide_table(title: str) -> Table:
+    """A table of many columns for 80-column terminals: rules under the header only, no outer padding."""
+    from rich import box
+
+    return Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+
+
+def _ref_column(table: Table, header: str, refs: list[str]) -> None:
+    """A column of references: never wrapped or cut (as wide as the longest); the other columns give way."""
+    table.add_column(header, no_wrap=True, min_width=max([len(header), *map(len, refs)]))
+
+
+def _ranges(versions: list[int]) -> str:
+    """``[1, 2, 3, 5, 7, 8]`` → ``1-3, 5, 7-8``."""
+    parts: list[str] = []
+    for v in versions:
+        if parts and "-" in parts[-1] and int(parts[-1].split("-")[1]) == v - 1:
+            parts[-1] = f"{parts[-1].split('-')[0]}-{v}"
+        elif parts and "-" not in parts[-1] and int(parts[-1]) == v - 1:
+            parts[-1] = f"{parts[-1]}-{v}"
+        else:
+            parts.append(str(v))
+    return ", ".join(parts)
 
 
 def _interface_rows(iface: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
@@ -152,7 +196,7 @@ def show_cmd(
 ) -> None:
     """Show one version's manifest: interface, training, results, weights hash (--card: its model card)."""
     with _errors():
-        reg = Registry(registry)
+        reg = open_registry(registry)
         res = _resolve_any(reg, ref)
     m = res.manifest
     if card:
@@ -169,7 +213,7 @@ def show_cmd(
     table.add_column("value", overflow="fold")
     n_params = sum(_numel(t["shape"]) for t in m.get("tensors", {}).values())
     for key, value in (("ref", str(res.ref)), ("schema", m.get("schema")),
-                       ("layer type", m.get("layer_type")), ("sha256", m.get("sha256")),
+                       ("layer type", m.get("layer_type")),
                        ("created", m.get("created")),
                        ("code version", _fmt(m.get("code_version"))),
                        ("tensors", f"{len(m.get('tensors', {}))} tensors, {n_params:,} parameters")):
@@ -197,6 +241,7 @@ def show_cmd(
     if aliases:
         table.add_row("aliases", ", ".join(sorted(aliases)))
     _console().print(table)
+    typer.echo(f"sha256 {m.get('sha256')}")  # outside the table: a hash is never wrapped or cut
 
 
 def _numel(shape: list[int]) -> int:
@@ -212,7 +257,7 @@ def verify_cmd(
 ) -> None:
     """Verify a version: sha256, schema, tensor keys, rebuild (strict); agents also check their layers."""
     with _errors():
-        reg = Registry(registry)
+        reg = open_registry(registry)
         res = _resolve_any(reg, ref)
         reg.verify(res.ref)
     typer.echo(f"ok {res.ref} sha256 {res.sha256}")
@@ -225,7 +270,7 @@ def alias_cmd(
 ) -> None:
     """Point an alias (e.g. stable) at a version; `latest` is always the highest version."""
     with _errors():
-        reg = Registry(registry)
+        reg = open_registry(registry)
         res = reg.alias(_resolve_any(reg, ref).ref, name)
     typer.echo(f"{res.ref.base}@{name} -> {res.version}")
 
@@ -246,8 +291,8 @@ def import_cmd(
     with _errors():
         if kind is not None and kind not in KINDS:
             raise RefError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
-        reg = Registry(registry)
         manifest = read_manifest(directory)
+        reg = open_registry(registry, create=True)
         target = name or manifest.get("name")
         if not isinstance(target, str):
             raise RefError(f"{directory}: the manifest has no name; pass --name")
@@ -360,7 +405,7 @@ def compose_cmd(
     from hide.composer import compose
 
     with _errors():
-        reg = Registry(registry)
+        reg = open_registry(registry)
         result = compose(reg, parse_ref(planner, "planner"), parse_ref(controller, "controller"), name=name,
                          adapter=_adapter_option(adapter), check_only=check, horizon=horizon,
                          reach=reach, margin=margin, clearance=clearance, strict=strict, promote=promote,
@@ -405,31 +450,45 @@ def compat_cmd(
     from hide.composer import compat_matrix
 
     with _errors():
-        matrix = compat_matrix(Registry(registry))
+        matrix = compat_matrix(open_registry(registry))
     if as_json:
         typer.echo(json.dumps(matrix, indent=2))
         return
-    table = Table(title=f"compatibility in {matrix['registry']} — {len(matrix['pairs'])} pairs", title_justify="left")
-    for col in ("planner", "controller", "fits", "adapter it would insert", "measured success (manifests)"):
-        table.add_column(col, overflow="fold")
+    table = _wide_table(f"compatibility in {matrix['registry']} — {len(matrix['pairs'])} pairs (every set and "
+                        "source: --json)")
+    # planner over controller in one cell: two references side by side would not leave 80 columns room
+    _ref_column(table, "planner → controller", [r for p in matrix["pairs"]
+                                                for r in (p["planner"]["ref"] + " →", p["controller"]["ref"])])
+    for col in ("fits", "adapter", "measured"):
+        table.add_column(col, overflow="fold", min_width=len(col))
     for pair in matrix["pairs"]:
-        fits = "as is" if pair["fits_as_is"] else ("with adapter" if pair["fits"] else
+        fits = "as is" if pair["fits_as_is"] else ("adapter" if pair["fits"] else
                                                   "[red]no[/red]: " + ", ".join(m["field"] for m in pair["mismatches"]))
-        adapter = ", ".join(f"{d['field']} {d['value']:g}" for d in pair["derivation"]
-                            if d["value"] != (1.0 if d["field"] == "scale" else 0)) or "none"
-        measured = "; ".join(f"{m['source']}: " + ", ".join(f"{k} {100 * v['success_rate']:.1f} %"
-                                                           for k, v in sorted(m["sets"].items()))
-                             for m in pair["measured"]) or "-"
-        table.add_row(pair["planner"]["ref"], pair["controller"]["ref"], fits, adapter, measured)
+        adapter = "\n".join(f"{d['field']} {d['value']:.4g}" for d in pair["derivation"]
+                             if d["value"] != (1.0 if d["field"] == "scale" else 0)) or "none"
+        table.add_row(f"{pair['planner']['ref']} →\n{pair['controller']['ref']}", fits, adapter,
+                      _measured(pair["measured"]), end_section=True)
     _console().print(table)
+
+
+def _measured(measured: list[dict[str, Any]]) -> str:
+    """The success rates manifests record for a pair, in brief: the range over every set, and how many."""
+    rates = [v["success_rate"] for m in measured for v in m["sets"].values()]
+    if not rates:
+        return "-"
+    low, high = 100 * min(rates), 100 * max(rates)
+    span = f"{low:.1f} %" if low == high else f"{low:.1f}-{high:.1f} %"
+    return f"{span} ({len(rates)} set{'s' if len(rates) != 1 else ''})"
 
 
 # ------------------------------------------------------------------------------------------------
 # eval
 # ------------------------------------------------------------------------------------------------
 def eval_cmd(
-    mazes: Annotated[Path | None, typer.Option("--mazes", help=".maze file, maze_map JSON, ROS map_server YAML or "
-                                                               "OccupancyGrid JSON to evaluate on (maze agents)")]
+    mazes: Annotated[Path | None, typer.Option("--mazes", help=".maze file (or a bundled one by name: complex, "
+                                                               "random-8x8, validation/random-8x8, ...), maze_map "
+                                                               "JSON, ROS map_server YAML or OccupancyGrid JSON to "
+                                                               "evaluate on (maze agents)")]
     = None,
     tasks_file: Annotated[Path | None, typer.Option("--tasks", help="reacher task file (3-D agents; e.g. "
                                                                     "agents/data/validation/reacher3d.json)")]
@@ -472,10 +531,18 @@ def eval_cmd(
             raise RefError("--planner and --controller go together")
         if mazes is not None and tasks_file is not None:
             raise RefError("give --mazes (maze agents) or --tasks (3-D agents), not both")
-        for option, path in (("--mazes", mazes), ("--tasks", tasks_file)):
-            if path is not None and not path.is_file():
-                raise RefError(f"{option} {path}: no such file")
-        reg = Registry(registry)
+        if mazes is not None:
+            from hide.agents.layouts import maze_file
+
+            try:
+                mazes = maze_file(mazes)  # a file, or a bundled one by name: --mazes complex
+            except FileNotFoundError as exc:
+                raise RefError(f"--mazes {exc}") from None
+        if tasks_file is not None and not tasks_file.is_file():
+            raise RefError(f"--tasks {tasks_file}: no such file")
+        if json_out is not None:
+            _check_writable_file("--json", json_out)
+        reg = open_registry(registry)
         if ref is not None:
             agent, res, resolved = open_agent(reg, parse_ref(ref, "agent"))
             label = str(res.ref)
@@ -526,13 +593,26 @@ def eval_cmd(
                  ("wall clock (s)", f"{record.get('wall_clock_s', 0.0):.1f}")):
         table.add_row(k, _fmt(v))
     for r in resolved:
-        table.add_row("resolved", f"{r['ref']}  sha256 {r['sha256']}")
+        table.add_row("resolved", f"{r['ref']}  sha256 {_short(r['sha256'])} (in full: --json)")
     _console().print(table)
     if json_out is not None:
         with _errors():
-            json_out.parent.mkdir(parents=True, exist_ok=True)
             json_out.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
         typer.echo(f"wrote {json_out}")
+
+
+def _check_writable_file(option: str, path: Path) -> None:
+    """Before any work: ``path``'s folder exists and is writable and ``path`` is not a folder (nothing is
+    created here, no parent folders ever)."""
+    import os
+
+    parent = path.parent
+    if not parent.is_dir():
+        raise RefError(f"{option} {path}: no such folder {parent} (create it first)")
+    if path.is_dir():
+        raise RefError(f"{option} {path}: is a folder; give a file name")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise RefError(f"{option} {path}: not writable")
 
 
 def _evaluate_with_progress(agent: Any, body: str, layouts: list, episodes: int, seed: int, max_steps: int,

@@ -11,6 +11,7 @@ not duplicated: the existing version is reused and reported.
 from __future__ import annotations
 
 import base64
+import contextlib
 import gc
 import hashlib
 import json
@@ -221,15 +222,22 @@ def register(app: typer.Typer) -> None:
         registry: Annotated[Path | None, typer.Option("--registry", help="registry root (default: $HIDE_REGISTRY "
                                                       "or the bundled models/)")] = None,
         host: Annotated[str, typer.Option(help="interface to bind (0.0.0.0 for every interface)")] = "127.0.0.1",
-        port: Annotated[int, typer.Option(help="TCP port")] = 8000,
+        port: Annotated[int, typer.Option(min=1, max=65535, help="TCP port (1-65535)")] = 8000,
         token_env: Annotated[str | None, typer.Option("--token-env", help="name of an environment variable "
-                                                      "holding the publish token (enables uploads)")] = None,
-        publish_token: Annotated[str | None, typer.Option("--publish-token", help="the publish token itself "
-                                                          "(visible in the process list: prefer --token-env)")] = None,
+                                                      "holding the publish token (enables uploads; the variable is "
+                                                      "removed from the environment the workers inherit)")] = None,
+        token_file: Annotated[Path | None, typer.Option("--token-file", help="file holding the publish token "
+                                                        "(enables uploads; keep it readable by the server's user "
+                                                        "only)")] = None,
+        publish_token: Annotated[str | None, typer.Option("--publish-token", hidden=True,
+                                                          help="refused: the process list would show it")] = None,
         default_planner: Annotated[str, typer.Option(help="planner /readyz loads")] = "ball",
         max_grid: Annotated[int, typer.Option(help="largest grid side accepted, cells")] = 128,
         max_voxels: Annotated[int, typer.Option(min=1, help="largest 3-D grid accepted, voxels")] = 32_768,
         max_sessions: Annotated[int, typer.Option(help="open /v1/act sessions at most")] = 64,
+        max_sessions_per_client: Annotated[int, typer.Option(
+            min=0, help="open sessions per client address at most (429 beyond; only that client's idle sessions "
+            "are evicted for it); 0: no quota (behind a reverse proxy)")] = 8,
         session_ttl: Annotated[float, typer.Option(help="seconds a session lives without use")] = 600.0,
         session_min_idle: Annotated[float, typer.Option(help="a full session table evicts the least recently "
                                                         "used session only if idle this long (else 429)")] = 5.0,
@@ -269,17 +277,53 @@ def register(app: typer.Typer) -> None:
             "and hosts and can be revoked (needs the redis extra); default: in memory, or signed tokens with "
             "--workers > 1")] = None,
         access_log: Annotated[bool, typer.Option(help="log every request")] = False,
+        max_header_kb: Annotated[int, typer.Option(min=1, help="request line + headers of one request at most "
+                                                   "(KiB; 431 beyond)")] = 32,
+        max_headers: Annotated[int, typer.Option(min=1, help="header fields per request at most (431 beyond)")]
+        = 100,
+        header_timeout: Annotated[float, typer.Option(help="seconds a request's headers may take to arrive (408 "
+                                                      "beyond; a silent connection is closed)")] = 10.0,
+        keep_alive: Annotated[float, typer.Option(help="seconds an idle keep-alive connection stays open")] = 5.0,
+        max_connections: Annotated[int, typer.Option(min=1, help="open connections at most (503 beyond)")] = 1000,
+        max_connections_per_client: Annotated[int, typer.Option(
+            min=0, help="open connections per client address at most (503 beyond); 0: no cap (behind a reverse "
+            "proxy)")] = 100,
+        ssl_certfile: Annotated[Path | None, typer.Option("--ssl-certfile", help="serve HTTPS with this "
+                                                          "certificate (PEM; with --ssl-keyfile)")] = None,
+        ssl_keyfile: Annotated[Path | None, typer.Option("--ssl-keyfile", help="the certificate's private key "
+                                                         "(PEM)")] = None,
     ) -> None:
         """Serve the REST API (subgoals, acting sessions, the registry) and the web viewer."""
         import uvicorn
 
         from hide.server.app import ServerConfig, create_app
+        from hide.server.edge import PROTOCOL, GuardedHttpToolsProtocol
 
-        token = publish_token
+        if publish_token is not None:
+            _fail("--publish-token puts the token in the process list; give --token-file PATH or --token-env VAR", 2)
+        if token_env and token_file:
+            _fail("give --token-env or --token-file, not both", 2)
+        token = None
         if token_env:
-            token = os.environ.get(token_env)
+            token = os.environ.pop(token_env, None)  # the workers (and anything they start) do not inherit it
             if not token:
                 _fail(f"--token-env {token_env}: that environment variable is unset or empty", 2)
+        if token_file:
+            try:
+                token = token_file.read_text(encoding="utf-8").strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                _fail(f"--token-file {token_file}: {exc}", 2)
+            if not token or "\n" in token:
+                _fail(f"--token-file {token_file}: the file must hold the token on one line", 2)
+            if token_file.stat().st_mode & 0o077:
+                typer.echo(f"warning: --token-file {token_file} is readable by other users (chmod 600 it)", err=True)
+        if (ssl_certfile is None) != (ssl_keyfile is None):
+            _fail("--ssl-certfile and --ssl-keyfile go together", 2)
+        for flag, path in (("--ssl-certfile", ssl_certfile), ("--ssl-keyfile", ssl_keyfile)):
+            if path is not None and not path.is_file():
+                _fail(f"{flag} {path}: no such file", 2)
+        if min(header_timeout, keep_alive) <= 0:
+            _fail("--header-timeout and --keep-alive must be > 0", 2)
         if (min(threads, heavy_threads) < 1 or min(queue, heavy_queue, light_cells, inline_cells, heavy_processes) < 0
                 or min(request_budget, read_timeout, upload_timeout) <= 0 or max_plan_work < 1 or cache_mb < 0):
             _fail("--threads and --heavy-threads must be >= 1, --queue, --heavy-queue, --heavy-processes, "
@@ -307,6 +351,7 @@ def register(app: typer.Typer) -> None:
         config = ServerConfig(registry=registry, token=token, default_planner=default_planner,
                               max_grid_side=max_grid, max_voxels=max_voxels, max_sessions=max_sessions,
                               session_ttl_s=session_ttl, session_min_idle_s=session_min_idle,
+                              max_sessions_per_client=max_sessions_per_client,
                               max_body_bytes=max_body_kb * 1024,
                               max_upload_bytes=int(max_upload_mb * (1 << 20)), threads=threads,
                               queue_depth=queue, heavy_threads=heavy_threads, heavy_queue=heavy_queue,
@@ -317,28 +362,51 @@ def register(app: typer.Typer) -> None:
                               max_plan_work=max_plan_work,
                               value_cache_bytes=int(cache_mb * 0.75 * (1 << 20)),
                               occupancy_cache_bytes=int(cache_mb * 0.25 * (1 << 20)),
-                              session_secret=secret, session_store=sessions)
-        app_ = create_app(config)  # also checks the config before any worker starts
+                              session_secret=secret, session_store=sessions,
+                              max_header_bytes=max_header_kb * 1024, max_headers=max_headers,
+                              header_timeout_s=header_timeout, keep_alive_s=keep_alive,
+                              max_connections=max_connections,
+                              max_connections_per_client=max_connections_per_client)
+        try:
+            app_ = create_app(config)  # also checks the config before any worker starts
+        except ValueError as exc:
+            _fail(str(exc), 2)
         root = app_.state.hide.registry.root
-        typer.echo(f"hide serve: registry {root}, http://{host}:{port}/ (publishing "
+        scheme = "https" if ssl_certfile else "http"
+        typer.echo(f"hide serve: registry {root}, {scheme}://{host}:{port}/ (publishing "
                    f"{'enabled' if token else 'disabled'})", err=True)
+        if host not in ("127.0.0.1", "localhost", "::1") and not ssl_certfile:
+            typer.echo(f"warning: --host {host} without --ssl-certfile: requests (publish tokens included) travel "
+                       "in clear text; serve HTTPS or put a TLS proxy in front", err=True)
+        edge = {"timeout_keep_alive": max(1, round(keep_alive)), "ssl_certfile": ssl_certfile,
+                "ssl_keyfile": ssl_keyfile, "h11_max_incomplete_event_size": max_header_kb * 1024}
         # The long-lived objects (torch, models, caches) never need collecting: freezing them keeps the
         # collector's pauses (tail latency) short.
         gc.collect()
         gc.freeze()
         # One worker: on a small machine the clients share the cores; uvloop + httptools keep each request lean.
         log_level = "info" if access_log else "warning"
+        # http: uvicorn's httptools protocol with the edge limits (hide.server.edge), found through the app
         if workers == 1:
-            uvicorn.run(app_, host=host, port=port, loop="uvloop", http="httptools", workers=1,
-                        access_log=access_log, log_level=log_level)
+            uvicorn.run(app_, host=host, port=port, loop="uvloop", http=GuardedHttpToolsProtocol, workers=1,
+                        access_log=access_log, log_level=log_level, **edge)
             return
-        from hide.server.app import CONFIG_ENV
+        from hide.server.app import CONFIG_FILE_ENV
 
-        os.environ[CONFIG_ENV] = config.to_json()  # each worker process builds its app from it
-        typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions "
-                   f"{'in ' + sessions if sessions else 'are signed tokens'}", err=True)
-        uvicorn.run("hide.server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop", http="httptools",
-                    workers=workers, access_log=access_log, log_level=log_level)
+        # Each worker process builds its app from the config, which holds the publish token and the session
+        # secret: it travels in a file only this user can read, named in the environment, never in it.
+        fd, config_path = tempfile.mkstemp(prefix="hide-serve-", suffix=".json")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(config.to_json())
+            os.environ[CONFIG_FILE_ENV] = config_path
+            typer.echo(f"hide serve: {workers} worker processes; /v1/act sessions "
+                       f"{'in ' + sessions if sessions else 'are signed tokens'}", err=True)
+            uvicorn.run("hide.server.app:app_from_env", factory=True, host=host, port=port, loop="uvloop",
+                        http=PROTOCOL, workers=workers, access_log=access_log, log_level=log_level, **edge)
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(config_path)
 
     @app.command("publish")
     def publish_cmd(

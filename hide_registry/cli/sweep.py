@@ -7,9 +7,10 @@ from typing import Annotated
 
 import typer
 
-BackendOpt = Annotated[str, typer.Option("--backend", help="sequential (this process, one cell after another) or "
-                                         "ray (a local Ray, --num-cpus cells at a time; pip install 'hide[ray]')")]
-CpusOpt = Annotated[int, typer.Option("--num-cpus", min=1, help="Ray: CPUs of the local Ray (one cell each)")]
+BackendOpt = Annotated[str, typer.Option("--backend", help="sequential (this process, one cell after another), "
+                                         "processes (--num-cpus single-threaded processes side by side) or ray "
+                                         "(a local Ray, --num-cpus cells at a time; pip install 'hide[ray]')")]
+CpusOpt = Annotated[int, typer.Option("--num-cpus", min=1, help="processes / Ray: cells at a time (one CPU each)")]
 OutOpt = Annotated[Path, typer.Option("--out", help="sweep folder: cells/<id>.json per finished cell, sweep.json "
                                       "at the end; run the same command again to resume")]
 SeedsOpt = Annotated[list[int], typer.Option("--seed", help="a seed (repeat for several)")]

@@ -55,6 +55,20 @@ def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
     return out
 
 
+def _check_run_dir(run_dir: Path) -> None:
+    """``ValueError`` (before anything is built or written) if ``run_dir`` cannot be a run's folder: it, or the
+    nearest existing folder above it, is a file, or that folder is not writable."""
+    import os
+
+    probe = run_dir
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"--run-dir {run_dir}: {'it' if probe == run_dir else probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"--run-dir {run_dir}: {probe} is not writable")
+
+
 def _fail(message: str) -> typer.Exit:
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(2)
@@ -78,7 +92,8 @@ def register(app: typer.Typer) -> None:
                                                 "of the paper's Table I: both levels see the body's state, no map; "
                                                 "ball, ant or humanoid on a simple/complex training layout), or "
                                                 "locomotion (a legged body's controller alone in the open arena, "
-                                                "dense reward, TD3 + hindsight: the humanoid's)."),
+                                                "dense reward, TD3 + hindsight), or ppo (the same task on many "
+                                                "arena copies at once, PPO: the humanoid's)."),
         seed: int = typer.Option(0, help="Random seed (numpy, torch, environment)."),
         episodes: int = typer.Option(None, help="Training episodes (default: the config's)."),
         run_dir: Path = typer.Option(None, help="Where checkpoints and logs go (default runs/<body>-<maze>-s<seed>)."),
@@ -106,30 +121,33 @@ def register(app: typer.Typer) -> None:
         from hide.training.hac import TrainConfig, Trainer
         from hide.training.hiro import HiroTrainConfig, HiroTrainer
         from hide.training.locomotion import LocomotionTrainConfig, LocomotionTrainer
+        from hide.training.ppo import PPOLocomotionConfig, PPOLocomotionTrainer
         from hide.training.progress import format_duration
         from hide.training.push_training import PushTrainConfig, PushTrainer
         from hide.training.reacher3d import Reacher3DTrainConfig, Reacher3DTrainer
 
         if body not in BODIES:
             raise _fail(f"unknown body {body!r}; expected one of {', '.join(BODIES)}")
-        if method not in ("hide", "locomotion", *METHODS):
-            raise _fail(f"unknown method {method!r}; expected hide, locomotion or one of {', '.join(METHODS)}")
-        locomotion = method == "locomotion"
-        flat = method not in ("hide", "locomotion")
+        if method not in ("hide", "locomotion", "ppo", *METHODS):
+            raise _fail(f"unknown method {method!r}; expected hide, locomotion, ppo or one of {', '.join(METHODS)}")
+        locomotion = method in ("locomotion", "ppo")
+        loco_config, loco_trainer = ((PPOLocomotionConfig, PPOLocomotionTrainer) if method == "ppo" else
+                                     (LocomotionTrainConfig, LocomotionTrainer))
+        flat = method not in ("hide", "locomotion", "ppo")
         if flat and body in ("arm", "reacher3d"):
             raise _fail(f"--method {method} trains the maze bodies (ball, ant, humanoid), not {body}")
         push = body == "arm" and maze is None  # the push controller; with a maze, a planner over the table
         maze = maze or "complex"
         flat_config = HiroTrainConfig if method == "hiro" else FlatTrainConfig
-        config_cls = (LocomotionTrainConfig if locomotion else flat_config if flat else PushTrainConfig if push else
+        config_cls = (loco_config if locomotion else flat_config if flat else PushTrainConfig if push else
                       Reacher3DTrainConfig if body == "reacher3d" else TrainConfig)
         try:
             overrides = parse_overrides(set_, config_cls)
             if episodes is not None:
                 overrides["episodes"] = episodes
             if locomotion:
-                config: Any = LocomotionTrainConfig(body=body, seed=seed, **overrides)
-                run_dir = run_dir or Path("runs") / f"{body}-locomotion-s{seed}"
+                config: Any = loco_config(body=body, seed=seed, **overrides)
+                run_dir = run_dir or Path("runs") / f"{body}-{method}-s{seed}"
             elif push:
                 config = PushTrainConfig(seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"arm-table-s{seed}"
@@ -142,8 +160,9 @@ def register(app: typer.Typer) -> None:
             else:
                 config = TrainConfig(body=body, maze=maze, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-{maze}-s{seed}"
+            _check_run_dir(run_dir)
             # Builds everything and reads a checkpoint if there is one; creates nothing on disk.
-            trainer_cls = (LocomotionTrainer if locomotion else
+            trainer_cls = (loco_trainer if locomotion else
                            (HiroTrainer if method == "hiro" else FlatTrainer) if flat else
                            PushTrainer if push else Reacher3DTrainer if body == "reacher3d" else Trainer)
             trainer: Any = trainer_cls(config, run_dir)
@@ -154,6 +173,10 @@ def register(app: typer.Typer) -> None:
         if k.episode:
             typer.echo(f"resuming {run_dir} at episode {k.episode} ({k.env_steps:,} env steps, "
                        f"{format_duration(k.wall_clock_s)} trained so far)")
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)  # what train() does first; here its failure is one line
+        except OSError as exc:
+            raise _fail(f"--run-dir {run_dir}: cannot create it: {exc.strerror}") from None
         counters = trainer.train(progress=progress, stop_after_s=None if stop_after is None else stop_after * 60,
                                  until_episode=until_episode)
         if trainer.interrupted is not None:

@@ -14,7 +14,8 @@ def register(app: typer.Typer) -> None:
     @app.command("video")
     def video(
         agent: str = typer.Argument(..., help="Composed agent, e.g. agent/ball-arm."),
-        mazes: Path = typer.Option(..., "--mazes", help=".maze file holding the layouts to try."),
+        mazes: Path = typer.Option(..., "--mazes", help=".maze file holding the layouts to try (or a bundled "
+                                                            "one by name: complex, ...)."),
         out: Path = typer.Option(..., help="Output .mp4 or .gif."),
         find: str = typer.Option("any", help="Record the first episode (from --start) whose outcome is "
                                              "'success', 'failure' or 'any'."),
@@ -24,28 +25,31 @@ def register(app: typer.Typer) -> None:
         max_steps: int = typer.Option(500, min=1, help="Primitive steps per episode."),
         size: int = typer.Option(360, min=64, help="Frame height and width (pixels)."),
         every: int = typer.Option(1, min=1, help="Keep every n-th frame."),
-        registry: Path = typer.Option(None, envvar="HIDE_REGISTRY", help="Registry root (default: bundled models/)."),
+        registry: Path = typer.Option(None, envvar="HIDE_REGISTRY", help="Registry directory (default: yours, "
+                                      "$HIDE_HOME/models, over the bundled one)."),
     ) -> None:
         """Episodes are run without rendering until one matches --find, then that episode is re-run
         (same layout and seed: the greedy agent is deterministic) and rendered."""
-        from hide.agents.layouts import read_layouts
+        from hide.agents.layouts import maze_file, read_layouts
+        from hide.agents.maze import MazeError
         from hide.agents.render import save_video
         from hide.artifact import ArtifactError
         from hide.composer import open_agent
         from hide.hierarchy import make_env, run_episode
-        from hide.registry import Registry
 
         if find not in ("success", "failure", "any"):
             raise typer.BadParameter(f"--find must be success, failure or any, got {find!r}")
-        if not mazes.is_file():
-            raise typer.BadParameter(f"--mazes {mazes}: no such file")
+        from hide.cli.registry import open_registry
+        from hide.refs import RefError
+
         try:
-            hier, resolved, _ = open_agent(Registry(registry), agent)
-        except ArtifactError as exc:
+            mazes = maze_file(mazes)
+            layouts = read_layouts(mazes)
+            hier, resolved, _ = open_agent(open_registry(registry), agent)
+        except (ArtifactError, MazeError, FileNotFoundError) as exc:
             typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(1) from exc
+            raise typer.Exit(2 if isinstance(exc, RefError) else 1) from None
         body = hier.controller.interface().body
-        layouts = read_layouts(mazes)
         env = make_env(body, layouts, max_steps, render_mode="rgb_array", render_size=(size, size))
         for i in range(start, min(start + tries, len(layouts))):
             record = run_episode(env, hier, layouts[i], seed + i, max_steps)

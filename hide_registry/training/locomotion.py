@@ -19,10 +19,12 @@ says anything. This trainer gives the controller what locomotion learning needs,
    replaced by a position the body reached later in the same segment, its reward recomputed by
    :func:`step_reward` — the reward is a function of the two positions, the action and the fall.
 
-Greedy evaluation every ``eval_every`` episodes: ``eval_goals`` arena episodes of one segment each (a goal in
-``± subgoal_bound``), reporting how many ended within ``subgoal_threshold`` (L∞, the maze trainer's reach test),
-the mean final distance and the falls. The exported controller's interface says what it was trained for: the
-goal box, the horizon, the control period and the footprint.
+A ``progress.csv`` row of training statistics every ``eval_every`` episodes; a greedy probe (:func:`arena_probe`:
+``eval_goals`` arena episodes of one segment each, all stepped at once, a goal in ``± subgoal_bound``) every
+``probe_every_steps`` env steps, reporting how many came within ``subgoal_threshold`` (L∞, the maze trainer's
+reach test), the mean final distance and the falls. Checkpoints (the replay included) go on the wall clock and at
+every stop, never at a row. The exported controller's interface says what it was trained for: the goal box, the
+horizon, the control period and the footprint.
 
     hide train humanoid --method locomotion --seed 0 --set max_env_steps=3000000
 """
@@ -57,6 +59,50 @@ def step_reward(xy: np.ndarray, xy_next: np.ndarray, target: np.ndarray, action:
     d_next = np.linalg.norm(np.asarray(target) - np.asarray(xy_next), axis=-1)
     effort = np.square(np.asarray(action, dtype=np.float64)).sum(-1)
     return progress_weight * (d - d_next) / control_period + alive_bonus - ctrl_cost * effort
+
+
+# --- the probe (both locomotion trainers) -----------------------------------------------------------------------------
+def arena_probe(controller: Any, body: str, *, goals: int, horizon: int, bound: float, threshold: float,
+                seed: int = 10_000, threads: int = 1) -> dict[str, float]:
+    """The controller's greedy reach: ``goals`` bodies at once, each from the arena's centre toward a target
+    uniform in ``± bound`` m per axis (more than ``2 · threshold`` away on one axis), for ``horizon`` steps.
+    Reached: within ``threshold`` (L∞) at some step; **upright**: reached before any fall (a body on the floor
+    still rolls and lunges, so a reach after a fall is not walking there). Returns the reached and the
+    upright-reached fractions, the fraction that fell before reaching, the mean final distance (at the reach,
+    else at the end) and the mean steps to reach."""
+    from hide.agents.vec_arena import VecArena
+
+    arena = VecArena(body, goals, threads=threads)
+    rng = np.random.default_rng(seed)
+    arena.reset(range(goals), rng, start=(0.0, 0.0))  # the arena's centre
+    offsets = np.zeros((goals, 2))
+    for i in range(goals):
+        while np.max(np.abs(offsets[i])) <= 2 * threshold:
+            offsets[i] = rng.uniform(-bound, bound, size=2)
+    proprio, xy, _ = arena.observe()
+    target = xy + offsets
+    reached_at = np.full(goals, -1)
+    final = np.linalg.norm(offsets, axis=1)
+    fell = np.zeros(goals, dtype=bool)
+    upright = np.zeros(goals, dtype=bool)
+    for t in range(horizon):
+        active = reached_at < 0
+        if not active.any():
+            break
+        arena.step(controller.act(proprio, (target - xy).astype(np.float32)))
+        proprio, xy, fallen = arena.observe()
+        fell |= fallen & active
+        dist = np.linalg.norm(target - xy, axis=1)
+        final[active] = dist[active]
+        hit = active & (np.max(np.abs(target - xy), axis=1) <= threshold)
+        reached_at[hit] = t + 1
+        upright |= hit & ~fell
+    arena.close()
+    reached = reached_at >= 0
+    return {"eval_reached": float(reached.mean()), "eval_reached_upright": float(upright.mean()),
+            "eval_falls": float(fell.mean()),
+            "eval_final_distance_m": float(final.mean()),
+            "eval_steps_to_reach": float(reached_at[reached].mean()) if reached.any() else float("nan")}
 
 
 @dataclass(frozen=True)
@@ -94,8 +140,13 @@ class LocomotionTrainConfig:
     hidden: tuple[int, ...] = (256, 256)
     """The controller's (and critics') hidden layers."""
     eval_every: int = 50
+    """Episodes per ``progress.csv`` row (training statistics; cheap)."""
+    probe_every_steps: int = 50_000
+    """Env steps between greedy probes (a probe joins the next row once they have passed, and at the end)."""
     eval_goals: int = 16
-    checkpoint_every_s: float = 300.0
+    checkpoint_every_s: float = 1800.0
+    """Wall clock between checkpoints (the replay is most of one: ~450 MB for the humanoid's million steps); a
+    checkpoint is also written at every stop, never at a ``progress.csv`` row."""
     torch_threads: int = 1
     target_success: float = 0.9
     controller_learner: dict[str, Any] = field(default_factory=dict)
@@ -105,7 +156,7 @@ class LocomotionTrainConfig:
         if self.body not in LEGGED:
             raise ValueError(f"--method locomotion trains a legged body ({', '.join(LEGGED)}), not {self.body!r}")
         for name in ("episodes", "max_env_steps", "horizon", "episode_step_cap", "batch_size", "buffer",
-                     "eval_every", "eval_goals", "torch_threads"):
+                     "eval_every", "probe_every_steps", "eval_goals", "torch_threads"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
@@ -156,12 +207,15 @@ class LocomotionCounters:
     wall_clock_s: float = 0.0
     controller_updates: int = 0
     falls: int = 0
+    next_probe_at: int = 0
     reached_target_at: dict[str, float] | None = None
     history: list[dict[str, float]] = field(default_factory=list)
 
 
 class LocomotionTrainer(TrainingLoop):
     """Owns the arena env, the controller, its TD3 learner and replay (see the module docstring)."""
+
+    CHECKPOINT_AT_EVALUATION: ClassVar[bool] = False
 
     def __init__(self, config: LocomotionTrainConfig, run_dir: str | Path) -> None:
         from hide.agents.bodies import get_body
@@ -273,34 +327,11 @@ class LocomotionTrainer(TrainingLoop):
 
     # --- evaluation ----------------------------------------------------------------------------
     def greedy_probe(self, goals: int | None = None, seed: int = 10_000) -> dict[str, float]:
-        """``goals`` greedy arena episodes of one segment each: a fixed world target in ``± subgoal_bound`` (more
-        than twice ``subgoal_threshold`` away on one axis), reached when within ``subgoal_threshold`` (L∞)."""
-        from hide.agents.maze_env import MazeEnv, arena_layout
-
+        """:func:`arena_probe` of the controller: ``goals`` greedy arena episodes of one segment each, all at
+        once."""
         c = self.config
-        goals = goals or c.eval_goals
-        env = MazeEnv(body=self.body, layouts=arena_layout(), max_steps=c.horizon + 1)
-        rng = np.random.default_rng(seed)
-        final, reached, falls = [], 0, 0
-        for g in range(goals):
-            obs, _ = env.reset(seed=seed + g)
-            offset = np.zeros(2)
-            while np.max(np.abs(offset)) <= 2 * c.subgoal_threshold:   # no goal that is reached at the start
-                offset = rng.uniform(-c.subgoal_bound, c.subgoal_bound, size=2)
-            target = np.asarray(obs["achieved_goal"]) + offset
-            fell = False
-            for _ in range(c.horizon):
-                xy = np.asarray(obs["achieved_goal"])
-                obs, _, _, _, info = env.step(self.controller.act(obs["observation"], (target - xy).astype(np.float32)))
-                fell = fell or bool(info.get("flipped", False))
-                if np.max(np.abs(target - obs["achieved_goal"])) <= c.subgoal_threshold:
-                    break
-            final.append(float(np.linalg.norm(target - obs["achieved_goal"])))
-            reached += bool(np.max(np.abs(target - obs["achieved_goal"])) <= c.subgoal_threshold)
-            falls += int(fell)
-        env.close()
-        return {"eval_reached": reached / goals, "eval_final_distance_m": float(np.mean(final)),
-                "eval_falls": falls / goals}
+        return arena_probe(self.controller, c.body, goals=goals or c.eval_goals, horizon=c.horizon,
+                           bound=c.subgoal_bound, threshold=c.subgoal_threshold, seed=seed)
 
     # --- the loop's hooks ----------------------------------------------------------------------
     @property
@@ -311,13 +342,17 @@ class LocomotionTrainer(TrainingLoop):
         return bool(self.counters.env_steps < self.config.max_env_steps)
 
     def evaluate(self, losses: dict[str, float], rolling: dict[str, float]) -> dict[str, Any]:
-        k = self.counters
-        probe = self.greedy_probe()
-        if k.reached_target_at is None and probe["eval_reached"] >= self.config.target_success:
-            k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
-                                   "wall_clock_s": round(k.wall_clock_s, 2)}
-        return {"train_fell": rolling.get("fell"), "train_reach": rolling.get("reach"),
-                "train_steps": rolling.get("steps"), "train_return": rolling.get("return"), **probe, **losses}
+        k, c = self.counters, self.config
+        row = {"train_fell": rolling.get("fell"), "train_reach": rolling.get("reach"),
+               "train_steps": rolling.get("steps"), "train_return": rolling.get("return"), **losses}
+        if k.env_steps >= k.next_probe_at or not self.budget_left() or k.episode >= c.episodes:
+            probe = self.greedy_probe()
+            k.next_probe_at = (k.env_steps // c.probe_every_steps + 1) * c.probe_every_steps
+            if k.reached_target_at is None and probe["eval_reached_upright"] >= c.target_success:
+                k.reached_target_at = {"episode": k.episode, "env_steps": k.env_steps,
+                                       "wall_clock_s": round(k.wall_clock_s, 2)}
+            row.update(probe)
+        return row
 
     def progress_metrics(self, report: EpisodeReport, rolling: dict[str, float]) -> list[str]:
         out = [f"{self.counters.env_steps:,} steps"]

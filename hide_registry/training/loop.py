@@ -131,6 +131,9 @@ class TrainingLoop(ABC):
     """The shared loop; subclasses set ``config``, ``counters``, ``rng`` and implement the hooks."""
 
     CHECKPOINT_VERSION: ClassVar[int] = 1
+    CHECKPOINT_AT_EVALUATION: ClassVar[bool] = True
+    """Checkpoint at every evaluation as well as on the wall clock (``checkpoint_every_s``) and at every stop; a
+    trainer that evaluates often and checkpoints a large state sets it ``False``."""
     config: Any
     counters: Any
     rng: np.random.Generator
@@ -213,14 +216,15 @@ class TrainingLoop(ABC):
                     rolling = {name: float(np.mean(w)) if w else float("nan") for name, w in windows.items()}
                     eta = eta_seconds(k.episode - episode0, time.perf_counter() - started, stop_at - k.episode)
                     line.update(k.episode, c.episodes, k.wall_clock_s, eta, self.progress_metrics(report, rolling))
-                    if k.episode % c.eval_every == 0 or k.episode >= c.episodes:
+                    if k.episode % c.eval_every == 0 or k.episode >= c.episodes or not self.budget_left():
                         self._log(report.losses, rolling)
                         if self.keep_snapshots:
                             keep_snapshot(self)
-                        self.save_checkpoint()
+                        if self.CHECKPOINT_AT_EVALUATION:
+                            self.save_checkpoint()
                         line.update(k.episode, c.episodes, k.wall_clock_s, eta,
                                     self.progress_metrics(report, rolling), force=True)
-                    elif time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
+                    if time.perf_counter() - self._last_checkpoint >= c.checkpoint_every_s:
                         self.save_checkpoint()
                     if stop.signum is not None:
                         self.interrupted = stop.signum

@@ -11,7 +11,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from hide.artifact import ArtifactError
@@ -54,14 +54,15 @@ def _session_answer(la: LoadedAgent, agent: Any, sid: str, expires: float) -> di
             "observation_dim": la.observation_dim, "action_dim": la.action_dim}
 
 
-def _create_session(state: ServerState, req: SessionRequest, _: Deadline) -> bytes:
-    """A session in this process (memory) or in the client's token (signed)."""
+def _create_session(state: ServerState, req: SessionRequest, owner: str | None, _: Deadline) -> bytes:
+    """A session in this process (memory, counted against client ``owner``'s quota) or in the client's token
+    (signed: it costs the server nothing, so it is not counted)."""
     la, grid, agent = _new_episode(state, req)
     if state.signed is not None:
         sid = state.signed.issue(_record(la, grid, req.cell_size, agent).model_dump())
         expires = state.signed.ttl_s
     else:
-        sess = state.sessions.create(agent, {"loaded": la, "grid": grid, "cell_size": req.cell_size})
+        sess = state.sessions.create(agent, {"loaded": la, "grid": grid, "cell_size": req.cell_size}, owner)
         sid, expires = sess.id, state.sessions.expires_in(sess)
     return encode(_session_answer(la, agent, sid, expires))
 
@@ -75,24 +76,33 @@ def _create_shared(state: ServerState, req: SessionRequest, _: Deadline) -> tupl
 
 @router.post("/v1/sessions", status_code=201, response_model=SessionResponse,
              responses={**ERROR_RESPONSES, 429: {"model": ErrorBody, "description": "too many active sessions"}})
-async def create_session(req: SessionRequest, state: State) -> Response:
-    """Open an episode of a composed agent on a grid; use the id with ``/v1/act``."""
+async def create_session(req: SessionRequest, state: State, request: Request) -> Response:
+    """Open an episode of a composed agent on a grid; use the id with ``/v1/act``. Each client address holds at
+    most ``max_sessions_per_client`` sessions (429 beyond)."""
+    owner = request.client.host if request.client is not None else None
     pool = state.pool_for(len(req.grid) * len(req.grid[0]))
     if state.shared is not None:
         answer, record = await pool.run(partial(_create_shared, state, req))
-        answer["session"] = await state.shared.create(record)
+        answer["session"] = await state.shared.create(record, owner)
         return dumps(answer, status=201)
-    return json_bytes(await pool.run(partial(_create_session, state, req)), status=201)
+    return json_bytes(await pool.run(partial(_create_session, state, req, owner)), status=201)
 
 
 @router.delete("/v1/sessions/{session_id}", status_code=204,
-               responses={404: {"model": ErrorBody}, 410: {"model": ErrorBody}})
+               responses={404: {"model": ErrorBody}, 405: {"model": ErrorBody}, 410: {"model": ErrorBody}})
 async def delete_session(session_id: str, state: State) -> Response:
-    """End a session (its id then answers 410 on every worker; a signed token cannot be revoked: it expires)."""
+    """End a session: its id then answers 410 (on every worker, with a shared store). A signed token cannot be
+    revoked — it lives in the client — so deleting one is a 405 saying so, not a 204 while the token keeps
+    working."""
     if state.shared is not None:
         await state.shared.delete(session_id)
     elif state.signed is not None:
-        state.signed.read(session_id)
+        state.signed.read(session_id)  # 404/410 for a token that is not (or no longer) valid
+        raise ApiError(405, "session_not_revocable", f"this server's sessions are signed tokens (hide serve "
+                       f"--workers N without --sessions): the client holds them, so they cannot be revoked; the token "
+                       f"stops working {state.signed.ttl_s:g} s after its last use. Discard it, or run the server "
+                       "with --sessions redis://HOST:PORT/DB for revocable sessions", "session",
+                       headers={"Allow": ""})  # no method may change a signed session
     else:
         state.sessions.delete(session_id)
     return Response(status_code=204)

@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from hide.artifact import ArtifactError
-from hide.server.errors import error_response
+from hide.server.errors import Redactor, error_response
 from hide.server.respond import dumps
 from hide.server.schemas import ErrorBody
 from hide.server.state import ServerState, State
@@ -34,17 +34,24 @@ async def readyz(state: State) -> Response:
     return await run_in_threadpool(_ready, state)  # reads the registry, may load the planner: off the loop
 
 
+def redact(state: ServerState, message: str) -> str:
+    """``message`` without the registry's path."""
+    return Redactor.for_registry(state.registry.root, state.config.registry)(message)
+
+
 def _ready(state: ServerState) -> Response:
     registry, config = state.registry, state.config
     try:
         entries = registry.list()
     except (OSError, ArtifactError) as exc:
-        return error_response(503, "not_ready", f"registry {registry.root} is not readable: {exc}")
+        return error_response(503, "not_ready", redact(state, f"the registry is not readable: {exc}"))
     try:
         lp = state.models.planner(config.default_planner)
     except (OSError, ArtifactError) as exc:
-        return error_response(503, "not_ready", f"default planner {config.default_planner!r} does not load: {exc}")
-    return dumps({"status": "ready", "registry": str(registry.root), "models": len(entries), "planner": lp.info,
+        return error_response(503, "not_ready", redact(state, f"default planner {config.default_planner!r} does not "
+                                                              f"load: {exc}"))
+    # no paths (the registry's root): readiness says what serves, not where its files are
+    return dumps({"status": "ready", "models": len(entries), "planner": lp.info,
                   "pid": os.getpid(), "sessions": state.session_mode,
                   "pools": {**{name: {"threads": p.workers, "admitted": p.admitted, "capacity": p.capacity}
                                for name, p in (("light", state.pool), ("heavy", state.heavy))},

@@ -91,7 +91,24 @@ def _prepare(state: ServerState, req: SubgoalRequest | PlanPathRequest) -> tuple
     if lp.rank != 2:
         raise InputError(f"{lp.resolved.ref} plans on {lp.rank}-D grids ({lp.units}); this grid is a 2-D maze: "
                          "send slices of voxel rows with an origin", "grid", "rank_mismatch")
+    check_scale(lp, req.cell_size)
     return grid, lp
+
+
+MAX_SCALE = 1.0e6
+"""The explicit rescaling between a request's ``cell_size`` and the planner's is at most this factor either way:
+beyond it the covariance (scaled by the factor squared) would overflow or vanish."""
+
+
+def check_scale(lp: LoadedPlanner, cell_size: float) -> None:
+    """:class:`InputError` naming ``cell_size`` when it is more than :data:`MAX_SCALE` times the planner's cell
+    size, or less than its millionth (``1e-300`` would make ``factor²`` overflow)."""
+    factor = lp.cell_size / cell_size
+    if not (math.isfinite(factor) and 1.0 / MAX_SCALE <= factor <= MAX_SCALE):
+        raise InputError(f"cell_size {cell_size:g} m: {lp.resolved.ref} plans on {lp.cell_size:g} m cells and this "
+                         f"server rescales by at most {MAX_SCALE:g} either way, so cell_size must be in "
+                         f"[{lp.cell_size / MAX_SCALE:g}, {lp.cell_size * MAX_SCALE:g}] m", "cell_size",
+                         "invalid_value")
 
 
 def is_3d(grid: list[Any]) -> bool:
@@ -180,6 +197,40 @@ async def subgoal(req: SubgoalRequest, state: State) -> Response:
 
 MAP_MAX_SIDE = 512
 """Planner pixels per side of a map's planner image (``/v1/subgoal/map``): bounds the planning work."""
+MAP_MAX_CELLS = 1 << 22
+"""Map cells the server may allocate for one map, the planner-pixel padding included (4 Mi cells: ~4 MiB per
+boolean image; ``/v1/subgoal/map``). A tiny map with a tiny ``resolution`` would otherwise pad to billions."""
+MAP_MAX_BLOCK = 1 << 12
+"""Map cells per planner pixel side at most (a planner pixel covering more than 4096 map cells is no map)."""
+
+
+def check_map_cost(req: MapSubgoalRequest, metres_per_pixel: float) -> int:
+    """The map cells planning on ``req``'s map allocates (padding included), computed from its declared numbers
+    only, before anything is allocated; :class:`InputError` naming the field when the map or its scale is out of
+    bounds (``data`` of the wrong length, more than :data:`MAP_MAX_BLOCK` map cells per planner pixel, more than
+    :data:`MAP_MAX_CELLS` cells in all)."""
+    msg = req.occupancy_grid
+    meta = msg.meta
+    where = "occupancy_grid.info" if msg.info is not None else "occupancy_grid"
+    if len(msg.data) != meta.width * meta.height:
+        raise InputError(f"'data' must be a list of width*height = {meta.width}*{meta.height} = "
+                         f"{meta.width * meta.height} values, got {len(msg.data)}", "occupancy_grid",
+                         "invalid_map")
+    if req.map_metres_per_pixel is not None:
+        map_mpp, field_name = req.map_metres_per_pixel, "map_metres_per_pixel"
+    else:
+        map_mpp, field_name = metres_per_pixel, f"{where}.resolution"
+    per_pixel = map_mpp / meta.resolution  # both bounded by the schema: finite, at most 1e4 / 1e-6
+    if not math.isfinite(per_pixel) or per_pixel > MAP_MAX_BLOCK:
+        raise InputError(f"one planner pixel of {map_mpp:g} map metres would cover {per_pixel:.4g} map cells of "
+                         f"{meta.resolution:g} m per side; at most {MAP_MAX_BLOCK} (give a coarser resolution or a "
+                         "smaller map_metres_per_pixel)", field_name, "too_much_work")
+    k = max(round(per_pixel), 1)
+    padded = -(-meta.height // k) * k * (-(-meta.width // k) * k)
+    if padded > MAP_MAX_CELLS:
+        raise InputError(f"this {meta.height}×{meta.width}-cell map at {k} map cells per planner pixel pads to "
+                         f"{padded} cells; this server allows {MAP_MAX_CELLS}", field_name, "too_much_work")
+    return padded
 
 
 def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> bytes:
@@ -187,16 +238,26 @@ def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> byt
     from hide.agents.maze import MazeError
 
     lp = loaded_planner(state, req.planner)
+    metres_per_pixel = lp.cell_size / lp.pixels_per_cell
+    check_map_cost(req, metres_per_pixel)
     try:
-        occmap = occupancy_grid_from_dict(req.occupancy_grid)
-        pg = planner_grid(occmap, lp.cell_size / lp.pixels_per_cell, map_metres_per_pixel=req.map_metres_per_pixel,
+        occmap = occupancy_grid_from_dict(req.occupancy_grid.as_dict())
+        pg = planner_grid(occmap, metres_per_pixel, map_metres_per_pixel=req.map_metres_per_pixel,
                           occupied_at=req.occupied_at, unknown=req.unknown, max_side=MAP_MAX_SIDE)
     except MazeError as exc:
         raise InputError(str(exc), "occupancy_grid", "invalid_map") from exc
+    if not bool(pg.occupancy.any()):
+        raise InputError("the map has no free cell at this scale (every planner pixel holds an obstacle or an "
+                         "unknown cell)", "occupancy_grid", "invalid_map")
     pose, goal = pg.to_grid(req.pose), pg.to_grid(req.goal)
     for name, xy in (("pose", pose), ("goal", goal)):
         if not bool(pg.frame.contains(xy)):
             raise InputError(f"{name} {getattr(req, name)} lies outside the map", name, "outside_grid")
+        row, col = (int(v) for v in pg.frame.pixel_index(xy))
+        if pg.occupancy[row, col] < 0.5:
+            raise InputError(f"{name} {getattr(req, name)} lies on an obstacle (planner pixel row {row}, column "
+                             f"{col} of {pg.frame.height}×{pg.frame.width}, from the north-west corner)", name,
+                             "inside_wall")
     try:
         res = lp.planner.plan(pg.occupancy, pg.frame, pose, goal)
     except ValueError as exc:
@@ -212,7 +273,7 @@ def _map_subgoal(state: ServerState, req: MapSubgoalRequest, _: Deadline) -> byt
 async def subgoal_on_map(req: MapSubgoalRequest, state: State) -> Response:
     """The planner's next subgoal on a ROS ``nav_msgs/OccupancyGrid`` map (``hide.agents.external_maps``: occupied at
     ``occupied_at``, unknown cells as walls unless ``unknown="free"``), pose, goal and answer in the map frame."""
-    cells = len(req.occupancy_grid.get("data", [])) if isinstance(req.occupancy_grid.get("data"), list) else 0
+    cells = len(req.occupancy_grid.data)
     return json_bytes(await state.run_planning("subgoal_map", req, partial(_map_subgoal, state, req), cells))
 
 

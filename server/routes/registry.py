@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import hmac
 import json
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
@@ -26,10 +28,12 @@ from hide.artifact import KINDS, MANIFEST, WEIGHTS, ArtifactError
 from hide.refs import RefError, validate_name
 from hide.server.errors import ApiError, validation_error
 from hide.server.guard import BodyError, read_body
+from hide.server.models import CompatInProgress
 from hide.server.pool import Deadline
-from hide.server.respond import dumps
+from hide.server.respond import dumps, encode, json_bytes
 from hide.server.schemas import ERROR_RESPONSES, ErrorBody, PublishRequest, PublishResponse
 from hide.server.state import ServerState, State
+from hide.server.uploads import UploadRefused, check_weights_header, identical_version, publish_lock
 from hide.store import NotFoundError, Resolved
 
 router = APIRouter(tags=["registry"])
@@ -75,18 +79,29 @@ def list_models(state: State, kind: str | None = None) -> Response:
                              for e in state.registry.list(kind)]})
 
 
-@router.get("/v1/compat")
-def compat(state: State) -> Response:
+@router.get("/v1/compat", responses={503: {"model": ErrorBody}})
+async def compat(state: State) -> Response:
     """Every planner × controller of the registry (each at what its bare reference resolves to): whether they fit
     as they are or through the adapter the composer would derive, that adapter, and the success rates the
-    manifests record — the JSON of ``hide compat --json``. A plain ``def``: FastAPI runs it off the event loop,
-    and its cost is bounded by the registry's size, not by the request."""
+    manifests record — the JSON of ``hide compat --json``. Computed in the heavy pool under the request budget, one
+    computation at a time, and cached until the registry's listing changes (:class:`hide.server.models.CompatCache`);
+    503 while it is being computed."""
+    hit = state.compat.fresh()
+    if hit is not None:
+        return json_bytes(hit)
+    try:
+        return json_bytes(await state.heavy.run(lambda _: state.compat.get(state.registry, _compat_json)))
+    except CompatInProgress as exc:
+        raise ApiError(503, "compat_in_progress", str(exc), headers={"Retry-After": "2"}) from exc
+
+
+def _compat_json(registry: Any) -> bytes:
     from hide.composer import compat_matrix
 
     try:
-        return dumps(compat_matrix(state.registry))
+        return encode(compat_matrix(registry))
     except (OSError, ArtifactError) as exc:
-        raise ApiError(503, "registry_unreadable", f"registry {state.registry.root}: {exc}") from exc
+        raise ApiError(503, "registry_unreadable", f"the registry cannot be read: {exc}") from exc
 
 
 @router.get("/v1/models/{kind}/{name}", responses={404: {"model": ErrorBody}})
@@ -188,20 +203,41 @@ def _publish_upload(state: ServerState, kind: str, name: str, req: PublishReques
     if manifest.get("kind") != kind:
         raise ApiError(422, "invalid_upload", f"the manifest's kind is {manifest.get('kind')!r} but the upload "
                        f"goes to {kind}/{name}", "manifest.kind")
+    try:
+        check_weights_header(blob)
+    except UploadRefused as exc:
+        raise ApiError(422, "invalid_artifact", str(exc), "weights_b64") from exc
+    sha256 = hashlib.sha256(blob).hexdigest()
     with state.registry.staging() as stage:
         (stage / WEIGHTS).write_bytes(blob)
         del blob
         try:
             (stage / MANIFEST).write_text(json.dumps(manifest, allow_nan=False), encoding="utf-8")
-        except (TypeError, ValueError) as exc:
-            raise ApiError(422, "invalid_upload", f"manifest is not plain JSON: {exc}", "manifest") from exc
+        except (TypeError, ValueError, RecursionError) as exc:
+            raise ApiError(422, "invalid_upload", f"manifest is not plain JSON: {type(exc).__name__}: "
+                           f"{str(exc)[:200]}", "manifest") from exc
         try:
-            with state.registry.keep_stable(kind, name):  # an upload never moves what bare refs resolve to
-                res, created = state.registry.import_or_find(stage, kind, name)
+            # One step under the name's publish lock: a version with the same weights *and* the same config
+            # (identity) is returned as it is; anything else, an edited config on known weights included, becomes
+            # a new version. Identical uploads racing still make one version.
+            with publish_lock(state.registry, kind, name):
+                res = identical_version(state.registry, kind, name, manifest, sha256)
+                created = res is None
+                if res is None:
+                    with state.registry.keep_stable(kind, name):  # an upload never moves what bare refs resolve to
+                        res = state.registry.import_artifact(stage, kind, name)
         except ArtifactError as exc:
-            msg = str(exc).replace(str(stage / WEIGHTS), "the uploaded weights").replace(str(stage), "the upload")
-            raise ApiError(422, "invalid_artifact", msg, "manifest") from exc
+            raise ApiError(422, "invalid_artifact", _without_paths(str(exc), state, stage), "manifest") from exc
+        except RecursionError as exc:
+            raise ApiError(422, "invalid_artifact", "the upload nests too deep to be an artifact", "manifest") from exc
     if created:
         state.models.invalidate(kind, name)
     return {"ref": str(res.ref), "kind": kind, "name": name, "version": res.version, "sha256": res.sha256,
             "created": created}, created
+
+
+def _without_paths(message: str, state: ServerState, stage: Path | None = None) -> str:
+    """``message`` with the server's own paths (the staging folder, the registry root) replaced by words."""
+    if stage is not None:
+        message = message.replace(str(stage / WEIGHTS), "the uploaded weights").replace(str(stage), "the upload")
+    return message.replace(str(state.registry.root), "the registry")
