@@ -33,6 +33,7 @@ import numpy as np
 
 from hide.agents.grid import GridFrame, grow_obstacles, occupancy
 from hide.agents.maze import Layout
+from hide.interface import ControllerLayer, PlannerLayer
 from hide.stats import wilson_interval
 
 
@@ -86,8 +87,14 @@ class HierarchicalAgent:
     Positions outside the grid (a pushed cube can leave it) are planned from the nearest grid point.
     """
 
-    def __init__(self, planner: Any, controller: Any, *, adapter: SubgoalAdapter | None = None,
+    def __init__(self, planner: PlannerLayer, controller: ControllerLayer, *, adapter: SubgoalAdapter | None = None,
                  horizon: int | None = None, threshold: float | None = None) -> None:
+        for role, layer, protocol in (("planner", planner, PlannerLayer), ("controller", controller,
+                                                                              ControllerLayer)):
+            if not isinstance(layer, protocol):
+                wants = "interface() and plan(...)" if role == "planner" else "interface() and act(...)"
+                raise TypeError(f"the {role} must have {wants} (hide.interface.{protocol.__name__}); got "
+                                f"{type(layer).__name__}")
         self.planner = planner
         self.controller = controller
         self.adapter = adapter

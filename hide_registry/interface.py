@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 Kind = Literal["planner", "controller"]
 Frame = Literal["relative", "absolute"]
@@ -194,3 +194,25 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     return value
+
+
+# --- the two layer roles, as the runtime (hide.hierarchy) calls them -------------------------------------------
+@runtime_checkable
+class PlannerLayer(Protocol):
+    """What the runtime needs of a planner: its interface, and ``plan(occupancy, frame, pos, goal, **extra)`` →
+    a plan whose ``absolute`` is the next subgoal (world units of its own grid). Every built-in planner
+    (``hide.planners``), the classical ones and a bring-your-own planner (``hide.byo``) are one."""
+
+    def interface(self) -> InterfaceSpec: ...
+
+    def plan(self, occupancy: Any, frame: Any, pos: Any, goal: Any, **extra: Any) -> Any: ...
+
+
+@runtime_checkable
+class ControllerLayer(Protocol):
+    """What the runtime needs of a controller: its interface, and ``act(observation, subgoal)`` → an action
+    (numpy; ``position=`` too for a controller whose interface observes its position)."""
+
+    def interface(self) -> InterfaceSpec: ...
+
+    def act(self, obs: Any, goal: Any, **extra: Any) -> Any: ...

@@ -56,3 +56,16 @@ def test_bad_input_is_a_clear_error(tmp_path: Path) -> None:
         hide.load("planner/no-such-planner")
     with pytest.raises(RefError, match="no-such-maze"):
         hide.evaluate("agent/ball-ball", mazes="no-such-maze")
+
+
+def test_the_runtime_checks_its_layers_against_the_protocols() -> None:
+    from hide.hierarchy import HierarchicalAgent
+    from hide.interface import ControllerLayer, PlannerLayer
+
+    agent = hide.load("agent/ball-ball")
+    assert isinstance(agent.planner, PlannerLayer) and isinstance(agent.controller, ControllerLayer)
+    assert not isinstance(agent.controller, PlannerLayer)  # a controller has no plan()
+    with pytest.raises(TypeError, match=r"the planner must have interface\(\) and plan"):
+        HierarchicalAgent(agent.controller, agent.controller)
+    with pytest.raises(TypeError, match=r"the controller must have interface\(\) and act"):
+        HierarchicalAgent(agent.planner, object())

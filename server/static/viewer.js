@@ -246,6 +246,12 @@ async function loadPlanners() {
     }
   }
   if (!sel.options.length) setStatus("no planners in this registry", true);
+  // start on what the server plans with by default (hide serve --default-planner: its stable version)
+  try {
+    const ready = await getJSON("/readyz");
+    const ref = ready.planner && ready.planner.ref;
+    if (ref && [...sel.options].some((o) => o.value === ref)) sel.value = ref;
+  } catch (err) { /* not ready: keep the first planner listed */ }
 }
 
 async function loadPresets() {
