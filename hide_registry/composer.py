@@ -176,6 +176,9 @@ def check_compatibility(planner: InterfaceSpec, controller: InterfaceSpec,
         out.append(Mismatch("adapter.offset", list(offset), list(ps.dims), "one offset per subgoal dim"))
         return out
     mapped = [((lo - o) / scale, (hi - o) / scale) for (lo, hi), o in zip(ps.bounds, offset, strict=True)]
+    reach = float(getattr(adapter, "reach", 0.0) or 0.0)
+    if reach > 0:  # the adapter cuts every subgoal to `reach` ahead: that is the farthest the controller is sent
+        mapped = [(max(lo, -reach), min(hi, reach)) for lo, hi in mapped]
     for dim, (plo, phi), (clo, chi) in zip(ps.dims, mapped, cs.bounds, strict=True):
         if max(plo, clo) > min(phi, chi):
             out.append(Mismatch(f"subgoal.bounds[{dim}]", [plo, phi], [clo, chi],
@@ -189,7 +192,8 @@ def check_compatibility(planner: InterfaceSpec, controller: InterfaceSpec,
         out.append(Mismatch("grid.cell_size", p_cell, c_cell,
                             f"the planner was trained on {p_cell:g} m cells, the controller's task has "
                             f"{c_cell:g} m cells: distances would be off by {p_cell / c_cell:g}×{hint}"))
-    elif ratios and (max(ratios) > SCALE_TOLERANCE or min(ratios) < 1 / SCALE_TOLERANCE):
+    elif ratios and (max(ratios) > SCALE_TOLERANCE or (min(ratios) < 1 / SCALE_TOLERANCE and not reach)):
+        # (with a reach cut a shorter range than the controller's is what was asked for; a longer one is not)
         worst = max(ratios, key=lambda r: abs(math.log(r)))
         out.append(Mismatch("subgoal.scale", [list(b) for b in mapped], [list(b) for b in cs.bounds],
                             f"the planner's subgoal range is {worst:.3g}× "

@@ -449,3 +449,26 @@ def test_compat_matrix_lists_every_pair_with_fit_adapter_and_measured_success(re
     assert not pairs["arm"]["fits_as_is"] and pairs["arm"]["fits"] and pairs["arm"]["adapter"]["scale"] == 80.0
     assert not pairs["abs"]["fits"] and [m["field"] for m in pairs["abs"]["mismatches"]] == ["subgoal.frame"]
     assert pairs["arm"]["measured"] == [] and json.loads(json.dumps(matrix)) == matrix
+
+
+def test_a_reach_cut_lets_a_far_planner_drive_a_short_range_controller() -> None:
+    """A controller trained on ±2 m goals in a 4 m-cell arena (the humanoid's) under a planner of ±18 m subgoals on
+    the same cells: as they are the ranges differ 9× (refused); the derived adapter keeps the scale (1) and cuts
+    subgoals to the 2 m the controller was trained on, which fits. A reach beyond the controller's range is still
+    refused."""
+    from dataclasses import replace as replace_
+
+    from hide.composer import Adapter, check_compatibility, derive_adapter
+    from hide.controllers.ddpg import Controller, ControllerConfig
+    from hide.store import bundled_root
+
+    planner = Registry(bundled_root()).load_layer("planner/ball@6").interface()
+    controller = Controller(ControllerConfig(obs_dim=4, goal_dim=2, action_dim=2, action_low=-1.0, action_high=1.0,
+                                             goal_bounds=((-2.0, 2.0), (-2.0, 2.0)), goal_threshold=0.5,
+                                             cell_size=4.0, horizon=200, body="humanoid")).interface()
+    assert [m.field for m in check_compatibility(planner, controller, Adapter())] == ["subgoal.scale"]
+    adapter, _ = derive_adapter(planner, controller)
+    assert adapter is not None and adapter.scale == 1.0 and adapter.reach == 2.0
+    assert check_compatibility(planner, controller, adapter) == []
+    too_far = replace_(adapter, reach=10.0)  # 5× the controller's range: past SCALE_TOLERANCE (4×)
+    assert [m.field for m in check_compatibility(planner, controller, too_far)] == ["subgoal.scale"]

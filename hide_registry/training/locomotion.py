@@ -241,7 +241,7 @@ class LocomotionTrainer(TrainingLoop):
             action_high=spec.action_high, hidden=c.hidden, horizon=c.horizon, body=c.body,
             observation=tuple(spec.observation), control_period=spec.control_period,
             goal_threshold=c.subgoal_threshold, goal_bounds=box, goal_frame="relative",
-            footprint_radius=self.body.footprint_radius), seed=c.seed)
+            footprint_radius=self.body.footprint_radius, cell_size=self.env.unwrapped.cell_size), seed=c.seed)
         self.controller_learner = TD3Learner(self.controller, c.learner_config())
         self.controller_replay = controller_replay(spec.obs_dim, spec.action_dim, c.buffer)
         self.counters = LocomotionCounters()

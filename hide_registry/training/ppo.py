@@ -350,7 +350,8 @@ class PPOLocomotionTrainer(TrainingLoop):
             action_high=spec.action_high, hidden=c.hidden, horizon=c.horizon, body=c.body,
             observation=tuple(spec.observation), control_period=spec.control_period,
             goal_threshold=c.subgoal_threshold, goal_bounds=box, goal_frame="relative",
-            footprint_radius=self.body.footprint_radius, normalize=True), seed=c.seed)
+            footprint_radius=self.body.footprint_radius, cell_size=self.arena.cell_size, normalize=True),
+            seed=c.seed)
         self.learner = PPOLearner(self.controller, c.learner_config())
         self.return_scale = RunningScale(c.n_envs, self.learner.config.gamma)
         self.counters = PPOCounters()
