@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The arm's planner fine-tuned on top of the frozen push controller (issue 19, the arm; recipe, amendments and
-# choices in results/arm-learn/choices.md, results in docs/results/learning-arm.md). Every step is resumable:
+# choices in results/arm-learn/choices.md, results in research/learning-arm.md). Every step is resumable:
 # run it again after a kill.
 #
 #   scripts/learn_arm.sh train S      # train seed S (runs/arm-plan-sS, 150 episodes, a snapshot every 25)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Issue #19, the ball: a planner without the line-of-sight mask, its reachability learned from subgoal outcomes.
-# Reproduces every run and table of docs/results/learning.md. Run from the repository root (bundled registry).
+# Reproduces every run and table of research/learning.md. Run from the repository root (bundled registry).
 # Choices (recipe, budget, seed to publish) were made on the validation split and committed in
 # results/learn/choices.md before the one test-split run. Each step resumes if killed (training checkpoints,
 # hide report's .partial.json). One training run at a time, 1 torch thread.

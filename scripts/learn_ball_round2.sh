@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Issue #19, the ball, round 2: round 1's recipe (scripts/learn_ball.sh) with the value map gated by the learned
-# passability (PlannerConfig.value_gate). Reproduces every run and table of docs/results/learning.md § 7.
+# passability (PlannerConfig.value_gate). Reproduces every run and table of research/learning.md § 7.
 # Choices were made on validation and committed in results/learn/round2/choices.md before the one test run.
 # Every step resumes if killed (training checkpoints, hide report's .partial.json). 1 torch thread.
 # STEP=train SEEDS="1 2" scripts/learn_ball_round2.sh trains only those seeds' value-gated runs (seed 0 is

@@ -1,4 +1,4 @@
-"""Why does the ball planner need the hand-set line-of-sight mask? The data behind docs/results/learning.md.
+"""Why does the ball planner need the hand-set line-of-sight mask? The data behind research/learning.md.
 
 Two measurements, written as one JSON:
 

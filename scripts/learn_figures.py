@@ -1,4 +1,4 @@
-"""The window and the value maps of ball planners, measured and drawn (docs/results/learning.md).
+"""The window and the value maps of ball planners, measured and drawn (research/learning.md).
 
 * ``sigma`` — Σ (and, for a planner with a learned reachability map, the second moment of that map) at every
   free cell centre of the first ``--layouts`` validation layouts of ``random-8x8``, goal = the layout's goal,

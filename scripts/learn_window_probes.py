@@ -3,7 +3,7 @@
 A planner's window Σ should describe where *this* controller gets in H steps from here. Trained by the Bellman
 term it sits at its cap; fitted to the displacements the controller achieves toward the subgoals it was given
 (``window_loss=likelihood``) it shrinks without end, because those displacements stop at subgoals chosen inside
-the window itself (docs/results/learning.md § 4). Here Σ is fitted instead to displacements that do not depend
+the window itself (research/learning.md § 4). Here Σ is fitted instead to displacements that do not depend
 on the window: **probes**, the controller driven for exactly H primitive steps toward a far target (``--distance``
 m away, further than it gets in H steps) in a random direction, from random free cells of random training
 layouts (the ``maze=random`` training distribution of ``planner/ball@6``, from a seed stream no validation or

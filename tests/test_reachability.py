@@ -209,7 +209,7 @@ def test_value_gate_options_are_checked() -> None:
 
 
 def test_the_published_round_2_planner_gates_its_value_map() -> None:
-    """`planner/ball@6` (docs/results/learning.md § 7): no mask, the learned reachability map, the relative value
+    """`planner/ball@6` (research/learning.md § 7): no mask, the learned reachability map, the relative value
     gate; on a grid with a diagonal wall junction the gate lowers values and never raises one."""
     import dataclasses
 

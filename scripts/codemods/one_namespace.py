@@ -78,7 +78,7 @@ MOVED_NAMES: dict[tuple[str, str], str] = {
 """(old module, name) -> the (old-style) module that defines the name now."""
 
 SKIP: tuple[str, ...] = ("models/", "results/", "runs/", "build/", ".venv/", "scripts/codemods/", "CHANGELOG.md",
-                         "docs/history.md", "tests/test_codemod_one_namespace.py")
+                         "research/history.md", "tests/test_codemod_one_namespace.py")
 """Path prefixes never rewritten: published artifacts, raw results, history, this codemod's own tables."""
 
 TEXT_SUFFIXES = {".md", ".toml", ".sh", ".txt", ".cfg", ".ini", ".yaml", ".yml"}
