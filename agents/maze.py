@@ -1,6 +1,6 @@
 """Maze layouts: the ``.maze`` text format (contract) and Gymnasium-Robotics ``maze_map`` lists.
 
-Text format (see ``docs/design.md``): one character per cell, ``#`` wall, ``.`` free, ``S`` start,
+Text format (for users: ``docs/usage.md``): one character per cell, ``#`` wall, ``.`` free, ``S`` start,
 ``G`` goal. The **first line is the north row** (largest y), x grows to the right, the world origin is
 the maze centre. Several layouts in one file are separated by blank lines; lines starting with ``;``
 are comments (a comment ``; name: NAME`` directly before a layout names it). A layout has exactly one
