@@ -110,3 +110,82 @@ def evaluate(agent: HierarchicalAgent | str, mazes: str | os.PathLike[str] | Seq
         layouts = list(mazes)
     body = agent.controller.interface().body  # type: ignore[union-attr]
     return run(agent, body, layouts, episodes=episodes, seed=seed, max_steps=max_steps)  # type: ignore[arg-type]
+
+
+# --- the API page ------------------------------------------------------------------------------------------------
+API_PAGE_OBJECTS = ("hide.api:load", "hide.api:compose", "hide.api:evaluate", "hide.registry:Registry",
+                    "hide.hierarchy:HierarchicalAgent", "hide.hierarchy:EvalResult", "hide.interface:PlannerLayer",
+                    "hide.interface:ControllerLayer", "hide.interface:InterfaceSpec")
+"""What ``docs/api.md`` documents, in order: the three calls, then the types they take and give."""
+
+
+def _signature(obj: object) -> str:
+    """``(a: int, *, b: str = 'x') -> T`` with the annotations as written (strings under postponed evaluation)."""
+    import inspect
+
+    def text(annotation: object) -> str:
+        return annotation if isinstance(annotation, str) else inspect.formatannotation(annotation)
+
+    try:
+        sig = inspect.signature(obj)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return "(...)"
+    parts, star = [], False
+    for p in sig.parameters.values():
+        if p.kind is p.KEYWORD_ONLY and not star:
+            parts.append("*")
+            star = True
+        name = {p.VAR_POSITIONAL: "*", p.VAR_KEYWORD: "**"}.get(p.kind, "") + p.name
+        star = star or p.kind is p.VAR_POSITIONAL
+        if p.annotation is not p.empty:
+            name += f": {text(p.annotation)}"
+        if p.default is not p.empty:
+            name += f" = {p.default!r}"
+        parts.append(name)
+    out = f"({', '.join(parts)})"
+    return out + (f" -> {text(sig.return_annotation)}" if sig.return_annotation is not sig.empty else "")
+
+
+def api_page() -> str:
+    """``docs/api.md``: the signature and docstring of each of :data:`API_PAGE_OBJECTS` (a class with its public
+    methods and properties, inherited ones included), as Markdown. ``tests/test_python_api.py`` checks the
+    committed page against it; write it with ``python -c "from hide.api import write_api_page; write_api_page()"``.
+    """
+    import importlib
+    import inspect
+
+    lines = ["# Python API", "", "Generated from the docstrings by `hide.api.api_page()`; an overview and an example "
+             "are in the", "[README](../README.md#a-one-minute-tour).", ""]
+    for spec in API_PAGE_OBJECTS:
+        module, _, name = spec.partition(":")
+        obj = getattr(importlib.import_module(module), name)
+        kind = "class" if inspect.isclass(obj) else "def"
+        shown = "hide" if module == "hide.api" else module
+        lines += [f"## `{shown}.{name}`", "", "```python", f"{kind} {name}{_signature(obj)}", "```", "",
+                  inspect.getdoc(obj) or "", ""]
+        if not inspect.isclass(obj):
+            continue
+        for attr in sorted(dir(obj)):
+            if attr.startswith("_"):
+                continue
+            member = inspect.getattr_static(obj, attr)
+            if isinstance(member, property):
+                target, sig = member.fget, ""
+            elif isinstance(member, staticmethod | classmethod) or inspect.isfunction(member):
+                target = getattr(member, "__func__", member)
+                sig = _signature(target)
+            else:
+                continue
+            doc = inspect.getdoc(target)
+            if doc:
+                lines += [f"### `{name}.{attr}{sig}`", "", doc, ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_api_page(path: str | os.PathLike[str] = "docs/api.md") -> Path:
+    """Write :func:`api_page` to ``path`` (atomically)."""
+    out = Path(path)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(api_page(), encoding="utf-8")
+    tmp.replace(out)
+    return out

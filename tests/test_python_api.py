@@ -69,3 +69,15 @@ def test_the_runtime_checks_its_layers_against_the_protocols() -> None:
         HierarchicalAgent(agent.controller, agent.controller)
     with pytest.raises(TypeError, match=r"the controller must have interface\(\) and act"):
         HierarchicalAgent(agent.planner, object())
+
+
+def test_the_api_page_is_generated_from_the_docstrings() -> None:
+    """docs/api.md is what :func:`hide.api.api_page` writes from the code as it is (rewrite it after a change:
+    ``python -c "from hide.api import write_api_page; write_api_page()"``)."""
+    from hide.api import api_page
+
+    page = REPO / "docs" / "api.md"
+    if not page.is_file():
+        pytest.skip("docs/ is in the checkout, not in the wheel")
+    assert page.read_text() == api_page()
+    assert "## `hide.load`" in page.read_text() and "### `Registry.load_layer(" in page.read_text()
