@@ -312,3 +312,22 @@ def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path: Path, monkey
         assert message in result.output and "Traceback" not in result.output
         assert result.exception is None or isinstance(result.exception, SystemExit)
         assert not (tmp_path / "run").exists()
+
+
+def test_a_short_cli_run_still_logs_rows_to_plot(tmp_path: Path) -> None:
+    """``hide train --episodes N`` with N below 10 × ``eval_every`` evaluates every N // 10 episodes (≥ 1), so its
+    progress.csv has a row per evaluation to plot; an explicit ``--set eval_every`` wins."""
+    from typer.testing import CliRunner
+
+    from hide.cli import app
+
+    sets = {k: v for k, v in TINY.items() if k not in ("episodes", "eval_every")}
+    args = ["train", "ball", "--seed", "3", "--no-progress", *[f"--set={k}={v}" for k, v in sets.items()]]
+    short = CliRunner().invoke(app, [*args, "--run-dir", str(tmp_path / "short"), "--episodes", "4"])
+    assert short.exit_code == 0, short.output
+    assert len((tmp_path / "short" / "progress.csv").read_text().splitlines()) == 1 + 4  # header + every episode
+    assert json.loads((tmp_path / "short" / "checkpoint.json").read_text())["config"]["eval_every"] == 1
+    pinned = CliRunner().invoke(app, [*args, "--run-dir", str(tmp_path / "pinned"), "--episodes", "4",
+                                      "--set", "eval_every=2"])
+    assert pinned.exit_code == 0, pinned.output
+    assert len((tmp_path / "pinned" / "progress.csv").read_text().splitlines()) == 1 + 2

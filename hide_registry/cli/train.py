@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,9 @@ import typer
 from hide.configs import field_types, parse_field_value
 
 BODIES = ("ball", "ant", "humanoid", "arm", "reacher3d")
+ROWS_AT_LEAST = 10
+"""``--episodes N`` below ``ROWS_AT_LEAST`` × the config's ``eval_every`` evaluates every ``N // ROWS_AT_LEAST``
+episodes instead, so that a short run's ``progress.csv`` still has rows to plot."""
 
 
 def parse_overrides(items: list[str], config_cls: type) -> dict[str, Any]:
@@ -145,6 +149,11 @@ def register(app: typer.Typer) -> None:
             overrides = parse_overrides(set_, config_cls)
             if episodes is not None:
                 overrides["episodes"] = episodes
+                every = next((f.default for f in fields(config_cls) if f.name == "eval_every"), None)
+                if (not locomotion and "eval_every" not in overrides and isinstance(every, int)
+                        and episodes < ROWS_AT_LEAST * every):
+                    # a short run still logs enough rows to plot: at least ROWS_AT_LEAST (--set eval_every=N wins)
+                    overrides["eval_every"] = max(1, episodes // ROWS_AT_LEAST)
             if locomotion:
                 config: Any = loco_config(body=body, seed=seed, **overrides)
                 run_dir = run_dir or Path("runs") / f"{body}-{method}-s{seed}"
