@@ -6,6 +6,7 @@ like an unbroken one, stays small, and exports a controller that acts as the pol
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -166,6 +167,7 @@ def test_the_probe_reports_reach_falls_and_distance() -> None:
                                         action_high=0.4, hidden=(8,), horizon=30, body="humanoid"), seed=0)
     out = arena_probe(still, "humanoid", goals=4, horizon=30, bound=2.0, threshold=0.5)
     assert out["eval_reached"] == out["eval_reached_upright"] == 0.0 and out["eval_final_distance_m"] > 1.0
+    assert out["eval_reached_upright_behind"] == 0.0 or math.isnan(out["eval_reached_upright_behind"])
     assert 0.0 <= out["eval_falls"] <= 1.0
 
 

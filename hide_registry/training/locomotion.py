@@ -69,7 +69,8 @@ def arena_probe(controller: Any, body: str, *, goals: int, horizon: int, bound: 
     Reached: within ``threshold`` (L∞) at some step; **upright**: reached before any fall (a body on the floor
     still rolls and lunges, so a reach after a fall is not walking there). Returns the reached and the
     upright-reached fractions, the fraction that fell before reaching, the mean final distance (at the reach,
-    else at the end) and the mean steps to reach."""
+    else at the end), the mean steps to reach, and the upright share of the goals **behind** the body (more than
+    135° from the +x the bodies face at the start: reaching them needs a turn on the spot)."""
     from hide.agents.vec_arena import VecArena
 
     arena = VecArena(body, goals, threads=threads)
@@ -99,7 +100,9 @@ def arena_probe(controller: Any, body: str, *, goals: int, horizon: int, bound: 
         upright |= hit & ~fell
     arena.close()
     reached = reached_at >= 0
+    behind = np.abs(np.arctan2(offsets[:, 1], offsets[:, 0])) > 0.75 * np.pi
     return {"eval_reached": float(reached.mean()), "eval_reached_upright": float(upright.mean()),
+            "eval_reached_upright_behind": float(upright[behind].mean()) if behind.any() else float("nan"),
             "eval_falls": float(fell.mean()),
             "eval_final_distance_m": float(final.mean()),
             "eval_steps_to_reach": float(reached_at[reached].mean()) if reached.any() else float("nan")}
