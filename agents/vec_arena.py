@@ -120,8 +120,15 @@ class VecArena:
         s = np.asarray(state, dtype=np.float64)
         if s.shape != (self.n_envs, self.state_size):
             raise ValueError(f"state has shape {s.shape}, expected {(self.n_envs, self.state_size)}")
-        for i, d in enumerate(self.datas):
-            mujoco.mj_setState(self.model, d, s[i], STATE_SPEC)
+        self.set_env_states(range(self.n_envs), s)
+
+    def set_env_states(self, envs: Any, states: np.ndarray) -> None:
+        """Restore the states of the envs ``envs`` (indices; ``states`` one row each, as :meth:`get_state`)."""
+        idx = np.atleast_1d(np.asarray(envs, dtype=int))
+        s = np.asarray(states, dtype=np.float64).reshape(len(idx), self.state_size)
+        for i, row in zip(idx.tolist(), s, strict=True):
+            d = self.datas[i]
+            mujoco.mj_setState(self.model, d, row, STATE_SPEC)
             mujoco.mj_forward(self.model, d)
 
     def close(self) -> None:

@@ -64,11 +64,13 @@ each schedule change."""
 
 def check_same_config(saved: Any, current: Any, run_dir: Path) -> None:
     """Refuse to resume ``run_dir`` (trained with ``saved``) under a different config ``current``; only the
-    budget and the schedule (:data:`CONTINUABLE_FIELDS`) may differ, so a finished run can be continued."""
+    budget and the schedule (:data:`CONTINUABLE_FIELDS`) may differ, so a finished run can be continued, and so
+    may how it executes (a config's ``EXECUTION_FIELDS``: threads, collectors, which leave the results as they are)."""
     was, now = saved.to_dict(), current.to_dict()
+    free = (*CONTINUABLE_FIELDS, *getattr(type(current), "EXECUTION_FIELDS", ()))
     # a field may be absent from either (a config leaves some out at their defaults: TrainConfig's ablations)
     keys = [*was, *(k for k in now if k not in was)]
-    diff = {k: (was.get(k), now.get(k)) for k in keys if now.get(k) != was.get(k) and k not in CONTINUABLE_FIELDS}
+    diff = {k: (was.get(k), now.get(k)) for k in keys if now.get(k) != was.get(k) and k not in free}
     if diff:
         raise ValueError(f"{run_dir} holds a run with another config {diff}; "
                          "use a new --run-dir or the same options")

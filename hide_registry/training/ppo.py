@@ -32,7 +32,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -244,7 +244,14 @@ class PPOLocomotionConfig:
     rollout_steps: int = 64
     """Steps per env per iteration: each update sees ``n_envs · rollout_steps`` steps."""
     threads: int = 2
-    """Worker threads stepping the envs (one per core)."""
+    """Worker threads stepping the envs (one per core); with ``collector="ray"``, threads per actor."""
+    collector: Literal["threads", "ray"] = "threads"
+    """Where the envs run: this process's ``threads`` (:class:`~hide.agents.vec_arena.VecArena`), or
+    ``collector_workers`` Ray actors (:class:`~hide.training.collectors.RayArena`, ``hide[ray]``). Either gives the
+    same trajectories for the same seed, so a run may switch between them when it resumes."""
+    collector_workers: int = 2
+    ray_address: str | None = None
+    """A Ray cluster to join (``ray://host:10001`` or ``auto``); ``None``: a local Ray."""
     horizon: int = 200
     """Steps per goal (3 s for the humanoid), the controller's interface horizon."""
     episode_step_cap: int = 1000
@@ -268,6 +275,11 @@ class PPOLocomotionConfig:
     def __post_init__(self) -> None:
         if self.body not in LEGGED:
             raise ValueError(f"--method ppo trains a legged body ({', '.join(LEGGED)}), not {self.body!r}")
+        if self.collector not in ("threads", "ray"):
+            raise ValueError(f"collector must be 'threads' or 'ray', got {self.collector!r}")
+        if isinstance(self.collector_workers, bool) or not isinstance(self.collector_workers, int) or not (
+                1 <= self.collector_workers <= self.n_envs):
+            raise ValueError(f"collector_workers must be a whole number in 1..n_envs, got {self.collector_workers!r}")
         for name in ("episodes", "max_env_steps", "n_envs", "rollout_steps", "threads", "horizon",
                      "episode_step_cap", "probe_every_steps", "probe_goals", "eval_every"):
             value = getattr(self, name)
@@ -295,6 +307,10 @@ class PPOLocomotionConfig:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
         return d
+
+    EXECUTION_FIELDS: ClassVar[tuple[str, ...]] = ("threads", "collector", "collector_workers", "ray_address")
+    """How a run executes, not what it computes (the same trajectories for any value: ``tests/test_ppo.py``,
+    ``tests/test_collectors.py``): a resumed run may change them, e.g. on a machine with more cores."""
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PPOLocomotionConfig:
@@ -341,7 +357,13 @@ class PPOLocomotionTrainer(TrainingLoop):
         torch.set_num_threads(1)
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
-        self.arena = VecArena(c.body, c.n_envs, threads=c.threads)
+        if c.collector == "ray":
+            from hide.training.collectors import RayArena
+
+            self.arena: Any = RayArena(c.body, c.n_envs, workers=c.collector_workers, threads_per_worker=c.threads,
+                                       address=c.ray_address)
+        else:
+            self.arena = VecArena(c.body, c.n_envs, threads=c.threads)
         self.body, spec = self.arena.body, self.arena.spec
         self.spec = spec
         box = ((-c.subgoal_bound, c.subgoal_bound),) * 2
