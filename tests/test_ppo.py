@@ -200,3 +200,28 @@ def test_hide_train_method_ppo_runs_and_exports(tmp_path: Path) -> None:
     manifest = json.loads((run_dir / "export" / "controller" / "manifest.json").read_text())
     assert manifest["interface"]["horizon"] == 10
     assert "--method ppo" in manifest["training"]["command"]
+
+
+def test_a_kl_limit_stops_an_update_early_and_may_start_at_a_resume(tmp_path: Path) -> None:
+    """``controller.target_kl``: an update stops once a minibatch passes 1.5 × the limit (fewer steps than
+    ``epochs`` passes); a run may take it up (or change ``lr``) when it resumes, and the change is recorded. Any
+    other learner knob still refuses the resume."""
+    base = PPOLocomotionConfig(seed=5, **TINY)
+    first = PPOLocomotionTrainer(base, tmp_path / "run")
+    first.train(progress=False, until_episode=2)
+    first.arena.close()
+    full = first.counters.history[-1]
+    assert "controller/minibatches" not in full
+    limited = PPOLocomotionConfig(seed=5, **{**TINY, "controller_learner": {**TINY["controller_learner"],
+                                                                            "target_kl": 1e-6}})
+    resumed = PPOLocomotionTrainer(limited, tmp_path / "run")
+    assert resumed.counters.schedule == [{"episode": 2, "env_steps": 192,
+                                          "changed": {"controller_learner.target_kl": [None, 1e-6]}}]
+    resumed.train(progress=False)
+    resumed.arena.close()
+    after = resumed.counters.history[-1]
+    assert after["controller/minibatches"] < 2 * 3  # epochs × minibatches without the limit
+    other = PPOLocomotionConfig(seed=5, **{**TINY, "controller_learner": {**TINY["controller_learner"],
+                                                                          "clip": 0.1}})
+    with pytest.raises(ValueError, match="another config"):
+        PPOLocomotionTrainer(other, tmp_path / "run")

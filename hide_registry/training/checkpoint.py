@@ -67,7 +67,13 @@ def check_same_config(saved: Any, current: Any, run_dir: Path) -> None:
     budget and the schedule (:data:`CONTINUABLE_FIELDS`) may differ, so a finished run can be continued, and so
     may how it executes (a config's ``EXECUTION_FIELDS``: threads, collectors, which leave the results as they are)."""
     was, now = saved.to_dict(), current.to_dict()
-    free = (*CONTINUABLE_FIELDS, *getattr(type(current), "EXECUTION_FIELDS", ()))
+    free = (*CONTINUABLE_FIELDS, *getattr(type(current), "EXECUTION_FIELDS", ()),
+            *getattr(type(current), "SCHEDULE_FIELDS", ()))
+    for name in {f.partition(".")[0] for f in free if "." in f}:  # "controller_learner.lr": one key of a dict
+        inner = [f.partition(".")[2] for f in free if f.startswith(name + ".")]
+        if isinstance(was.get(name), dict) and isinstance(now.get(name), dict):
+            was[name] = {k: v for k, v in was[name].items() if k not in inner}
+            now[name] = {k: v for k, v in now[name].items() if k not in inner}
     # a field may be absent from either (a config leaves some out at their defaults: TrainConfig's ablations)
     keys = [*was, *(k for k in now if k not in was)]
     diff = {k: (was.get(k), now.get(k)) for k in keys if now.get(k) != was.get(k) and k not in free}

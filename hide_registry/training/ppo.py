@@ -64,8 +64,14 @@ class PPOConfig:
     """log σ at the start, in the normalised action box [−1, 1]."""
     critic_hidden: tuple[int, ...] = (256, 256)
     seed: int = 0
+    target_kl: float | None = None
+    """Stop an update's epochs early once a minibatch's approximate KL to the rollout's policy passes 1.5 × this
+    (SB3's ``target_kl``); ``None``: always ``epochs`` passes. As σ shrinks the same step in the mean moves the
+    policy further, so a fixed learning rate alone lets the KL grow."""
 
     def __post_init__(self) -> None:
+        if self.target_kl is not None and not (math.isfinite(self.target_kl) and self.target_kl > 0):
+            raise ValueError(f"PPOConfig.target_kl must be > 0 (or None), got {self.target_kl!r}")
         for name in ("epochs", "minibatch"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -173,7 +179,10 @@ class PPOLearner:
         x_all = self.controller.normalize_input(batch["obs"], batch["goal"]).detach()
         stats: dict[str, list[float]] = {"policy_loss": [], "value_loss": [], "clip_fraction": [],
                                          "approx_kl": []}
+        stopped = False
         for _ in range(c.epochs):
+            if stopped:
+                break
             order = torch.from_numpy(rng.permutation(n))
             for start in range(0, n, c.minibatch):
                 idx = order[start:start + c.minibatch]
@@ -185,6 +194,11 @@ class PPOLearner:
                         - 0.5 * math.log(2 * math.pi)).sum(-1)
                 log_ratio = logp - old_logp
                 ratio = log_ratio.exp()
+                if c.target_kl is not None:
+                    with torch.no_grad():
+                        if float(((ratio - 1) - log_ratio).mean()) > 1.5 * c.target_kl:
+                            stopped = True
+                            break
                 policy_loss = -torch.min(ratio * adv, ratio.clamp(1 - c.clip, 1 + c.clip) * adv).mean()
                 value_loss = 0.5 * (self.critic(x).squeeze(-1) - batch["ret"][idx]).square().mean()
                 entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
@@ -199,8 +213,10 @@ class PPOLearner:
                     stats["value_loss"].append(float(value_loss))
                     stats["clip_fraction"].append(float(((ratio - 1).abs() > c.clip).float().mean()))
                     stats["approx_kl"].append(float(((ratio - 1) - log_ratio).mean()))
-        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out = {k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()}
         out["std"] = float(self.log_std.detach().exp().mean())
+        if c.target_kl is not None:
+            out["minibatches"] = float(len(stats["approx_kl"]))  # how many steps the KL limit let through
         return out
 
     # --- checkpoints ------------------------------------------------------------------------------
@@ -308,6 +324,8 @@ class PPOLocomotionConfig:
         d["hidden"] = list(self.hidden)
         return d
 
+    SCHEDULE_FIELDS: ClassVar[tuple[str, ...]] = ("controller_learner.lr", "controller_learner.target_kl")
+    """Learner knobs a resumed run may change (a schedule: each change is recorded in the counters' ``schedule``)."""
     EXECUTION_FIELDS: ClassVar[tuple[str, ...]] = ("threads", "collector", "collector_workers", "ray_address")
     """How a run executes, not what it computes (the same trajectories for any value: ``tests/test_ppo.py``,
     ``tests/test_collectors.py``): a resumed run may change them, e.g. on a machine with more cores."""
@@ -338,6 +356,8 @@ class PPOCounters:
     time_split_s: dict[str, float] = field(default_factory=lambda: {"env": 0.0, "policy": 0.0, "update": 0.0,
                                                                     "probe": 0.0})
     history: list[dict[str, Any]] = field(default_factory=list)
+    schedule: list[dict[str, Any]] = field(default_factory=list)
+    """Each change of a :attr:`PPOLocomotionConfig.SCHEDULE_FIELDS` knob at a resume: when, from what, to what."""
 
 
 class PPOLocomotionTrainer(TrainingLoop):
@@ -527,3 +547,12 @@ class PPOLocomotionTrainer(TrainingLoop):
         self.target = arena["target"].numpy().copy()
         self.segment_step = arena["segment_step"].numpy().copy()
         self.episode_step = arena["episode_step"].numpy().copy()
+
+    def after_resume(self, saved_config: Any) -> None:
+        """Record a change of a schedule knob (:attr:`PPOLocomotionConfig.SCHEDULE_FIELDS`) made at this resume."""
+        was, now = saved_config.learner_config().to_dict(), self.config.learner_config().to_dict()
+        changed = {f: [was.get(f.partition(".")[2]), now.get(f.partition(".")[2])]
+                   for f in self.config.SCHEDULE_FIELDS if was.get(f.partition(".")[2]) != now.get(f.partition(".")[2])}
+        if changed:
+            k = self.counters
+            k.schedule.append({"episode": k.episode, "env_steps": k.env_steps, "changed": changed})
