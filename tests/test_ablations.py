@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import torch
 from safetensors.torch import load_file
 
 from hide.training.export import export_run, train_command
@@ -258,7 +257,7 @@ def test_the_default_config_records_and_trains_exactly_as_before(tmp_path: Path)
     its tolerance: float bits depend on the CPU)."""
     from dataclasses import fields
 
-    from test_training_loop import REFERENCE, fingerprint_mismatches
+    from test_training_loop import fingerprint_mismatches, reference_for_this_cpu
 
     recorded = json.loads((Path(__file__).resolve().parents[1] / "models/planner/ant/4/manifest.json").read_text())
     config = recorded["training"]["config"]
@@ -273,6 +272,4 @@ def test_the_default_config_records_and_trains_exactly_as_before(tmp_path: Path)
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     assert done.returncode == 0, done.stderr[-2000:]
     got = json.loads(done.stdout.strip().splitlines()[-1])
-    if torch.__version__.split("+")[0] != "2.13.0":
-        pytest.skip(f"the reference was computed with torch 2.13.0, this is {torch.__version__}")
-    assert fingerprint_mismatches(got, json.loads(REFERENCE.read_text())["tensors"]) == []
+    assert fingerprint_mismatches(got, reference_for_this_cpu()) == []

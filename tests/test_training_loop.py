@@ -29,14 +29,68 @@ TINY = dict(episodes=6, controller_updates=4, planner_updates=2, controller_batc
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "tiny_run_reference.json"
 """Per-tensor fingerprints (shape, dtype, sum, sum of magnitudes, L2 norm) of the final checkpoint of
-:func:`_tiny_run`, torch 2.13.0 CPU. Float bits depend on the CPU (AVX2 or AVX-512 kernels, MKL's code path,
-even on two AVX-512 machines), so the run is compared within :data:`RTOL`, not by a digest. The file was
-written on an AMD EPYC (AVX-512) where the run is bit-identical to the hand-written loop of commit 531d374
-that the shared loop replaced (:func:`test_the_shared_loop_matches_the_old_loop_rederived_here` checks that
-on the machine it runs on)."""
+:func:`_tiny_run`, torch 2.13.0 CPU, and the :func:`float_canary` of the machine that wrote them (an AMD EPYC,
+AVX-512, where the run is bit-identical to the hand-written loop of commit 531d374 that the shared loop
+replaced; :func:`test_the_shared_loop_matches_the_old_loop_rederived_here` checks that on any machine).
+
+Six episodes of training amplify float differences: on the reference machine, MKL's reproducible mode
+(``MKL_CBWR=COMPATIBLE``) moves these fingerprints by up to 2.8 % and SSE4.2 kernels by up to 0.2 %, while forcing
+ATen's AVX2 kernels or MKL's AVX2 path changes no bit. So the reference is compared only where the canary says the
+float path is the reference machine's, and there within :data:`RTOL`; elsewhere the test says so and skips."""
 RTOL = 1e-4
-"""Relative to each tensor's magnitude. Different kernels (forced AVX2 / AVX-512 ATen, oneDNN and MKL paths)
-move these fingerprints by at most ~2e-6; one changed update, seed or episode moves them by far more."""
+"""Relative to each tensor's magnitude: one changed update, seed or episode moves them by far more."""
+
+
+def float_canary() -> str:
+    """sha256 of a few Adam steps of a small MLP and of a planner-like convolution stack (torch), and a matrix
+    product (numpy's BLAS), on fixed data: the same bits on two machines iff the kernels the tiny run uses
+    agree. In a fresh interpreter (:func:`machine_canary`): MKL's bits also depend on how memory is aligned."""
+    import numpy as np
+
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        mlp = torch.nn.Sequential(torch.nn.Linear(32, 64), torch.nn.ReLU(), torch.nn.Linear(64, 64),
+                                  torch.nn.ReLU(), torch.nn.Linear(64, 4))
+        conv = torch.nn.Sequential(torch.nn.Conv2d(1, 16, 3, padding=1), torch.nn.ReLU(),
+                                   torch.nn.Conv2d(16, 1, 3, padding=1))
+        x, y = torch.randn(256, 32), torch.randn(256, 4)
+        grid, target = torch.randn(8, 1, 24, 24), torch.randn(8, 1, 24, 24)
+        nets = torch.nn.ModuleList([mlp, conv])
+        opt = torch.optim.Adam(nets.parameters(), lr=1e-3)
+        for _ in range(20):
+            opt.zero_grad()
+            loss = torch.nn.functional.mse_loss(mlp(x), y) + torch.nn.functional.mse_loss(conv(grid), target)
+            loss.backward()
+            opt.step()
+        net = nets
+    rng = np.random.default_rng(0)
+    h = hashlib.sha256()
+    for p in net.parameters():
+        h.update(p.detach().numpy().tobytes())
+    h.update((rng.standard_normal((256, 64)) @ rng.standard_normal((64, 64))).tobytes())
+    return h.hexdigest()
+
+
+def machine_canary() -> str:
+    """:func:`float_canary` of this machine, computed in a fresh interpreter."""
+    done = subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, sys.argv[1]); from test_training_loop "
+                           "import float_canary; print(float_canary())", str(Path(__file__).resolve().parent)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.strip().splitlines()[-1]
+
+
+def reference_for_this_cpu() -> dict[str, dict]:
+    """The reference fingerprints, or a skip if this machine's float canary is not the reference machine's."""
+    data = json.loads(REFERENCE.read_text())
+    if torch.__version__.split("+")[0] != "2.13.0":
+        pytest.skip(f"the reference was computed with torch 2.13.0, this is {torch.__version__}")
+    canary = machine_canary()
+    if canary != data["canary"]:
+        pytest.skip("this CPU's float kernels differ from the reference machine's (float canary "
+                    f"{canary[:12]} against {data['canary'][:12]}); the slow "
+                    "test_the_shared_loop_matches_the_old_loop_rederived_here checks the old loop on this machine")
+    return data["tensors"]
 OLD_LOOP = "531d374"
 """The commit whose hand-written training loop the shared one replaced."""
 OLD_PACKAGE = "hide_registry"
@@ -111,9 +165,10 @@ print(json.dumps({{"episodes": [paused.counters.episode, straight.counters.episo
 
 
 def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> None:
-    """Paused and resumed at episode 2 or run straight through: the same bits; and the old loop's result
-    (:data:`REFERENCE`) within :data:`RTOL` on any CPU. In a fresh interpreter: MKL's float reductions depend
-    on how memory happens to be aligned, so bits also depend on what earlier tests in this process allocated."""
+    """Paused and resumed at episode 2 or run straight through: the same bits (on any CPU); and the old loop's
+    result (:data:`REFERENCE`) within :data:`RTOL` where the float kernels are the reference machine's. In a fresh
+    interpreter: MKL's float reductions depend on how memory happens to be aligned, so bits also depend on what
+    earlier tests in this process allocated."""
     script = _BIT_RUNS.format(tests=str(Path(__file__).resolve().parent), out=str(tmp_path))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
@@ -122,9 +177,7 @@ def test_the_shared_loop_reproduces_the_old_loop_bit_for_bit(tmp_path: Path) -> 
     assert result["episodes"] == [6, 6] and result["rehearsals"] == 1
     assert result["digests"][0] == result["digests"][1]
     assert fingerprint(tmp_path / "paused") == fingerprint(tmp_path / "straight")
-    if torch.__version__.split("+")[0] != "2.13.0":
-        pytest.skip(f"the reference was computed with torch 2.13.0, this is {torch.__version__}")
-    reference = json.loads(REFERENCE.read_text())["tensors"]
+    reference = reference_for_this_cpu()
     assert fingerprint_mismatches(fingerprint(tmp_path / "straight"), reference) == []
 
 
