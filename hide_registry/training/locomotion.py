@@ -61,6 +61,23 @@ def step_reward(xy: np.ndarray, xy_next: np.ndarray, target: np.ndarray, action:
     return progress_weight * (d - d_next) / control_period + alive_bonus - ctrl_cost * effort
 
 
+def arena_controller(config: Any, spec: Any, footprint_radius: float | None, cell_size: float, *,
+                     normalize: bool = False) -> Any:
+    """The goal-conditioned controller both locomotion trainers train, with the interface it is trained for: the
+    ``± subgoal_bound`` m goal box, ``subgoal_threshold``, ``horizon``, the body's control period and footprint, and
+    the arena's cell size (``config``: a :class:`LocomotionTrainConfig` or its PPO twin)."""
+    from hide.controllers.ddpg import Controller, ControllerConfig
+
+    c = config
+    box = ((-c.subgoal_bound, c.subgoal_bound),) * 2
+    return Controller(ControllerConfig(
+        obs_dim=spec.obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
+        action_high=spec.action_high, hidden=c.hidden, horizon=c.horizon, body=c.body,
+        observation=tuple(spec.observation), control_period=spec.control_period,
+        goal_threshold=c.subgoal_threshold, goal_bounds=box, goal_frame="relative",
+        footprint_radius=footprint_radius, cell_size=cell_size, normalize=normalize), seed=c.seed)
+
+
 # --- the probe (both locomotion trainers) -----------------------------------------------------------------------------
 def arena_probe(controller: Any, body: str, *, goals: int, horizon: int, bound: float, threshold: float,
                 seed: int = 10_000, threads: int = 1) -> dict[str, float]:
@@ -223,7 +240,6 @@ class LocomotionTrainer(TrainingLoop):
     def __init__(self, config: LocomotionTrainConfig, run_dir: str | Path) -> None:
         from hide.agents.bodies import get_body
         from hide.agents.maze_env import MazeEnv, arena_layout
-        from hide.controllers.ddpg import Controller, ControllerConfig
         from hide.controllers.hindsight import controller_replay
         from hide.controllers.td3 import TD3Learner
 
@@ -238,13 +254,7 @@ class LocomotionTrainer(TrainingLoop):
         self.env = MazeEnv(body=self.body, layouts=arena_layout(), max_steps=c.episode_step_cap)
         spec = self.env.unwrapped.body_spec
         self.spec = spec
-        box = ((-c.subgoal_bound, c.subgoal_bound),) * 2
-        self.controller = Controller(ControllerConfig(
-            obs_dim=spec.obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
-            action_high=spec.action_high, hidden=c.hidden, horizon=c.horizon, body=c.body,
-            observation=tuple(spec.observation), control_period=spec.control_period,
-            goal_threshold=c.subgoal_threshold, goal_bounds=box, goal_frame="relative",
-            footprint_radius=self.body.footprint_radius, cell_size=self.env.unwrapped.cell_size), seed=c.seed)
+        self.controller = arena_controller(c, spec, self.body.footprint_radius, self.env.unwrapped.cell_size)
         self.controller_learner = TD3Learner(self.controller, c.learner_config())
         self.controller_replay = controller_replay(spec.obs_dim, spec.action_dim, c.buffer)
         self.counters = LocomotionCounters()

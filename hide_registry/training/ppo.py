@@ -40,7 +40,7 @@ from torch import nn
 
 from hide.configs import check_overrides, config_from_dict
 from hide.training.checkpoint import prefixed
-from hide.training.locomotion import LEGGED, arena_probe, step_reward
+from hide.training.locomotion import LEGGED, arena_controller, arena_probe, step_reward
 from hide.training.loop import EpisodeReport, TrainingLoop
 
 
@@ -368,7 +368,6 @@ class PPOLocomotionTrainer(TrainingLoop):
 
     def __init__(self, config: PPOLocomotionConfig, run_dir: str | Path) -> None:
         from hide.agents.vec_arena import VecArena
-        from hide.controllers.ddpg import Controller, ControllerConfig
 
         if not isinstance(config, PPOLocomotionConfig):
             raise TypeError(f"PPOLocomotionTrainer needs a PPOLocomotionConfig, got {type(config).__name__}")
@@ -386,14 +385,7 @@ class PPOLocomotionTrainer(TrainingLoop):
             self.arena = VecArena(c.body, c.n_envs, threads=c.threads)
         self.body, spec = self.arena.body, self.arena.spec
         self.spec = spec
-        box = ((-c.subgoal_bound, c.subgoal_bound),) * 2
-        self.controller = Controller(ControllerConfig(
-            obs_dim=spec.obs_dim, goal_dim=2, action_dim=spec.action_dim, action_low=spec.action_low,
-            action_high=spec.action_high, hidden=c.hidden, horizon=c.horizon, body=c.body,
-            observation=tuple(spec.observation), control_period=spec.control_period,
-            goal_threshold=c.subgoal_threshold, goal_bounds=box, goal_frame="relative",
-            footprint_radius=self.body.footprint_radius, cell_size=self.arena.cell_size, normalize=True),
-            seed=c.seed)
+        self.controller = arena_controller(c, spec, self.body.footprint_radius, self.arena.cell_size, normalize=True)
         self.learner = PPOLearner(self.controller, c.learner_config())
         self.return_scale = RunningScale(c.n_envs, self.learner.config.gamma)
         self.counters = PPOCounters()
